@@ -1,0 +1,7 @@
+//! The pure core: geometry, frames, calibration, statistics. No clock, no I/O, no files.
+
+pub mod calibration;
+pub mod frames;
+pub mod gaps;
+pub mod geometry;
+pub mod stats;

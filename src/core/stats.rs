@@ -1,0 +1,145 @@
+//! Error statistics as the paper reports them: per axis the absolute error, and the 3D
+//! Euclidean error; each as mean, standard deviation and maximum.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+/// Running mean / standard deviation / maximum (Welford), O(1) memory.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Running {
+    n: u64,
+    mean: f64,
+    m2: f64,
+    max: f64,
+}
+
+impl Running {
+    pub fn push(&mut self, x: f64) {
+        self.n += 1;
+        let d = x - self.mean;
+        self.mean += d / self.n as f64;
+        self.m2 += d * (x - self.mean);
+        self.max = self.max.max(x);
+    }
+    pub fn count(&self) -> u64 {
+        self.n
+    }
+    /// `None` before any sample.
+    pub fn summary(&self, scale: f64) -> Option<Stat> {
+        (self.n > 0).then(|| Stat {
+            mean: self.mean * scale,
+            // sample standard deviation (n − 1), 0 for a single sample
+            std: if self.n > 1 { (self.m2 / (self.n - 1) as f64).sqrt() * scale } else { 0.0 },
+            max: self.max * scale,
+        })
+    }
+}
+
+/// Mean, standard deviation and maximum of one error.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Stat {
+    pub mean: f64,
+    pub std: f64,
+    pub max: f64,
+}
+
+/// The Table I accumulator: |Δx|, |Δy|, |Δz| and ‖Δ‖.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ErrorAccumulator {
+    pub x: Running,
+    pub y: Running,
+    pub z: Running,
+    pub d3: Running,
+}
+
+impl ErrorAccumulator {
+    pub fn push(&mut self, estimate: &Vector3<f64>, reference: &Vector3<f64>) {
+        let d = estimate - reference;
+        self.x.push(d.x.abs());
+        self.y.push(d.y.abs());
+        self.z.push(d.z.abs());
+        self.d3.push(d.norm());
+    }
+    pub fn count(&self) -> u64 {
+        self.d3.count()
+    }
+    pub fn merge_from(&mut self, other: &ErrorAccumulator) {
+        for (a, b) in [(&mut self.x, &other.x), (&mut self.y, &other.y), (&mut self.z, &other.z), (&mut self.d3, &other.d3)] {
+            a.merge(b);
+        }
+    }
+    /// Summary in millimetres.
+    pub fn summary_mm(&self) -> Option<AxisErrors> {
+        Some(AxisErrors {
+            x: self.x.summary(1e3)?,
+            y: self.y.summary(1e3)?,
+            z: self.z.summary(1e3)?,
+            d3: self.d3.summary(1e3)?,
+            samples: self.count(),
+        })
+    }
+}
+
+impl Running {
+    /// Combines two accumulators (Chan et al.'s parallel update).
+    pub fn merge(&mut self, o: &Running) {
+        if o.n == 0 {
+            return;
+        }
+        if self.n == 0 {
+            *self = *o;
+            return;
+        }
+        let n = self.n + o.n;
+        let d = o.mean - self.mean;
+        self.m2 += o.m2 + d * d * (self.n as f64 * o.n as f64) / n as f64;
+        self.mean += d * o.n as f64 / n as f64;
+        self.n = n;
+        self.max = self.max.max(o.max);
+    }
+}
+
+/// Errors in mm, as in Table I.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AxisErrors {
+    pub x: Stat,
+    pub y: Stat,
+    pub z: Stat,
+    #[serde(rename = "3d")]
+    pub d3: Stat,
+    pub samples: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn known_values() {
+        let mut r = Running::default();
+        for x in [2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0] {
+            r.push(x);
+        }
+        let s = r.summary(1.0).unwrap();
+        assert_eq!(s.mean, 5.0);
+        assert!((s.std - (32.0f64 / 7.0).sqrt()).abs() < 1e-12);
+        assert_eq!(s.max, 9.0);
+        assert!(Running::default().summary(1.0).is_none());
+    }
+
+    proptest! {
+        #[test]
+        fn merge_equals_sequential(xs in proptest::collection::vec(0.0..10.0f64, 1..50), split in 0usize..50) {
+            let split = split.min(xs.len());
+            let mut all = Running::default();
+            xs.iter().for_each(|&x| all.push(x));
+            let (mut a, mut b) = (Running::default(), Running::default());
+            xs[..split].iter().for_each(|&x| a.push(x));
+            xs[split..].iter().for_each(|&x| b.push(x));
+            a.merge(&b);
+            let (s, t) = (all.summary(1.0).unwrap(), a.summary(1.0).unwrap());
+            prop_assert!((s.mean - t.mean).abs() < 1e-9 && (s.std - t.std).abs() < 1e-9 && s.max == t.max);
+        }
+    }
+}

@@ -1,0 +1,13 @@
+//! robcap: a motion-capture bar carried by an industrial robot arm.
+//!
+//! See `ARCHITECTURE.md` for the map. In short: [`core`] is pure math (no clock, no I/O),
+//! [`io`] holds the file adapters, [`pipeline`] runs the paper's offline evaluation, [`sim`]
+//! generates synthetic rigs with known truth, and [`cli`] is the command line.
+
+pub mod cli;
+pub mod core;
+pub mod io;
+pub mod pipeline;
+pub mod recording;
+pub mod sim;
+pub mod units;
