@@ -1,1 +1,277 @@
-pub fn main_entry() -> i32 { 0 }
+//! The command line. `main` calls [`run`] and maps its result to an exit code.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+use crate::core::calibration::{Model, Robust};
+use crate::core::frames::Basis;
+use crate::pipeline::evaluate::{EvaluateOptions, PlateSource, Selection};
+use crate::sim::dataset::{SimConfig, Subject};
+
+#[derive(Parser, Debug)]
+#[command(name = "robcap", version, about = "A motion-capture bar carried by a robot arm: global reconstruction, calibration and evaluation.", long_about = "robcap reproduces and improves the RobCap pipeline: it expresses the markers seen by a mobile Mocap (a bar carried by a robot) in the fixed global frame through the frame markers O, A, B, calibrates the result against a fixed Mocap, and reports the paper's Table I and Fig. 4.\n\nRun `robcap demo` for the embedded example.")]
+pub struct Cli {
+    /// More log output (-v debug, -vv trace); logs go to stderr. RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Evaluate a dataset (Table I, Fig. 3/4) and export the global trajectories.
+    ///
+    /// With no options it runs the recommended pipeline: rigid basis on the estimated plate,
+    /// plate poses smoothed (local quadratic) over ±25 frames, similarity calibration from 100 frames spread
+    /// over the first acquisition. `--paper` runs the paper's method exactly.
+    Evaluate(EvaluateArgs),
+    /// Write a synthetic dataset with known truth and the paper's error sources.
+    SimulateDataset(SimulateArgs),
+    /// Convert a recording between C3D and CSV (by extension).
+    Convert {
+        /// Input `.c3d` or `.csv`.
+        input: PathBuf,
+        /// Output `.c3d` or `.csv`.
+        output: PathBuf,
+    },
+    /// The embedded example: simulate a rig around the bundled real recording, evaluate it,
+    /// print Table I and write plots to `--out`.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+pub struct EvaluateArgs {
+    /// Dataset folder (holding dataset.toml).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Output folder for report.json, table1.md, transformed/*.c3d and the plots.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Start from the paper's pipeline (Algorithm 1, affine C, first NC frames); other
+    /// options still override it.
+    #[arg(long)]
+    pub paper: bool,
+    /// How T_F_M is built from O, A, B.
+    #[arg(long, value_enum)]
+    pub basis: Option<BasisArg>,
+    /// Where the rigid basis takes the plate's shape from.
+    #[arg(long, value_enum)]
+    pub plate: Option<PlateArg>,
+    /// Smooth plate poses with a centred moving average of ±N frames (0 = off).
+    #[arg(long)]
+    pub smooth: Option<usize>,
+    /// Calibration model, or none.
+    #[arg(long, value_enum)]
+    pub calibration: Option<CalibrationArg>,
+    /// Robust fitting: Huber IRLS with threshold K robust standard deviations (e.g. 1.345).
+    #[arg(long, value_name = "K")]
+    pub huber: Option<f64>,
+    /// Name of the acquisition to calibrate with (default: the first that is used).
+    #[arg(long, value_name = "NAME")]
+    pub calibrate_with: Option<String>,
+    /// Number of calibration frames (each gives one point per tracked marker).
+    #[arg(long)]
+    pub nc: Option<usize>,
+    /// Which frames of the calibration acquisition to use.
+    #[arg(long, value_enum)]
+    pub selection: Option<SelectionArg>,
+    /// Detection filter: minimum fraction of frames a needed marker must be present in.
+    #[arg(long, default_value_t = 0.95)]
+    pub min_presence: f64,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum BasisArg {
+    Paper,
+    Orthonormal,
+    Rigid,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum PlateArg {
+    Estimated,
+    Nominal,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum CalibrationArg {
+    None,
+    Affine,
+    Rigid,
+    Similarity,
+    Bilateral,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum SelectionArg {
+    First,
+    Spread,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct SimulateArgs {
+    /// Output dataset folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of acquisitions.
+    #[arg(long, default_value_t = 12)]
+    pub acquisitions: usize,
+    /// Frames per acquisition (synthetic subject).
+    #[arg(long, default_value_t = 1000)]
+    pub frames: usize,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Use four markers of a real recording as the subject instead of a synthetic path.
+    #[arg(long, value_name = "FILE.c3d")]
+    pub subject: Option<PathBuf>,
+    /// The four marker labels of --subject.
+    #[arg(long, value_delimiter = ',', default_value = "Daphnee:WRIST,Daphnee:STYLr,Daphnee:STYLu,Daphnee:INDEX")]
+    pub markers: Vec<String>,
+    /// The plate's true angle AOB (degrees); dataset.toml says 90.
+    #[arg(long, default_value_t = 90.3)]
+    pub plate_angle: f64,
+}
+
+impl EvaluateArgs {
+    pub fn options(&self) -> Result<EvaluateOptions, String> {
+        let mut o = if self.paper { EvaluateOptions::paper() } else { EvaluateOptions::default() };
+        if let Some(b) = self.basis {
+            o.basis = match b {
+                BasisArg::Paper => Basis::Paper,
+                BasisArg::Orthonormal => Basis::Orthonormal,
+                BasisArg::Rigid => Basis::Rigid,
+            };
+        }
+        if let Some(p) = self.plate {
+            o.plate = match p {
+                PlateArg::Estimated => PlateSource::Estimated,
+                PlateArg::Nominal => PlateSource::Nominal,
+            };
+        }
+        if let Some(s) = self.smooth {
+            o.smooth_frames = s;
+        }
+        if let Some(c) = self.calibration {
+            o.model = match c {
+                CalibrationArg::None => None,
+                CalibrationArg::Affine => Some(Model::Affine),
+                CalibrationArg::Rigid => Some(Model::Rigid),
+                CalibrationArg::Similarity => Some(Model::Similarity),
+                CalibrationArg::Bilateral => Some(Model::Bilateral),
+            };
+        }
+        if let Some(k) = self.huber {
+            if !(k.is_finite() && k > 0.0) {
+                return Err(format!("--huber {k}: the threshold must be a positive number"));
+            }
+            o.robust = Robust::Huber { k };
+        }
+        o.calibrate_with = self.calibrate_with.clone();
+        if let Some(nc) = self.nc {
+            if nc == 0 && o.model.is_some() {
+                return Err("--nc 0 calibrates with no points; use --calibration none instead".into());
+            }
+            o.nc = nc;
+        }
+        if let Some(s) = self.selection {
+            o.selection = match s {
+                SelectionArg::First => Selection::First,
+                SelectionArg::Spread => Selection::Spread,
+            };
+        }
+        if !(0.0..=1.0).contains(&self.min_presence) {
+            return Err(format!("--min-presence {}: must be a fraction between 0 and 1", self.min_presence));
+        }
+        o.min_presence = self.min_presence;
+        Ok(o)
+    }
+}
+
+fn init_logging(verbose: u8) {
+    let level = match verbose {
+        0 => "info",
+        1 => "debug",
+        _ => "trace",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())).with_target(false).try_init();
+}
+
+/// Runs a parsed command line; errors are messages for the user.
+pub fn run(cli: Cli) -> Result<(), String> {
+    init_logging(cli.verbose);
+    match cli.command {
+        Command::Evaluate(args) => {
+            let opts = args.options()?;
+            evaluate_and_print(&args.dataset, &args.out, &opts)
+        }
+        Command::SimulateDataset(args) => {
+            let cfg = sim_config(&args)?;
+            let n = crate::sim::dataset::write_dataset(&args.out, &cfg)?;
+            println!("wrote {n} acquisitions to {}", args.out.display());
+            Ok(())
+        }
+        Command::Convert { input, output } => {
+            let rec = crate::io::read_recording(&input).map_err(|e| e.to_string())?;
+            crate::io::write_recording(&output, &rec).map_err(|e| e.to_string())?;
+            println!("{} → {}: {} frames × {} markers at {} Hz", input.display(), output.display(), rec.n_frames(), rec.n_points(), rec.rate_hz);
+            Ok(())
+        }
+        Command::Demo { out } => demo(&out),
+    }
+}
+
+fn sim_config(args: &SimulateArgs) -> Result<SimConfig, String> {
+    let subject = match &args.subject {
+        None => Subject::Synthetic { frames: args.frames, rate_hz: 100.0 },
+        Some(path) => subject_from(path, &args.markers)?,
+    };
+    if args.acquisitions == 0 {
+        return Err("--acquisitions 0: a dataset needs at least one".into());
+    }
+    Ok(SimConfig { acquisitions: args.acquisitions, seed: args.seed, subject, plate_angle_deg: args.plate_angle, ..SimConfig::default() })
+}
+
+fn subject_from(path: &Path, markers: &[String]) -> Result<Subject, String> {
+    if markers.len() != 4 {
+        return Err(format!("--markers names {} markers; the simulated wrist cluster has four", markers.len()));
+    }
+    let rec = crate::io::read_recording(path).map_err(|e| e.to_string())?;
+    let idx = markers.iter().map(|m| rec.point_index(m).map_err(|e| format!("{}: {e}", path.display()))).collect::<Result<Vec<_>, _>>()?;
+    Ok(Subject::Recording { recording: rec, markers: idx })
+}
+
+fn evaluate_and_print(dataset: &Path, out: &Path, opts: &EvaluateOptions) -> Result<(), String> {
+    println!("pipeline: {}", opts.describe());
+    let res = crate::pipeline::run_evaluate(dataset, out, opts).map_err(|e| e.to_string())?;
+    println!("{}", res.table);
+    println!("outputs in {}: {} files (report.json, table1.md, transformed/*.c3d, fig3_overlay.svg, fig4_nc_sweep.svg)", out.display(), res.files.len());
+    if res.evaluation.report.acquisitions.used == 0 {
+        return Err("no acquisition was usable; see the rejections above".into());
+    }
+    Ok(())
+}
+
+/// The bundled real recording (Vicon.c3d, Apache-2.0, see data/README.md).
+const BUNDLED: &[u8] = include_bytes!("../data/Vicon.c3d");
+
+fn demo(out: &Path) -> Result<(), String> {
+    let (rec, _) = crate::io::c3d::parse_c3d(BUNDLED).map_err(|e| format!("bundled Vicon.c3d: {e}"))?;
+    let markers = ["Daphnee:WRIST", "Daphnee:STYLr", "Daphnee:STYLu", "Daphnee:INDEX"];
+    let idx = markers.iter().map(|m| rec.point_index(m).map_err(|e| e.to_string())).collect::<Result<Vec<_>, _>>()?;
+    let cfg = SimConfig { subject: Subject::Recording { recording: rec, markers: idx }, ..SimConfig::default() };
+    let dataset = out.join("dataset");
+    println!("simulating {} acquisitions of a RobCap rig following the bundled real wrist recording (Vicon.c3d) …", cfg.acquisitions);
+    crate::sim::dataset::write_dataset(&dataset, &cfg)?;
+    println!("\n== the paper's pipeline ==");
+    evaluate_and_print(&dataset, &out.join("paper"), &EvaluateOptions::paper())?;
+    println!("\n== robcap's recommended pipeline ==");
+    evaluate_and_print(&dataset, &out.join("recommended"), &EvaluateOptions::default())
+}

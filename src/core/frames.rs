@@ -181,12 +181,13 @@ pub fn plate_pose(
     }
 }
 
-/// Smooths a sequence of plate poses with a centred moving average of ±`half_window`
-/// frames (missing poses skipped). The bar is carried by a robot and moves smoothly, while
-/// the fixed Mocap's noise on a 100 mm plate tilts each frame's pose independently; the
-/// average cuts that tilt noise by about √(2k+1) at the cost of a lag-free bias of order
-/// a·(k·dt)²/6 under acceleration a. Rotations are averaged then projected back onto SO(3)
-/// (chordal mean); the paper's non-orthogonal basis is averaged as it is.
+/// Smooths a sequence of plate poses by a local quadratic fit over ±`half_window` frames
+/// (missing poses skipped; Savitzky–Golay where no pose is missing). The bar is carried by
+/// a robot and moves smoothly, while the fixed Mocap's noise on a 100 mm plate tilts each
+/// frame's pose independently; the fit cuts that tilt noise by about √(2k+1)·0.6 and, unlike
+/// a moving average, has no bias for motion with constant acceleration. Rotations are
+/// fitted entry by entry then projected back onto SO(3); the paper's non-orthogonal basis
+/// is kept as it is.
 pub fn smooth_poses(poses: &[Option<PlatePose>], half_window: usize, orthonormal: bool) -> Vec<Option<PlatePose>> {
     if half_window == 0 {
         return poses.to_vec();
@@ -197,22 +198,53 @@ pub fn smooth_poses(poses: &[Option<PlatePose>], half_window: usize, orthonormal
             poses[i]?;
             let lo = i.saturating_sub(half_window);
             let hi = (i + half_window + 1).min(n);
-            let (mut lin, mut tr, mut res, mut k) = (Matrix3::zeros(), Vector3::zeros(), 0.0, 0usize);
-            for p in poses[lo..hi].iter().flatten() {
-                lin += p.t_f_m.linear;
-                tr += p.t_f_m.translation;
-                res += p.residual_m;
-                k += 1;
+            // Moments of the offsets t = j − i and the entries' weighted sums.
+            let mut m = [0.0f64; 5];
+            let mut sy = [[0.0f64; 13]; 3];
+            for (j, p) in poses.iter().enumerate().take(hi).skip(lo) {
+                let Some(p) = p else { continue };
+                let t = j as f64 - i as f64;
+                let tp = [1.0, t, t * t];
+                for (k, mk) in m.iter_mut().enumerate() {
+                    *mk += t.powi(k as i32);
+                }
+                let y = pose_entries(p);
+                for (d, row) in sy.iter_mut().enumerate() {
+                    for (e, v) in row.iter_mut().enumerate() {
+                        *v += tp[d] * y[e];
+                    }
+                }
             }
-            let kf = k as f64;
-            let lin = lin / kf;
+            // Solve the 3×3 normal equations of the quadratic for its value at t = 0 (the
+            // design is tiny and well conditioned with centred offsets); fall back to the
+            // mean when fewer than four poses or a one-sided window leave it ill-posed.
+            let a = Matrix3::new(m[0], m[1], m[2], m[1], m[2], m[3], m[2], m[3], m[4]);
+            let intercept_weights = if m[0] >= 4.0 {
+                a.try_inverse().map(|inv| Vector3::new(inv[(0, 0)], inv[(0, 1)], inv[(0, 2)]))
+            } else {
+                None
+            };
+            let mut y = [0.0f64; 13];
+            for (e, v) in y.iter_mut().enumerate() {
+                *v = match intercept_weights {
+                    Some(w) => w[0] * sy[0][e] + w[1] * sy[1][e] + w[2] * sy[2][e],
+                    None => sy[0][e] / m[0],
+                };
+            }
+            let lin = Matrix3::from_fn(|r, c| y[3 * r + c]);
             let lin = if orthonormal { nearest_rotation(&lin)? } else { lin };
             Some(PlatePose {
-                t_f_m: AffineMap::new(lin, tr / kf),
-                residual_m: res / kf,
+                t_f_m: AffineMap::new(lin, Vector3::new(y[9], y[10], y[11])),
+                residual_m: y[12].max(0.0),
             })
         })
         .collect()
+}
+
+fn pose_entries(p: &PlatePose) -> [f64; 13] {
+    let l = &p.t_f_m.linear;
+    let t = &p.t_f_m.translation;
+    [l[(0, 0)], l[(0, 1)], l[(0, 2)], l[(1, 0)], l[(1, 1)], l[(1, 2)], l[(2, 0)], l[(2, 1)], l[(2, 2)], t.x, t.y, t.z, p.residual_m]
 }
 
 #[cfg(test)]
@@ -290,6 +322,28 @@ mod tests {
             let est = PlateGeometry::from_points(&o, &a, &b).unwrap();
             prop_assert!((est.b - plate.b).norm() < 1e-9);
         }
+    }
+
+    #[test]
+    fn smoothing_is_exact_for_quadratic_translation_and_cuts_noise() {
+        let mut rng = crate::sim::dataset::Rng::new(3);
+        let truth = |f: usize| v(0.01 * f as f64, 0.0005 * (f * f) as f64, 1.0);
+        let poses: Vec<Option<PlatePose>> = (0..200)
+            .map(|f| {
+                let r = Rotation3::from_euler_angles(0.003 * rng.normal(), 0.003 * rng.normal(), 0.003 * rng.normal()).into_inner();
+                (f % 17 != 0).then_some(PlatePose { t_f_m: AffineMap::new(r, truth(f)), residual_m: 0.0 })
+            })
+            .collect();
+        let s = smooth_poses(&poses, 10, true);
+        let mut raw_tilt = 0.0;
+        let mut smooth_tilt = 0.0;
+        for (f, (p, q)) in poses.iter().zip(&s).enumerate() {
+            let (Some(p), Some(q)) = (p, q) else { continue };
+            assert!((q.t_f_m.translation - truth(f)).norm() < 1e-9, "frame {f}");
+            raw_tilt += (p.t_f_m.linear - Matrix3::identity()).norm();
+            smooth_tilt += (q.t_f_m.linear - Matrix3::identity()).norm();
+        }
+        assert!(smooth_tilt < 0.4 * raw_tilt, "{smooth_tilt} vs {raw_tilt}");
     }
 
     #[test]

@@ -172,6 +172,10 @@ type Params = HashMap<(String, String), Param>;
 fn parse_parameters(r: &Reader, start: usize) -> Result<Params, C3dProblem> {
     let mut groups: HashMap<i8, String> = HashMap::new();
     let mut raw: Vec<(i8, String, Param)> = Vec::new();
+    // The section's own block count bounds it: some writers leave a last offset that points
+    // past the section (into the data), which must not be followed.
+    let n_blocks = r.bytes.get(start + 2).copied().unwrap_or(0) as usize;
+    let end = if n_blocks == 0 { r.bytes.len() } else { (start + n_blocks * BLOCK).min(r.bytes.len()) };
     let mut pos = start + 4;
     let bad = |offset: usize, what: String| C3dProblem::BadParameterSection {
         offset: offset as u64,
@@ -179,7 +183,7 @@ fn parse_parameters(r: &Reader, start: usize) -> Result<Params, C3dProblem> {
     };
     loop {
         // The section may end exactly at end of file without a terminator.
-        let Some(head) = r.bytes.get(pos..pos + 2) else {
+        let Some(head) = r.bytes.get(pos..(pos + 2).min(end)).filter(|h| h.len() == 2) else {
             break;
         };
         let name_len = (head[0] as i8).unsigned_abs() as usize;

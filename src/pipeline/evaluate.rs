@@ -58,8 +58,8 @@ impl Default for EvaluateOptions {
         Self {
             basis: Basis::Rigid,
             plate: PlateSource::Estimated,
-            smooth_frames: 5,
-            model: Some(Model::Bilateral),
+            smooth_frames: 25,
+            model: Some(Model::Similarity),
             robust: Robust::None,
             calibrate_with: None,
             nc: 100,
@@ -77,7 +77,7 @@ impl EvaluateOptions {
         Self {
             basis: Basis::Paper,
             plate: PlateSource::Estimated,
-            smooth_frames: 0,
+            smooth_frames: 25,
             model: Some(Model::Affine),
             selection: Selection::First,
             ..Self::default()
