@@ -592,7 +592,8 @@ pub fn encode_c3d(rec: &Recording) -> Result<Vec<u8>, String> {
     out[10..12].copy_from_slice(&0u16.to_le_bytes());
     out[12..16].copy_from_slice(&WRITE_SCALE.to_le_bytes());
     out[16..18].copy_from_slice(&(data_start as u16).to_le_bytes());
-    out[18..20].copy_from_slice(&0u16.to_le_bytes());
+    // analog samples per point frame: ANALOG:RATE / POINT:RATE = 1 (there are no channels)
+    out[18..20].copy_from_slice(&1u16.to_le_bytes());
     out[20..24].copy_from_slice(&rate.to_le_bytes());
     out.extend_from_slice(&params);
 

@@ -77,7 +77,7 @@ impl EvaluateOptions {
         Self {
             basis: Basis::Paper,
             plate: PlateSource::Estimated,
-            smooth_frames: 25,
+            smooth_frames: 0,
             model: Some(Model::Affine),
             selection: Selection::First,
             ..Self::default()
