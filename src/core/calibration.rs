@@ -281,64 +281,106 @@ fn affine_lsq(src: &[Vector3<f64>], dst: &[Vector3<f64>], w: &[f64]) -> Option<(
     Some((AffineMap::new(mt, k - mt * c), cond))
 }
 
-/// Alternating least squares for `p_F ≈ G · T(t) · E · p_M`.
+/// Levenberg–Marquardt on the 24 parameters of `p_F ≈ G · T(t) · E · p_M`, from `E = I`
+/// and the affine `G`. (Alternating least squares, the obvious method for a bilinear model,
+/// crawls when the bar turns little: the directions that trade G against E are weak.)
 fn bilateral(points: &[Correspondence], w: &[f64]) -> Option<(AffineMap, AffineMap, f64, usize)> {
     let n = points.len();
-    let mut e = AffineMap::identity();
     let dst: Vec<Vector3<f64>> = points.iter().map(|c| c.p_f).collect();
-    let mut g = affine_lsq(&points.iter().map(Correspondence::p_tr).collect::<Vec<_>>(), &dst, w)?.0;
-    let cost = |g: &AffineMap, e: &AffineMap| -> f64 {
-        points.iter().zip(w).map(|(c, wi)| wi * (g.apply(&c.t_f_m.apply(&e.apply(&c.p_m))) - c.p_f).norm_squared()).sum()
+    let g0 = affine_lsq(&points.iter().map(Correspondence::p_tr).collect::<Vec<_>>(), &dst, w)?.0;
+    // Parameters: G row by row [a00 a01 a02 t0 …] then E likewise.
+    let pack = |g: &AffineMap, e: &AffineMap| -> [f64; 24] {
+        let mut x = [0.0; 24];
+        for (k, m) in [g, e].iter().enumerate() {
+            for i in 0..3 {
+                for j in 0..3 {
+                    x[12 * k + 4 * i + j] = m.linear[(i, j)];
+                }
+                x[12 * k + 4 * i + 3] = m.translation[i];
+            }
+        }
+        x
     };
-    let mut last = cost(&g, &e);
+    let unpack = |x: &[f64]| -> (AffineMap, AffineMap) {
+        let m = |o: usize| AffineMap::new(Matrix3::from_fn(|i, j| x[o + 4 * i + j]), Vector3::new(x[o + 3], x[o + 7], x[o + 11]));
+        (m(0), m(12))
+    };
+    let identity = pack(&AffineMap::identity(), &AffineMap::identity());
     // A weak prior E ≈ I (weight μ per parameter) picks, among the (G, E) pairs that fit
     // the data equally, the one nearest a perfect bar; it is far below the data term.
     let mu = 1e-8 * n as f64;
+    let cost = |x: &[f64; 24]| -> f64 {
+        let (g, e) = unpack(x);
+        let data: f64 = points.iter().zip(w).map(|(c, wi)| wi * (g.apply(&c.t_f_m.apply(&e.apply(&c.p_m))) - c.p_f).norm_squared()).sum();
+        data + mu * (12..24).map(|k| (x[k] - identity[k]).powi(2)).sum::<f64>()
+    };
+    let mut x = pack(&g0, &AffineMap::identity());
+    let mut c = cost(&x);
+    let mut lambda: f64 = 1e-6;
     let mut cond = 1.0;
     let mut iters = 0;
-    for it in 0..200 {
+    for it in 0..100 {
         iters = it + 1;
-        // E-step: rows (G_A R_n) (E_A p + e) = p_F − G_A t_n − g, unknowns vec(E_A) row-major, e.
-        let mut a = DMatrix::zeros(3 * n + 12, 12);
-        let mut b = DVector::zeros(3 * n + 12);
-        for (k, c) in points.iter().enumerate() {
+        let (g, e) = unpack(&x);
+        let rows = 3 * n + 12 + 24;
+        let mut jac = DMatrix::zeros(rows, 24);
+        let mut r = DVector::zeros(rows);
+        for (k, cp) in points.iter().enumerate() {
             let sw = w[k].sqrt();
-            let m = g.linear * c.t_f_m.linear;
-            let rhs = c.p_f - g.linear * c.t_f_m.translation - g.translation;
+            let ep = e.apply(&cp.p_m);
+            let q = cp.t_f_m.apply(&ep);
+            let res = g.apply(&q) - cp.p_f;
+            let m = g.linear * cp.t_f_m.linear;
             for i in 0..3 {
                 let row = 3 * k + i;
                 for j in 0..3 {
-                    for l in 0..3 {
-                        a[(row, 3 * j + l)] = sw * m[(i, j)] * c.p_m[l];
+                    jac[(row, 4 * i + j)] = sw * q[j];
+                    for b in 0..3 {
+                        jac[(row, 12 + 4 * j + b)] = sw * m[(i, j)] * cp.p_m[b];
                     }
-                    a[(row, 9 + j)] = sw * m[(i, j)];
+                    jac[(row, 12 + 4 * j + 3)] = sw * m[(i, j)];
                 }
-                b[row] = sw * rhs[i];
+                jac[(row, 4 * i + 3)] = sw;
+                r[row] = sw * res[i];
             }
         }
-        let data_rows = a.rows(0, 3 * n).into_owned();
-        let sv = data_rows.singular_values();
-        cond = sv.max() / sv.min().max(1e-300);
+        if it == 0 {
+            let sv = jac.rows(0, 3 * n).singular_values();
+            cond = sv.max() / sv.min().max(1e-300);
+        }
         let smu = mu.sqrt();
         for p in 0..12 {
-            a[(3 * n + p, p)] = smu;
-            b[3 * n + p] = if p < 9 && p % 4 == 0 { smu } else { 0.0 };
+            jac[(3 * n + p, 12 + p)] = smu;
+            r[3 * n + p] = smu * (x[12 + p] - identity[12 + p]);
         }
-        let x = a.svd(true, true).solve(&b, 1e-14).ok()?;
-        e = AffineMap::new(Matrix3::from_fn(|i, j| x[3 * i + j]), Vector3::new(x[9], x[10], x[11]));
-        // G-step: an affine fit of T_n E p_n onto p_F.
-        let q: Vec<Vector3<f64>> = points.iter().map(|c| c.t_f_m.apply(&e.apply(&c.p_m))).collect();
-        g = affine_lsq(&q, &dst, w)?.0;
-        let now = cost(&g, &e);
-        if !now.is_finite() {
-            return None;
+        let mut improved = false;
+        for _ in 0..10 {
+            let sl = lambda.sqrt();
+            for p in 0..24 {
+                jac[(3 * n + 12 + p, p)] = sl;
+                r[3 * n + 12 + p] = 0.0;
+            }
+            let step = jac.clone().svd(true, true).solve(&(-&r), 1e-14).ok()?;
+            let mut trial = x;
+            for p in 0..24 {
+                trial[p] += step[p];
+            }
+            let tc = cost(&trial);
+            if tc.is_finite() && tc <= c {
+                let done = c - tc <= 1e-12 * c.max(1e-30);
+                x = trial;
+                c = tc;
+                lambda = (lambda / 3.0).max(1e-12);
+                improved = !done;
+                break;
+            }
+            lambda *= 10.0;
         }
-        let done = (last - now).abs() <= 1e-10 * last.max(1e-30);
-        last = now;
-        if done {
+        if !improved {
             break;
         }
     }
+    let (g, e) = unpack(&x);
     Some((g, e, cond, iters))
 }
 
