@@ -10,7 +10,12 @@ use crate::pipeline::evaluate::{EvaluateOptions, PlateSource, Selection};
 use crate::sim::dataset::{SimConfig, Subject};
 
 #[derive(Parser, Debug)]
-#[command(name = "robcap", version, about = "A motion-capture bar carried by a robot arm: global reconstruction, calibration and evaluation.", long_about = "robcap reproduces and improves the RobCap pipeline: it expresses the markers seen by a mobile Mocap (a bar carried by a robot) in the fixed global frame through the frame markers O, A, B, calibrates the result against a fixed Mocap, and reports the paper's Table I and Fig. 4.\n\nRun `robcap demo` for the embedded example.")]
+#[command(
+    name = "robcap",
+    version,
+    about = "A motion-capture bar carried by a robot arm: global reconstruction, calibration and evaluation.",
+    long_about = "robcap reproduces and improves the RobCap pipeline: it expresses the markers seen by a mobile Mocap (a bar carried by a robot) in the fixed global frame through the frame markers O, A, B, calibrates the result against a fixed Mocap, and reports the paper's Table I and Fig. 4.\n\nRun `robcap demo` for the embedded example."
+)]
 pub struct Cli {
     /// More log output (-v debug, -vv trace); logs go to stderr. RUST_LOG overrides.
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
@@ -57,6 +62,10 @@ pub struct EvaluateArgs {
     /// options still override it.
     #[arg(long)]
     pub paper: bool,
+    /// An evaluation config (TOML, `[evaluate]` table; see config/evaluate.toml), applied
+    /// before the flags below.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
     /// How T_F_M is built from O, A, B.
     #[arg(long, value_enum)]
     pub basis: Option<BasisArg>,
@@ -82,8 +91,8 @@ pub struct EvaluateArgs {
     #[arg(long, value_enum)]
     pub selection: Option<SelectionArg>,
     /// Detection filter: minimum fraction of frames a needed marker must be present in.
-    #[arg(long, default_value_t = 0.95)]
-    pub min_presence: f64,
+    #[arg(long)]
+    pub min_presence: Option<f64>,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -132,7 +141,11 @@ pub struct SimulateArgs {
     #[arg(long, value_name = "FILE.c3d")]
     pub subject: Option<PathBuf>,
     /// The four marker labels of --subject.
-    #[arg(long, value_delimiter = ',', default_value = "Daphnee:WRIST,Daphnee:STYLr,Daphnee:STYLu,Daphnee:INDEX")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "Daphnee:WRIST,Daphnee:STYLr,Daphnee:STYLu,Daphnee:INDEX"
+    )]
     pub markers: Vec<String>,
     /// The plate's true angle AOB (degrees); dataset.toml says 90.
     #[arg(long, default_value_t = 90.3)]
@@ -141,7 +154,14 @@ pub struct SimulateArgs {
 
 impl EvaluateArgs {
     pub fn options(&self) -> Result<EvaluateOptions, String> {
-        let mut o = if self.paper { EvaluateOptions::paper() } else { EvaluateOptions::default() };
+        let mut o = if self.paper {
+            EvaluateOptions::paper()
+        } else {
+            EvaluateOptions::default()
+        };
+        if let Some(path) = &self.config {
+            o = crate::config::load_evaluate(path, o).map_err(|e| e.to_string())?;
+        }
         if let Some(b) = self.basis {
             o.basis = match b {
                 BasisArg::Paper => Basis::Paper,
@@ -169,14 +189,20 @@ impl EvaluateArgs {
         }
         if let Some(k) = self.huber {
             if !(k.is_finite() && k > 0.0) {
-                return Err(format!("--huber {k}: the threshold must be a positive number"));
+                return Err(format!(
+                    "--huber {k}: the threshold must be a positive number"
+                ));
             }
             o.robust = Robust::Huber { k };
         }
-        o.calibrate_with = self.calibrate_with.clone();
+        if self.calibrate_with.is_some() {
+            o.calibrate_with = self.calibrate_with.clone();
+        }
         if let Some(nc) = self.nc {
             if nc == 0 && o.model.is_some() {
-                return Err("--nc 0 calibrates with no points; use --calibration none instead".into());
+                return Err(
+                    "--nc 0 calibrates with no points; use --calibration none instead".into(),
+                );
             }
             o.nc = nc;
         }
@@ -186,10 +212,14 @@ impl EvaluateArgs {
                 SelectionArg::Spread => Selection::Spread,
             };
         }
-        if !(0.0..=1.0).contains(&self.min_presence) {
-            return Err(format!("--min-presence {}: must be a fraction between 0 and 1", self.min_presence));
+        if let Some(p) = self.min_presence {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!(
+                    "--min-presence {p}: must be a fraction between 0 and 1"
+                ));
+            }
+            o.min_presence = p;
         }
-        o.min_presence = self.min_presence;
         Ok(o)
     }
 }
@@ -200,8 +230,14 @@ fn init_logging(verbose: u8) {
         1 => "debug",
         _ => "trace",
     };
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())).with_target(false).try_init();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .try_init();
 }
 
 /// Runs a parsed command line; errors are messages for the user.
@@ -221,7 +257,14 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Convert { input, output } => {
             let rec = crate::io::read_recording(&input).map_err(|e| e.to_string())?;
             crate::io::write_recording(&output, &rec).map_err(|e| e.to_string())?;
-            println!("{} → {}: {} frames × {} markers at {} Hz", input.display(), output.display(), rec.n_frames(), rec.n_points(), rec.rate_hz);
+            println!(
+                "{} → {}: {} frames × {} markers at {} Hz",
+                input.display(),
+                output.display(),
+                rec.n_frames(),
+                rec.n_points(),
+                rec.rate_hz
+            );
             Ok(())
         }
         Command::Demo { out } => demo(&out),
@@ -230,22 +273,43 @@ pub fn run(cli: Cli) -> Result<(), String> {
 
 fn sim_config(args: &SimulateArgs) -> Result<SimConfig, String> {
     let subject = match &args.subject {
-        None => Subject::Synthetic { frames: args.frames, rate_hz: 100.0 },
+        None => Subject::Synthetic {
+            frames: args.frames,
+            rate_hz: 100.0,
+        },
         Some(path) => subject_from(path, &args.markers)?,
     };
     if args.acquisitions == 0 {
         return Err("--acquisitions 0: a dataset needs at least one".into());
     }
-    Ok(SimConfig { acquisitions: args.acquisitions, seed: args.seed, subject, plate_angle_deg: args.plate_angle, ..SimConfig::default() })
+    Ok(SimConfig {
+        acquisitions: args.acquisitions,
+        seed: args.seed,
+        subject,
+        plate_angle_deg: args.plate_angle,
+        ..SimConfig::default()
+    })
 }
 
 fn subject_from(path: &Path, markers: &[String]) -> Result<Subject, String> {
     if markers.len() != 4 {
-        return Err(format!("--markers names {} markers; the simulated wrist cluster has four", markers.len()));
+        return Err(format!(
+            "--markers names {} markers; the simulated wrist cluster has four",
+            markers.len()
+        ));
     }
     let rec = crate::io::read_recording(path).map_err(|e| e.to_string())?;
-    let idx = markers.iter().map(|m| rec.point_index(m).map_err(|e| format!("{}: {e}", path.display()))).collect::<Result<Vec<_>, _>>()?;
-    Ok(Subject::Recording { recording: rec, markers: idx })
+    let idx = markers
+        .iter()
+        .map(|m| {
+            rec.point_index(m)
+                .map_err(|e| format!("{}: {e}", path.display()))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Subject::Recording {
+        recording: rec,
+        markers: idx,
+    })
 }
 
 fn evaluate_and_print(dataset: &Path, out: &Path, opts: &EvaluateOptions) -> Result<(), String> {
@@ -263,15 +327,34 @@ fn evaluate_and_print(dataset: &Path, out: &Path, opts: &EvaluateOptions) -> Res
 const BUNDLED: &[u8] = include_bytes!("../data/Vicon.c3d");
 
 fn demo(out: &Path) -> Result<(), String> {
-    let (rec, _) = crate::io::c3d::parse_c3d(BUNDLED).map_err(|e| format!("bundled Vicon.c3d: {e}"))?;
-    let markers = ["Daphnee:WRIST", "Daphnee:STYLr", "Daphnee:STYLu", "Daphnee:INDEX"];
-    let idx = markers.iter().map(|m| rec.point_index(m).map_err(|e| e.to_string())).collect::<Result<Vec<_>, _>>()?;
-    let cfg = SimConfig { subject: Subject::Recording { recording: rec, markers: idx }, ..SimConfig::default() };
+    let (rec, _) =
+        crate::io::c3d::parse_c3d(BUNDLED).map_err(|e| format!("bundled Vicon.c3d: {e}"))?;
+    let markers = [
+        "Daphnee:WRIST",
+        "Daphnee:STYLr",
+        "Daphnee:STYLu",
+        "Daphnee:INDEX",
+    ];
+    let idx = markers
+        .iter()
+        .map(|m| rec.point_index(m).map_err(|e| e.to_string()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let cfg = SimConfig {
+        subject: Subject::Recording {
+            recording: rec,
+            markers: idx,
+        },
+        ..SimConfig::default()
+    };
     let dataset = out.join("dataset");
     println!("simulating {} acquisitions of a RobCap rig following the bundled real wrist recording (Vicon.c3d) …", cfg.acquisitions);
     crate::sim::dataset::write_dataset(&dataset, &cfg)?;
     println!("\n== the paper's pipeline ==");
     evaluate_and_print(&dataset, &out.join("paper"), &EvaluateOptions::paper())?;
     println!("\n== robcap's recommended pipeline ==");
-    evaluate_and_print(&dataset, &out.join("recommended"), &EvaluateOptions::default())
+    evaluate_and_print(
+        &dataset,
+        &out.join("recommended"),
+        &EvaluateOptions::default(),
+    )
 }

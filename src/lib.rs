@@ -4,7 +4,12 @@
 //! [`io`] holds the file adapters, [`pipeline`] runs the paper's offline evaluation, [`sim`]
 //! generates synthetic rigs with known truth, and [`cli`] is the command line.
 
+// Numeric code indexes several parallel arrays by the same frame or marker index; an
+// iterator chain there reads worse than the loop.
+#![allow(clippy::needless_range_loop)]
+
 pub mod cli;
+pub mod config;
 pub mod core;
 pub mod io;
 pub mod pipeline;

@@ -12,7 +12,13 @@ fn seeds() -> Vec<Vec<u8>> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let mut files = vec![root.join("data/Vicon.c3d")];
     let shared = root.join("../shared/data/c3d");
-    for name in ["Gait.c3d", "Eb015si.c3d", "format_variants/dec_int.c3d", "format_variants/sgi_real.c3d", "shd01.c3d"] {
+    for name in [
+        "Gait.c3d",
+        "Eb015si.c3d",
+        "format_variants/dec_int.c3d",
+        "format_variants/sgi_real.c3d",
+        "shd01.c3d",
+    ] {
         if shared.join(name).exists() {
             files.push(shared.join(name));
         }
@@ -48,7 +54,9 @@ fn apply(bytes: &[u8], muts: &[Mutation]) -> Vec<u8> {
                 let i = i % b.len();
                 b[i] ^= v;
             }
-            Mutation::HeaderWord(i, w) if b.len() >= 24 => b[2 * i..2 * i + 2].copy_from_slice(&w.to_le_bytes()),
+            Mutation::HeaderWord(i, w) if b.len() >= 24 => {
+                b[2 * i..2 * i + 2].copy_from_slice(&w.to_le_bytes())
+            }
             Mutation::Param(i, v) if b.len() > 512 + i => b[512 + i] = v,
             _ => {}
         }
@@ -58,9 +66,16 @@ fn apply(bytes: &[u8], muts: &[Mutation]) -> Vec<u8> {
 
 #[test]
 fn mutated_real_files_never_panic() {
-    let cases: u32 = std::env::var("ROBCAP_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(3000);
+    let cases: u32 = std::env::var("ROBCAP_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3000);
     let seeds = seeds();
-    let mut runner = TestRunner::new(Config { cases, failure_persistence: None, ..Config::default() });
+    let mut runner = TestRunner::new(Config {
+        cases,
+        failure_persistence: None,
+        ..Config::default()
+    });
     let (ok, err) = (std::cell::Cell::new(0u64), std::cell::Cell::new(0u64));
     let strategy = (0..seeds.len(), proptest::collection::vec(mutation(), 1..5));
     runner
@@ -77,15 +92,24 @@ fn mutated_real_files_never_panic() {
             Ok(())
         })
         .unwrap();
-    eprintln!("{} cases: {} decoded, {} refused with an error", ok.get() + err.get(), ok.get(), err.get());
+    eprintln!(
+        "{} cases: {} decoded, {} refused with an error",
+        ok.get() + err.get(),
+        ok.get(),
+        err.get()
+    );
 }
 
 #[test]
 fn truncation_at_every_block_is_an_error_naming_the_data() {
-    let bytes = std::fs::read(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/Vicon.c3d")).unwrap();
+    let bytes =
+        std::fs::read(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data/Vicon.c3d")).unwrap();
     for cut in (0..bytes.len() - 1).step_by(512) {
         let e = parse_c3d(&bytes[..cut]).expect_err("a truncated file must not decode");
         let msg = e.to_string();
-        assert!(msg.contains("bytes") || msg.contains("parameter") || msg.contains("block"), "cut {cut}: {msg}");
+        assert!(
+            msg.contains("bytes") || msg.contains("parameter") || msg.contains("block"),
+            "cut {cut}: {msg}"
+        );
     }
 }

@@ -7,7 +7,9 @@ use robcap::io::c3d::{read_c3d, Processor};
 use robcap::recording::Recording;
 
 fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/c3d")
+        .join(name)
 }
 
 /// The shared data lives beside the checkout; the bundled Vicon copy is always there.
@@ -64,7 +66,11 @@ fn bundled_vicon_file_matches_its_description() {
     assert!(notes.float_storage);
     assert_eq!((r.rate_hz, r.n_frames(), r.n_points()), (100.0, 580, 51));
     assert!(r.labels.iter().any(|l| l == "Daphnee:WRIST"));
-    assert!(close(span(&r, "WRIST#1"), [0.48, 0.32, 0.82], 0.006), "{:?}", span(&r, "WRIST#1"));
+    assert!(
+        close(span(&r, "WRIST#1"), [0.48, 0.32, 0.82], 0.006),
+        "{:?}",
+        span(&r, "WRIST#1")
+    );
     // STYLu: gaps starting at frames 137 (14), 152 (3) and 157 (12), numbered from 0 as in the README
     let runs = missing_runs(&r, "Daphnee:STYLu");
     assert_eq!(runs, vec![(137, 14), (152, 3), (157, 12)]);
@@ -75,26 +81,39 @@ fn bundled_vicon_file_matches_its_description() {
 
 #[test]
 fn shd01_fast_arm() {
-    let Some((r, _)) = read("shd01.c3d") else { return };
+    let Some((r, _)) = read("shd01.c3d") else {
+        return;
+    };
     assert_eq!((r.rate_hz, r.n_frames(), r.n_points()), (250.0, 237, 27));
     assert!(r.labels[0].starts_with("AbcdeFghijk:"));
     assert!(missing_runs(&r, "RWRA").is_empty());
-    assert!(close(span(&r, "RWRA"), [0.57, 0.10, 0.28], 0.006), "{:?}", span(&r, "RWRA"));
+    assert!(
+        close(span(&r, "RWRA"), [0.57, 0.10, 0.28], 0.006),
+        "{:?}",
+        span(&r, "RWRA")
+    );
 }
 
 #[test]
 fn gait_dec_int16_with_nul_padded_units_and_duplicate_labels() {
-    let Some((r, notes)) = read("Gait.c3d") else { return };
+    let Some((r, notes)) = read("Gait.c3d") else {
+        return;
+    };
     assert_eq!(notes.processor, Some(Processor::Dec));
     assert!(!notes.float_storage);
     assert_eq!(notes.units, "mm");
     assert_eq!((r.rate_hz, r.n_frames(), r.n_points()), (100.0, 487, 33));
     let mut sorted = r.labels.clone();
     sorted.sort();
-    assert!(sorted.windows(2).any(|w| w[0] == w[1]), "expected repeated labels");
+    assert!(
+        sorted.windows(2).any(|w| w[0] == w[1]),
+        "expected repeated labels"
+    );
     for l in ["RWRI", "LWRI"] {
         let i = r.point_index(l).unwrap();
-        let present: Vec<usize> = (0..r.n_frames()).filter(|&f| r.sample(f, i).is_some()).collect();
+        let present: Vec<usize> = (0..r.n_frames())
+            .filter(|&f| r.sample(f, i).is_some())
+            .collect();
         let missing = 1.0 - present.len() as f64 / r.n_frames() as f64;
         assert!((missing - 0.602).abs() < 0.001, "{l} missing {missing}");
         // valid in frames 133–326, no interior gap
@@ -107,12 +126,22 @@ fn gait_dec_int16_with_nul_padded_units_and_duplicate_labels() {
 
 #[test]
 fn codamotion_file() {
-    let Some((r, _)) = read("codamotion_gaitwands_19970212.c3d") else { return };
+    let Some((r, _)) = read("codamotion_gaitwands_19970212.c3d") else {
+        return;
+    };
     assert_eq!((r.rate_hz, r.n_frames(), r.n_points()), (200.0, 512, 24));
     // "every marker misses frame 1" (numbered from 0): coordinates stored, residual -1
     for i in 0..r.n_points() {
-        assert!(r.sample(1, i).is_none(), "{} present in frame 1", r.labels[i]);
-        assert!(r.sample(0, i).is_some(), "{} missing in frame 0", r.labels[i]);
+        assert!(
+            r.sample(1, i).is_none(),
+            "{} present in frame 1",
+            r.labels[i]
+        );
+        assert!(
+            r.sample(0, i).is_some(),
+            "{} missing in frame 0",
+            r.labels[i]
+        );
     }
     let total_missing = |l: &str| missing_runs(&r, l).iter().map(|x| x.1).sum::<usize>();
     assert_eq!(total_missing("L.Ankle"), 1 + 29);
@@ -121,33 +150,55 @@ fn codamotion_file() {
 
 #[test]
 fn eb015si_mips_int16() {
-    let Some((r, notes)) = read("Eb015si.c3d") else { return };
+    let Some((r, notes)) = read("Eb015si.c3d") else {
+        return;
+    };
     assert_eq!(notes.processor, Some(Processor::Mips));
     assert_eq!((r.rate_hz, r.n_frames(), r.n_points()), (50.0, 450, 26));
     let p = r.position(10, 0).unwrap() * 1e3;
-    assert!(close([p.x, p.y, p.z], [250.833, 225.833, 36.167], 1e-3), "{p:?}");
+    assert!(
+        close([p.x, p.y, p.z], [250.833, 225.833, 36.167], 1e-3),
+        "{p:?}"
+    );
 }
 
 #[test]
 fn six_format_variants_decode_to_the_same_positions() {
-    let names = ["pc_real", "pc_int", "dec_real", "dec_int", "sgi_real", "sgi_int"];
+    let names = [
+        "pc_real", "pc_int", "dec_real", "dec_int", "sgi_real", "sgi_int",
+    ];
     let mut recs = Vec::new();
     for n in names {
-        let Some((r, _)) = read(&format!("format_variants/{n}.c3d")) else { return };
-        assert_eq!((r.rate_hz, r.n_frames(), r.n_points()), (50.0, 89, 36), "{n}");
+        let Some((r, _)) = read(&format!("format_variants/{n}.c3d")) else {
+            return;
+        };
+        assert_eq!(
+            (r.rate_hz, r.n_frames(), r.n_points()),
+            (50.0, 89, 36),
+            "{n}"
+        );
         recs.push(r);
     }
     let reference = &recs[0];
     let total = (reference.n_frames() * reference.n_points()) as f64;
-    let missing = (0..reference.n_points()).map(|p| reference.n_frames() - reference.present_count(p)).sum::<usize>() as f64;
-    assert!((missing / total - 0.071).abs() < 0.001, "missing {}", missing / total);
+    let missing = (0..reference.n_points())
+        .map(|p| reference.n_frames() - reference.present_count(p))
+        .sum::<usize>() as f64;
+    assert!(
+        (missing / total - 0.071).abs() < 0.001,
+        "missing {}",
+        missing / total
+    );
     for (r, n) in recs.iter().zip(names) {
         assert_eq!(r.labels, reference.labels, "{n}");
         for f in 0..r.n_frames() {
             for p in 0..r.n_points() {
                 match (reference.position(f, p), r.position(f, p)) {
                     (None, None) => {}
-                    (Some(a), Some(b)) => assert!((a - b).norm() < 1e-3, "{n} frame {f} point {p}: {a:?} vs {b:?}"),
+                    (Some(a), Some(b)) => assert!(
+                        (a - b).norm() < 1e-3,
+                        "{n} frame {f} point {p}: {a:?} vs {b:?}"
+                    ),
                     (a, b) => panic!("{n} frame {f} point {p}: presence differs {a:?} vs {b:?}"),
                 }
             }

@@ -11,10 +11,26 @@ use robcap::io::csv::{encode_csv, parse_csv};
 use robcap::recording::{Recording, Sample};
 
 fn recording(frames: &[Vec<Option<[f64; 3]>>], labels: usize, rate: f64) -> Recording {
-    let labels = (0..labels).map(|i| if i % 2 == 0 { format!("Subj:M{i}") } else { format!("M{i}") }).collect();
+    let labels = (0..labels)
+        .map(|i| {
+            if i % 2 == 0 {
+                format!("Subj:M{i}")
+            } else {
+                format!("M{i}")
+            }
+        })
+        .collect();
     let mut r = Recording::new(rate, labels);
     for f in frames {
-        let s: Vec<Option<Sample>> = f.iter().map(|p| p.map(|p| Sample { position: Vector3::new(p[0], p[1], p[2]), residual: 0.0005 })).collect();
+        let s: Vec<Option<Sample>> = f
+            .iter()
+            .map(|p| {
+                p.map(|p| Sample {
+                    position: Vector3::new(p[0], p[1], p[2]),
+                    residual: 0.0005,
+                })
+            })
+            .collect();
         r.push_frame(&s);
     }
     r
@@ -23,7 +39,10 @@ fn recording(frames: &[Vec<Option<[f64; 3]>>], labels: usize, rate: f64) -> Reco
 fn frames_strategy() -> impl Strategy<Value = (usize, Vec<Vec<Option<[f64; 3]>>>)> {
     (1usize..6).prop_flat_map(|n| {
         let sample = proptest::option::weighted(0.85, [-5.0..5.0f64, -5.0..5.0f64, 0.01..3.0f64]);
-        (Just(n), proptest::collection::vec(proptest::collection::vec(sample, n), 1..40))
+        (
+            Just(n),
+            proptest::collection::vec(proptest::collection::vec(sample, n), 1..40),
+        )
     })
 }
 
@@ -96,16 +115,31 @@ fn real_file_survives_a_round_trip() {
 /// `.ci/run` installs them.
 #[test]
 fn independent_readers_accept_our_files() {
-    let have = Command::new("python3").args(["-c", "import c3d, ezc3d, numpy"]).status().map(|s| s.success()).unwrap_or(false);
+    let have = Command::new("python3")
+        .args(["-c", "import c3d, ezc3d, numpy"])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
     if !have {
-        assert!(std::env::var_os("CI").is_none(), "CI must provide python3 with c3d, ezc3d and numpy (see .ci/run)");
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must provide python3 with c3d, ezc3d and numpy (see .ci/run)"
+        );
         eprintln!("skipping: python3 with c3d and ezc3d not available");
         return;
     }
     let frames: Vec<Vec<Option<[f64; 3]>>> = (0..25)
         .map(|f| {
             let t = f as f64 * 0.01;
-            vec![Some([1.0 + t, -0.5, 2.0]), if f % 7 == 3 { None } else { Some([0.1, 0.2 + t, 0.3]) }, Some([-1.0, 0.0, 0.5 * t + 0.01])]
+            vec![
+                Some([1.0 + t, -0.5, 2.0]),
+                if f % 7 == 3 {
+                    None
+                } else {
+                    Some([0.1, 0.2 + t, 0.3])
+                },
+                Some([-1.0, 0.0, 0.5 * t + 0.01]),
+            ]
         })
         .collect();
     let rec = recording(&frames, 3, 200.0);
@@ -113,12 +147,26 @@ fn independent_readers_accept_our_files() {
     let path = dir.path().join("ours.c3d");
     write_c3d(&path, &rec).unwrap();
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/read_with_python.py");
-    let out = Command::new("python3").arg(&script).arg(&path).output().unwrap();
-    assert!(out.status.success(), "python readers failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python readers failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     // The script prints, per reader, frames, rate, labels and every sample in mm (or "missing").
     let text = String::from_utf8_lossy(&out.stdout);
     for reader in ["py-c3d", "ezc3d"] {
-        let block: Vec<&str> = text.lines().skip_while(|l| *l != format!("reader {reader}")).skip(1).take_while(|l| !l.starts_with("reader ")).collect();
+        let block: Vec<&str> = text
+            .lines()
+            .skip_while(|l| *l != format!("reader {reader}"))
+            .skip(1)
+            .take_while(|l| !l.starts_with("reader "))
+            .collect();
         assert!(!block.is_empty(), "{reader} printed nothing:\n{text}");
         assert_eq!(block[0], "frames 25 rate 200", "{reader}");
         assert_eq!(block[1], "labels Subj:M0,M1,Subj:M2", "{reader}");
@@ -127,9 +175,17 @@ fn independent_readers_accept_our_files() {
             match rec.position(f, p) {
                 None => assert_eq!(*line, "missing", "{reader} frame {f} point {p}"),
                 Some(v) => {
-                    let got: Vec<f64> = line.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                    let got: Vec<f64> = line
+                        .split_whitespace()
+                        .map(|x| x.parse().unwrap())
+                        .collect();
                     let mm = v * 1000.0;
-                    assert!((got[0] - mm.x).abs() < 1e-3 && (got[1] - mm.y).abs() < 1e-3 && (got[2] - mm.z).abs() < 1e-3, "{reader} frame {f} point {p}: {line} vs {mm:?}");
+                    assert!(
+                        (got[0] - mm.x).abs() < 1e-3
+                            && (got[1] - mm.y).abs() < 1e-3
+                            && (got[2] - mm.z).abs() < 1e-3,
+                        "{reader} frame {f} point {p}: {line} vs {mm:?}"
+                    );
                 }
             }
         }

@@ -11,23 +11,43 @@ use robcap::pipeline::run_evaluate;
 use robcap::sim::dataset::{write_dataset, SimConfig, Subject};
 
 fn small(seed: u64) -> SimConfig {
-    SimConfig { acquisitions: 5, seed, subject: Subject::Synthetic { frames: 600, rate_hz: 100.0 }, ..SimConfig::default() }
+    SimConfig {
+        acquisitions: 5,
+        seed,
+        subject: Subject::Synthetic {
+            frames: 600,
+            rate_hz: 100.0,
+        },
+        ..SimConfig::default()
+    }
 }
 
 fn run(dir: &Path, opts: &EvaluateOptions) -> Report {
     let out = tempfile::tempdir().unwrap();
-    run_evaluate(dir, out.path(), opts).unwrap().evaluation.report
+    run_evaluate(dir, out.path(), opts)
+        .unwrap()
+        .evaluation
+        .report
 }
 
 /// Mean 3D error against truth (mm) on the held-out acquisitions, calibrated if a model is set.
 fn truth_err(r: &Report) -> f64 {
     let t = r.against_truth.as_ref().unwrap();
-    let e = if r.calibration.is_some() { t.calibrated } else { t.uncalibrated };
+    let e = if r.calibration.is_some() {
+        t.calibrated
+    } else {
+        t.uncalibrated
+    };
     e.unwrap().d3.mean
 }
 
 fn uncal(basis: Basis, smooth: usize) -> EvaluateOptions {
-    EvaluateOptions { basis, smooth_frames: smooth, model: None, ..EvaluateOptions::default() }
+    EvaluateOptions {
+        basis,
+        smooth_frames: smooth,
+        model: None,
+        ..EvaluateOptions::default()
+    }
 }
 
 #[test]
@@ -40,22 +60,46 @@ fn each_improvement_lowers_the_error_against_truth() {
     let rigid = truth_err(&run(ds.path(), &uncal(Basis::Rigid, 0)));
     let smooth = truth_err(&run(ds.path(), &uncal(Basis::Rigid, 25)));
     eprintln!("uncalibrated vs truth: paper {paper:.2}, orthonormal {ortho:.2}, rigid {rigid:.2}, rigid+smooth {smooth:.2} mm");
-    assert!(ortho < paper, "an orthonormal basis removes the shear of a plate at 90.3°");
+    assert!(
+        ortho < paper,
+        "an orthonormal basis removes the shear of a plate at 90.3°"
+    );
     assert!(rigid < ortho, "a rigid fit uses all three markers");
-    assert!(smooth < rigid, "smoothing the plate pose removes tilt noise");
+    assert!(
+        smooth < rigid,
+        "smoothing the plate pose removes tilt noise"
+    );
 
-    let cal = |model, sel| EvaluateOptions { model: Some(model), selection: sel, ..EvaluateOptions::default() };
+    let cal = |model, sel| EvaluateOptions {
+        model: Some(model),
+        selection: sel,
+        ..EvaluateOptions::default()
+    };
     let first = truth_err(&run(ds.path(), &cal(Model::Affine, Selection::First)));
     let spread = truth_err(&run(ds.path(), &cal(Model::Affine, Selection::Spread)));
     let sim = truth_err(&run(ds.path(), &cal(Model::Similarity, Selection::Spread)));
     eprintln!("calibrated vs truth: affine/first {first:.2}, affine/spread {spread:.2}, similarity/spread {sim:.2} mm");
-    assert!(spread < first, "NC points spread over the acquisition generalise better than its first NC frames");
-    assert!(sim < smooth, "calibration lowers the error of the recommended uncalibrated pipeline");
-    assert!(sim < spread, "the 7-parameter similarity overfits less than the 12-parameter affine");
+    assert!(
+        spread < first,
+        "NC points spread over the acquisition generalise better than its first NC frames"
+    );
+    assert!(
+        sim < smooth,
+        "calibration lowers the error of the recommended uncalibrated pipeline"
+    );
+    assert!(
+        sim < spread,
+        "the 7-parameter similarity overfits less than the 12-parameter affine"
+    );
 
     let default = run(ds.path(), &EvaluateOptions::default());
     let paper_full = run(ds.path(), &EvaluateOptions::paper());
-    assert!(truth_err(&default) < 0.5 * truth_err(&paper_full), "{} vs {}", truth_err(&default), truth_err(&paper_full));
+    assert!(
+        truth_err(&default) < 0.5 * truth_err(&paper_full),
+        "{} vs {}",
+        truth_err(&default),
+        truth_err(&paper_full)
+    );
 }
 
 #[test]
@@ -75,7 +119,11 @@ fn bilateral_corrects_errors_fixed_to_the_bar() {
     };
     let ds = tempfile::tempdir().unwrap();
     write_dataset(ds.path(), &cfg).unwrap();
-    let with = |m| EvaluateOptions { model: Some(m), smooth_frames: 0, ..EvaluateOptions::default() };
+    let with = |m| EvaluateOptions {
+        model: Some(m),
+        smooth_frames: 0,
+        ..EvaluateOptions::default()
+    };
     let affine = truth_err(&run(ds.path(), &with(Model::Affine)));
     let bilateral = truth_err(&run(ds.path(), &with(Model::Bilateral)));
     eprintln!("bar-fixed errors, held out: affine {affine:.3} mm, bilateral {bilateral:.3} mm");
@@ -91,18 +139,52 @@ fn rejections_are_reported_with_reasons_and_the_rest_is_evaluated() {
     let fixed3 = ds.path().join("trial003_fixed.c3d");
     let bytes = std::fs::read(&fixed3).unwrap();
     std::fs::write(&fixed3, &bytes[..bytes.len() / 2]).unwrap();
-    std::fs::copy(ds.path().join("trial000_truth.c3d"), ds.path().join("trial004_mobile.c3d")).unwrap();
-    let other = SimConfig { acquisitions: 1, subject: Subject::Synthetic { frames: 300, rate_hz: 100.0 }, ..small(14) };
+    std::fs::copy(
+        ds.path().join("trial000_truth.c3d"),
+        ds.path().join("trial004_mobile.c3d"),
+    )
+    .unwrap();
+    let other = SimConfig {
+        acquisitions: 1,
+        subject: Subject::Synthetic {
+            frames: 300,
+            rate_hz: 100.0,
+        },
+        ..small(14)
+    };
     let ds2 = tempfile::tempdir().unwrap();
     write_dataset(ds2.path(), &other).unwrap();
-    std::fs::copy(ds2.path().join("trial000_mobile.c3d"), ds.path().join("trial004_mobile.c3d")).unwrap();
+    std::fs::copy(
+        ds2.path().join("trial000_mobile.c3d"),
+        ds.path().join("trial004_mobile.c3d"),
+    )
+    .unwrap();
 
     let r = run(ds.path(), &EvaluateOptions::default());
     assert_eq!(r.acquisitions.used, 2);
-    let reason = |name: &str| r.acquisitions.rejected.iter().find(|x| x.name == name).map(|x| x.reason.clone()).unwrap_or_default();
-    assert!(reason("trial002").contains("W2 in the fixed recording present in"), "{}", reason("trial002"));
-    assert!(reason("trial003").contains("trial003_fixed.c3d") && reason("trial003").contains("frames"), "{}", reason("trial003"));
-    assert!(reason("trial004").contains("differ in frame count (300 vs 600)"), "{}", reason("trial004"));
+    let reason = |name: &str| {
+        r.acquisitions
+            .rejected
+            .iter()
+            .find(|x| x.name == name)
+            .map(|x| x.reason.clone())
+            .unwrap_or_default()
+    };
+    assert!(
+        reason("trial002").contains("W2 in the fixed recording present in"),
+        "{}",
+        reason("trial002")
+    );
+    assert!(
+        reason("trial003").contains("trial003_fixed.c3d") && reason("trial003").contains("frames"),
+        "{}",
+        reason("trial003")
+    );
+    assert!(
+        reason("trial004").contains("differ in frame count (300 vs 600)"),
+        "{}",
+        reason("trial004")
+    );
     assert!(r.calibrated.is_some());
 }
 
@@ -110,10 +192,16 @@ fn rejections_are_reported_with_reasons_and_the_rest_is_evaluated() {
 fn dataset_mistakes_name_the_file_and_line() {
     let ds = tempfile::tempdir().unwrap();
     std::fs::write(ds.path().join("dataset.toml"), "frame_markers = [\"O\", \"A\", \"B\"]\ntracked = [\"W1\"]\n[[acquisition]]\nname = \"t\"\nmobile = 3\n").unwrap();
-    let e = run_evaluate(ds.path(), ds.path(), &EvaluateOptions::default()).err().unwrap().to_string();
+    let e = run_evaluate(ds.path(), ds.path(), &EvaluateOptions::default())
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("dataset.toml") && e.contains("line 5"), "{e}");
     std::fs::write(ds.path().join("dataset.toml"), "frame_markers = [\"O\", \"A\"]\ntracked = [\"W1\"]\n[[acquisition]]\nname = \"t\"\nmobile = \"m.c3d\"\nfixed = \"f.c3d\"\n").unwrap();
-    let e = run_evaluate(ds.path(), ds.path(), &EvaluateOptions::default()).err().unwrap().to_string();
+    let e = run_evaluate(ds.path(), ds.path(), &EvaluateOptions::default())
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("exactly three"), "{e}");
 }
 
@@ -123,11 +211,25 @@ fn outputs_are_written_and_transformed_files_cover_every_frame() {
     write_dataset(ds.path(), &small(15)).unwrap();
     let out = tempfile::tempdir().unwrap();
     let res = run_evaluate(ds.path(), out.path(), &EvaluateOptions::default()).unwrap();
-    for f in ["report.json", "table1.md", "fig3_overlay.svg", "fig4_nc_sweep.svg", "transformed/trial000.c3d"] {
+    for f in [
+        "report.json",
+        "table1.md",
+        "fig3_overlay.svg",
+        "fig4_nc_sweep.svg",
+        "transformed/trial000.c3d",
+    ] {
         assert!(out.path().join(f).exists(), "{f}");
     }
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("report.json")).unwrap()).unwrap();
-    for k in ["acquisitions", "uncalibrated", "calibrated", "calibration", "nc_sweep"] {
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("report.json")).unwrap())
+            .unwrap();
+    for k in [
+        "acquisitions",
+        "uncalibrated",
+        "calibrated",
+        "calibration",
+        "nc_sweep",
+    ] {
         assert!(!json[k].is_null(), "report.json lacks {k}");
     }
     assert_eq!(json["nc_sweep"].as_array().unwrap().len(), 6);
@@ -137,6 +239,9 @@ fn outputs_are_written_and_transformed_files_cover_every_frame() {
     assert_eq!(t.labels, ["W1", "W2", "W3", "W4"]);
     // the transformed file agrees with the fixed Mocap to the reported error level
     let p = &res.evaluation.prepared[0];
-    let mean = (0..600).filter_map(|f| Some((t.position(f, 0)? - p.fixed[0][f]).norm())).sum::<f64>() / 600.0;
+    let mean = (0..600)
+        .filter_map(|f| Some((t.position(f, 0)? - p.fixed[0][f]).norm()))
+        .sum::<f64>()
+        / 600.0;
     assert!(mean < 0.01, "{mean}");
 }

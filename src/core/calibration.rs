@@ -31,7 +31,12 @@ pub enum Model {
 }
 
 impl Model {
-    pub const ALL: [Model; 4] = [Model::Affine, Model::Rigid, Model::Similarity, Model::Bilateral];
+    pub const ALL: [Model; 4] = [
+        Model::Affine,
+        Model::Rigid,
+        Model::Similarity,
+        Model::Bilateral,
+    ];
     pub fn name(self) -> &'static str {
         match self {
             Model::Affine => "affine",
@@ -56,7 +61,9 @@ impl Model {
 pub enum Robust {
     None,
     /// Huber IRLS: residuals beyond `k` robust standard deviations get weight `k·σ/|r|`.
-    Huber { k: f64 },
+    Huber {
+        k: f64,
+    },
 }
 
 /// Limits beyond which a fit is refused as ill-posed.
@@ -102,15 +109,35 @@ impl Correspondence {
 #[non_exhaustive]
 pub enum CalibrationError {
     #[error("{model} calibration needs at least {needed} points, got {got}")]
-    TooFewPoints { model: &'static str, needed: usize, got: usize },
+    TooFewPoints {
+        model: &'static str,
+        needed: usize,
+        got: usize,
+    },
     #[error("{model} calibration refused: the points span only {extent_mm:.1} mm RMS around their centroid (need {min_mm:.1} mm); record a calibration movement that covers more space")]
-    TooClustered { model: &'static str, extent_mm: f64, min_mm: f64 },
+    TooClustered {
+        model: &'static str,
+        extent_mm: f64,
+        min_mm: f64,
+    },
     #[error("{model} calibration refused: the points lie nearly on a {shape} (axis ratio {ratio:.2e} < {min:.0e}); the fit would be ill-posed")]
-    Degenerate { model: &'static str, shape: &'static str, ratio: f64, min: f64 },
+    Degenerate {
+        model: &'static str,
+        shape: &'static str,
+        ratio: f64,
+        min: f64,
+    },
     #[error("{model} calibration refused: condition number {condition:.3e} exceeds {max:.1e}")]
-    IllConditioned { model: &'static str, condition: f64, max: f64 },
+    IllConditioned {
+        model: &'static str,
+        condition: f64,
+        max: f64,
+    },
     #[error("{model} calibration failed: {what}")]
-    Numerical { model: &'static str, what: &'static str },
+    Numerical {
+        model: &'static str,
+        what: &'static str,
+    },
 }
 
 /// A fitted calibration.
@@ -159,21 +186,34 @@ pub fn fit(
 ) -> Result<Calibration, CalibrationError> {
     let name = model.name();
     if points.len() < model.min_points() {
-        return Err(CalibrationError::TooFewPoints { model: name, needed: model.min_points(), got: points.len() });
+        return Err(CalibrationError::TooFewPoints {
+            model: name,
+            needed: model.min_points(),
+            got: points.len(),
+        });
     }
     let src: Vec<Vector3<f64>> = points.iter().map(Correspondence::p_tr).collect();
     let spread = cloud_axes(&src);
     let extent = spread.iter().map(|s| s * s).sum::<f64>().sqrt();
     if extent < limits.min_extent_m {
-        return Err(CalibrationError::TooClustered { model: name, extent_mm: extent * 1e3, min_mm: limits.min_extent_m * 1e3 });
+        return Err(CalibrationError::TooClustered {
+            model: name,
+            extent_mm: extent * 1e3,
+            min_mm: limits.min_extent_m * 1e3,
+        });
     }
     let (axis, shape) = match model {
         Model::Affine | Model::Bilateral => (2, "plane"),
         Model::Rigid | Model::Similarity => (1, "line"),
     };
     let ratio = spread[axis] / spread[0];
-    if !(ratio >= limits.min_axis_ratio) {
-        return Err(CalibrationError::Degenerate { model: name, shape, ratio, min: limits.min_axis_ratio });
+    if ratio.is_nan() || ratio < limits.min_axis_ratio {
+        return Err(CalibrationError::Degenerate {
+            model: name,
+            shape,
+            ratio,
+            min: limits.min_axis_ratio,
+        });
     }
 
     let mut weights = vec![1.0; points.len()];
@@ -183,22 +223,45 @@ pub fn fit(
     };
     let mut cal = Calibration::identity();
     for round in 0..rounds {
-        cal = fit_weighted(model, points, &src, &weights, spread[0] / spread[1].max(1e-300))?;
+        cal = fit_weighted(
+            model,
+            points,
+            &src,
+            &weights,
+            spread[0] / spread[1].max(1e-300),
+        )?;
         if cal.condition > limits.max_condition {
-            return Err(CalibrationError::IllConditioned { model: name, condition: cal.condition, max: limits.max_condition });
+            return Err(CalibrationError::IllConditioned {
+                model: name,
+                condition: cal.condition,
+                max: limits.max_condition,
+            });
         }
         let Robust::Huber { k } = robust else { break };
-        let res: Vec<f64> = points.iter().map(|c| (cal.apply(&c.t_f_m, &c.p_m) - c.p_f).norm()).collect();
+        let res: Vec<f64> = points
+            .iter()
+            .map(|c| (cal.apply(&c.t_f_m, &c.p_m) - c.p_f).norm())
+            .collect();
         let sigma = (1.4826 * median(&res)).max(1e-6);
-        let new: Vec<f64> = res.iter().map(|&r| if r <= k * sigma { 1.0 } else { k * sigma / r }).collect();
-        let change = new.iter().zip(&weights).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let new: Vec<f64> = res
+            .iter()
+            .map(|&r| if r <= k * sigma { 1.0 } else { k * sigma / r })
+            .collect();
+        let change = new
+            .iter()
+            .zip(&weights)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         weights = new;
         cal.iterations = round + 1;
         if change < 1e-6 {
             break;
         }
     }
-    let sq: f64 = points.iter().map(|c| (cal.apply(&c.t_f_m, &c.p_m) - c.p_f).norm_squared()).sum();
+    let sq: f64 = points
+        .iter()
+        .map(|c| (cal.apply(&c.t_f_m, &c.p_m) - c.p_f).norm_squared())
+        .sum();
     cal.rms_residual_m = (sq / points.len() as f64).sqrt();
     cal.n_points = points.len();
     Ok(cal)
@@ -213,21 +276,36 @@ fn fit_weighted(
 ) -> Result<Calibration, CalibrationError> {
     let name = model.name();
     let dst: Vec<Vector3<f64>> = points.iter().map(|c| c.p_f).collect();
-    let mut cal = Calibration { model, ..Calibration::identity() };
+    let mut cal = Calibration {
+        model,
+        ..Calibration::identity()
+    };
     match model {
         Model::Rigid | Model::Similarity => {
-            let f = fit_similarity(src, &dst, Some(weights), model == Model::Similarity)
-                .ok_or(CalibrationError::Numerical { model: name, what: "SVD did not converge" })?;
+            let f = fit_similarity(src, &dst, Some(weights), model == Model::Similarity).ok_or(
+                CalibrationError::Numerical {
+                    model: name,
+                    what: "SVD did not converge",
+                },
+            )?;
             cal.room = f.map();
             cal.condition = line_condition;
         }
         Model::Affine => {
-            let (map, cond) = affine_lsq(src, &dst, weights).ok_or(CalibrationError::Numerical { model: name, what: "SVD did not converge" })?;
+            let (map, cond) =
+                affine_lsq(src, &dst, weights).ok_or(CalibrationError::Numerical {
+                    model: name,
+                    what: "SVD did not converge",
+                })?;
             cal.room = map;
             cal.condition = cond;
         }
         Model::Bilateral => {
-            let (g, e, cond, iters) = bilateral(points, weights).ok_or(CalibrationError::Numerical { model: name, what: "alternating least squares diverged" })?;
+            let (g, e, cond, iters) =
+                bilateral(points, weights).ok_or(CalibrationError::Numerical {
+                    model: name,
+                    what: "alternating least squares diverged",
+                })?;
             cal.room = g;
             cal.bar = e;
             cal.condition = cond;
@@ -235,7 +313,10 @@ fn fit_weighted(
         }
     }
     if !(cal.room.is_finite() && cal.bar.is_finite()) {
-        return Err(CalibrationError::Numerical { model: name, what: "non-finite parameters" });
+        return Err(CalibrationError::Numerical {
+            model: name,
+            what: "non-finite parameters",
+        });
     }
     Ok(cal)
 }
@@ -259,7 +340,9 @@ fn cloud_axes(p: &[Vector3<f64>]) -> Vector3<f64> {
 fn affine_lsq(src: &[Vector3<f64>], dst: &[Vector3<f64>], w: &[f64]) -> Option<(AffineMap, f64)> {
     let n = src.len();
     let c = src.iter().sum::<Vector3<f64>>() / n as f64;
-    let s = (src.iter().map(|p| (p - c).norm_squared()).sum::<f64>() / n as f64).sqrt().max(1e-12);
+    let s = (src.iter().map(|p| (p - c).norm_squared()).sum::<f64>() / n as f64)
+        .sqrt()
+        .max(1e-12);
     let mut a = DMatrix::zeros(n, 4);
     let mut b = DMatrix::zeros(n, 3);
     for i in 0..n {
@@ -275,7 +358,7 @@ fn affine_lsq(src: &[Vector3<f64>], dst: &[Vector3<f64>], w: &[f64]) -> Option<(
     let sv = &svd.singular_values;
     let cond = sv.max() / sv.min();
     let x = svd.solve(&b, 1e-14).ok()?; // 4×3: rows are [q coefficients; constant]
-    // dst = Mᵀ q + k with q = (p − c)/s  ⇒  dst = (Mᵀ/s) p + (k − Mᵀ c / s)
+                                        // dst = Mᵀ q + k with q = (p − c)/s  ⇒  dst = (Mᵀ/s) p + (k − Mᵀ c / s)
     let mt = Matrix3::from_fn(|i, j| x[(j, i)]) / s;
     let k = Vector3::new(x[(3, 0)], x[(3, 1)], x[(3, 2)]);
     Some((AffineMap::new(mt, k - mt * c), cond))
@@ -287,7 +370,12 @@ fn affine_lsq(src: &[Vector3<f64>], dst: &[Vector3<f64>], w: &[f64]) -> Option<(
 fn bilateral(points: &[Correspondence], w: &[f64]) -> Option<(AffineMap, AffineMap, f64, usize)> {
     let n = points.len();
     let dst: Vec<Vector3<f64>> = points.iter().map(|c| c.p_f).collect();
-    let g0 = affine_lsq(&points.iter().map(Correspondence::p_tr).collect::<Vec<_>>(), &dst, w)?.0;
+    let g0 = affine_lsq(
+        &points.iter().map(Correspondence::p_tr).collect::<Vec<_>>(),
+        &dst,
+        w,
+    )?
+    .0;
     // Parameters: G row by row [a00 a01 a02 t0 …] then E likewise.
     let pack = |g: &AffineMap, e: &AffineMap| -> [f64; 24] {
         let mut x = [0.0; 24];
@@ -302,7 +390,12 @@ fn bilateral(points: &[Correspondence], w: &[f64]) -> Option<(AffineMap, AffineM
         x
     };
     let unpack = |x: &[f64]| -> (AffineMap, AffineMap) {
-        let m = |o: usize| AffineMap::new(Matrix3::from_fn(|i, j| x[o + 4 * i + j]), Vector3::new(x[o + 3], x[o + 7], x[o + 11]));
+        let m = |o: usize| {
+            AffineMap::new(
+                Matrix3::from_fn(|i, j| x[o + 4 * i + j]),
+                Vector3::new(x[o + 3], x[o + 7], x[o + 11]),
+            )
+        };
         (m(0), m(12))
     };
     let identity = pack(&AffineMap::identity(), &AffineMap::identity());
@@ -311,7 +404,11 @@ fn bilateral(points: &[Correspondence], w: &[f64]) -> Option<(AffineMap, AffineM
     let mu = 1e-8 * n as f64;
     let cost = |x: &[f64; 24]| -> f64 {
         let (g, e) = unpack(x);
-        let data: f64 = points.iter().zip(w).map(|(c, wi)| wi * (g.apply(&c.t_f_m.apply(&e.apply(&c.p_m))) - c.p_f).norm_squared()).sum();
+        let data: f64 = points
+            .iter()
+            .zip(w)
+            .map(|(c, wi)| wi * (g.apply(&c.t_f_m.apply(&e.apply(&c.p_m))) - c.p_f).norm_squared())
+            .sum();
         data + mu * (12..24).map(|k| (x[k] - identity[k]).powi(2)).sum::<f64>()
     };
     let mut x = pack(&g0, &AffineMap::identity());
@@ -416,8 +513,10 @@ mod tests {
         let mut r = rng(seed);
         (0..n)
             .map(|_| {
-                let rot = Rotation3::from_euler_angles(0.3 * r(), 0.3 * r(), 3.0 * r()).into_inner();
-                let t_f_m = AffineMap::new(rot, Vector3::new(2.0 * r(), 2.0 * r(), 1.0 + 0.3 * r()));
+                let rot =
+                    Rotation3::from_euler_angles(0.3 * r(), 0.3 * r(), 3.0 * r()).into_inner();
+                let t_f_m =
+                    AffineMap::new(rot, Vector3::new(2.0 * r(), 2.0 * r(), 1.0 + 0.3 * r()));
                 let p_m = Vector3::new(0.5 * r(), 0.5 * r(), 3.0 + 0.5 * r());
                 let p_f = g.apply(&t_f_m.apply(&e.apply(&p_m)));
                 Correspondence { p_m, t_f_m, p_f }
@@ -454,7 +553,10 @@ mod tests {
         assert!(aff.rms_residual_m > 1e-3, "{}", aff.rms_residual_m);
         assert!(bil.rms_residual_m < 1e-7, "{}", bil.rms_residual_m);
         let test = scene(g, e, 50, 6);
-        let worst = test.iter().map(|c| (bil.apply(&c.t_f_m, &c.p_m) - c.p_f).norm()).fold(0.0, f64::max);
+        let worst = test
+            .iter()
+            .map(|c| (bil.apply(&c.t_f_m, &c.p_m) - c.p_f).norm())
+            .fold(0.0, f64::max);
         assert!(worst < 1e-6, "{worst}");
     }
 
@@ -485,22 +587,35 @@ mod tests {
         let lim = FitLimits::default();
         let plain = fit(Model::Affine, Robust::None, &pts, &lim).unwrap();
         let huber = fit(Model::Affine, Robust::Huber { k: 1.345 }, &pts, &lim).unwrap();
-        let err = |c: &Calibration| (c.room.linear - g.linear).norm() + (c.room.translation - g.translation).norm();
-        assert!(err(&huber) < 0.2 * err(&plain), "{} vs {}", err(&huber), err(&plain));
+        let err = |c: &Calibration| {
+            (c.room.linear - g.linear).norm() + (c.room.translation - g.translation).norm()
+        };
+        assert!(
+            err(&huber) < 0.2 * err(&plain),
+            "{} vs {}",
+            err(&huber),
+            err(&plain)
+        );
     }
 
     #[test]
     fn ill_posed_fits_are_refused_with_reasons() {
         let lim = FitLimits::default();
         let pts = scene(AffineMap::identity(), AffineMap::identity(), 3, 11);
-        assert!(matches!(fit(Model::Affine, Robust::None, &pts, &lim), Err(CalibrationError::TooFewPoints { .. })));
+        assert!(matches!(
+            fit(Model::Affine, Robust::None, &pts, &lim),
+            Err(CalibrationError::TooFewPoints { .. })
+        ));
         let mut pts = scene(AffineMap::identity(), AffineMap::identity(), 50, 12);
         for c in pts.iter_mut() {
             c.t_f_m = AffineMap::identity();
             c.p_m = Vector3::new(0.0, 0.0, 3.0) + (c.p_m - Vector3::new(0.0, 0.0, 3.0)) * 0.001;
             c.p_f = c.p_m;
         }
-        assert!(matches!(fit(Model::Affine, Robust::None, &pts, &lim), Err(CalibrationError::TooClustered { .. })));
+        assert!(matches!(
+            fit(Model::Affine, Robust::None, &pts, &lim),
+            Err(CalibrationError::TooClustered { .. })
+        ));
         let mut pts = scene(AffineMap::identity(), AffineMap::identity(), 50, 13);
         for c in pts.iter_mut() {
             c.t_f_m = AffineMap::identity();
@@ -508,7 +623,10 @@ mod tests {
             c.p_f = c.p_m;
         }
         let e = fit(Model::Affine, Robust::None, &pts, &lim).unwrap_err();
-        assert!(matches!(e, CalibrationError::Degenerate { shape: "plane", .. }), "{e}");
+        assert!(
+            matches!(e, CalibrationError::Degenerate { shape: "plane", .. }),
+            "{e}"
+        );
         assert!(fit(Model::Rigid, Robust::None, &pts, &lim).is_ok());
     }
 }

@@ -73,7 +73,11 @@ impl PlateGeometry {
     }
 
     /// The shape of any three points, expressed in the plate's canonical frame.
-    pub fn from_points(o: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> Result<Self, FrameError> {
+    pub fn from_points(
+        o: &Vector3<f64>,
+        a: &Vector3<f64>,
+        b: &Vector3<f64>,
+    ) -> Result<Self, FrameError> {
         let (u, v) = checked_edges(o, a, b)?;
         Ok(Self::from_shape(u.norm(), v.norm(), u.angle(&v)))
     }
@@ -104,7 +108,12 @@ fn checked_edges(
     a: &Vector3<f64>,
     b: &Vector3<f64>,
 ) -> Result<(Vector3<f64>, Vector3<f64>), FrameError> {
-    if !(o.iter().chain(a.iter()).chain(b.iter()).all(|c| c.is_finite())) {
+    if !(o
+        .iter()
+        .chain(a.iter())
+        .chain(b.iter())
+        .all(|c| c.is_finite()))
+    {
         return Err(FrameError::NonFinite);
     }
     let u = a - o;
@@ -188,7 +197,11 @@ pub fn plate_pose(
 /// a moving average, has no bias for motion with constant acceleration. Rotations are
 /// fitted entry by entry then projected back onto SO(3); the paper's non-orthogonal basis
 /// is kept as it is.
-pub fn smooth_poses(poses: &[Option<PlatePose>], half_window: usize, orthonormal: bool) -> Vec<Option<PlatePose>> {
+pub fn smooth_poses(
+    poses: &[Option<PlatePose>],
+    half_window: usize,
+    orthonormal: bool,
+) -> Vec<Option<PlatePose>> {
     if half_window == 0 {
         return poses.to_vec();
     }
@@ -220,7 +233,8 @@ pub fn smooth_poses(poses: &[Option<PlatePose>], half_window: usize, orthonormal
             // mean when fewer than four poses or a one-sided window leave it ill-posed.
             let a = Matrix3::new(m[0], m[1], m[2], m[1], m[2], m[3], m[2], m[3], m[4]);
             let intercept_weights = if m[0] >= 4.0 {
-                a.try_inverse().map(|inv| Vector3::new(inv[(0, 0)], inv[(0, 1)], inv[(0, 2)]))
+                a.try_inverse()
+                    .map(|inv| Vector3::new(inv[(0, 0)], inv[(0, 1)], inv[(0, 2)]))
             } else {
                 None
             };
@@ -232,7 +246,11 @@ pub fn smooth_poses(poses: &[Option<PlatePose>], half_window: usize, orthonormal
                 };
             }
             let lin = Matrix3::from_fn(|r, c| y[3 * r + c]);
-            let lin = if orthonormal { nearest_rotation(&lin)? } else { lin };
+            let lin = if orthonormal {
+                nearest_rotation(&lin)?
+            } else {
+                lin
+            };
             Some(PlatePose {
                 t_f_m: AffineMap::new(lin, Vector3::new(y[9], y[10], y[11])),
                 residual_m: y[12].max(0.0),
@@ -244,7 +262,21 @@ pub fn smooth_poses(poses: &[Option<PlatePose>], half_window: usize, orthonormal
 fn pose_entries(p: &PlatePose) -> [f64; 13] {
     let l = &p.t_f_m.linear;
     let t = &p.t_f_m.translation;
-    [l[(0, 0)], l[(0, 1)], l[(0, 2)], l[(1, 0)], l[(1, 1)], l[(1, 2)], l[(2, 0)], l[(2, 1)], l[(2, 2)], t.x, t.y, t.z, p.residual_m]
+    [
+        l[(0, 0)],
+        l[(0, 1)],
+        l[(0, 2)],
+        l[(1, 0)],
+        l[(1, 1)],
+        l[(1, 2)],
+        l[(2, 0)],
+        l[(2, 1)],
+        l[(2, 2)],
+        t.x,
+        t.y,
+        t.z,
+        p.residual_m,
+    ]
 }
 
 #[cfg(test)]
@@ -266,7 +298,10 @@ mod tests {
         let p_m = v(0.3, -1.0, 2.5);
         for basis in Basis::ALL {
             let pose = plate_pose(basis, &plate, &o, &a, &b).unwrap();
-            assert!((pose.t_f_m.apply(&p_m) - (r * p_m + t)).norm() < 1e-12, "{basis:?}");
+            assert!(
+                (pose.t_f_m.apply(&p_m) - (r * p_m + t)).norm() < 1e-12,
+                "{basis:?}"
+            );
         }
     }
 
@@ -279,7 +314,10 @@ mod tests {
         let ortho = plate_pose(Basis::Orthonormal, &plate, &plate.o, &plate.a, &plate.b).unwrap();
         let rigid = plate_pose(Basis::Rigid, &plate, &plate.o, &plate.a, &plate.b).unwrap();
         let shear = (paper.t_f_m.apply(&p_m) - p_m).norm();
-        assert!((shear - 3.0 * 2.0 * (0.75f64.to_radians()).sin()).abs() < 1e-9, "{shear}");
+        assert!(
+            (shear - 3.0 * 2.0 * (0.75f64.to_radians()).sin()).abs() < 1e-9,
+            "{shear}"
+        );
         assert!((ortho.t_f_m.apply(&p_m) - p_m).norm() < 1e-12);
         assert!((rigid.t_f_m.apply(&p_m) - p_m).norm() < 1e-12);
         assert!(rigid.residual_m < 1e-12);
@@ -291,12 +329,18 @@ mod tests {
         let o = v(0.0, 0.0, 0.0);
         let a = v(0.1, 0.0, 0.0);
         for basis in Basis::ALL {
-            assert_eq!(plate_pose(basis, &plate, &o, &o, &a), Err(FrameError::Coincident("O and A")));
+            assert_eq!(
+                plate_pose(basis, &plate, &o, &o, &a),
+                Err(FrameError::Coincident("O and A"))
+            );
             assert!(matches!(
                 plate_pose(basis, &plate, &o, &a, &v(0.2, 0.001, 0.0)),
                 Err(FrameError::Collinear { .. })
             ));
-            assert_eq!(plate_pose(basis, &plate, &o, &a, &v(f64::NAN, 0.0, 0.0)), Err(FrameError::NonFinite));
+            assert_eq!(
+                plate_pose(basis, &plate, &o, &a, &v(f64::NAN, 0.0, 0.0)),
+                Err(FrameError::NonFinite)
+            );
         }
     }
 
@@ -330,8 +374,16 @@ mod tests {
         let truth = |f: usize| v(0.01 * f as f64, 0.0005 * (f * f) as f64, 1.0);
         let poses: Vec<Option<PlatePose>> = (0..200)
             .map(|f| {
-                let r = Rotation3::from_euler_angles(0.003 * rng.normal(), 0.003 * rng.normal(), 0.003 * rng.normal()).into_inner();
-                (f % 17 != 0).then_some(PlatePose { t_f_m: AffineMap::new(r, truth(f)), residual_m: 0.0 })
+                let r = Rotation3::from_euler_angles(
+                    0.003 * rng.normal(),
+                    0.003 * rng.normal(),
+                    0.003 * rng.normal(),
+                )
+                .into_inner();
+                (f % 17 != 0).then_some(PlatePose {
+                    t_f_m: AffineMap::new(r, truth(f)),
+                    residual_m: 0.0,
+                })
             })
             .collect();
         let s = smooth_poses(&poses, 10, true);
@@ -349,7 +401,10 @@ mod tests {
     #[test]
     fn smoothing_keeps_a_constant_pose_and_skips_gaps() {
         let p = PlatePose {
-            t_f_m: AffineMap::new(Rotation3::from_euler_angles(0.1, 0.0, 0.2).into_inner(), v(1.0, 0.0, 0.0)),
+            t_f_m: AffineMap::new(
+                Rotation3::from_euler_angles(0.1, 0.0, 0.2).into_inner(),
+                v(1.0, 0.0, 0.0),
+            ),
             residual_m: 0.0,
         };
         let poses = vec![Some(p), None, Some(p), Some(p)];

@@ -47,7 +47,10 @@ impl AffineMap {
     }
 
     pub fn is_finite(&self) -> bool {
-        self.linear.iter().chain(self.translation.iter()).all(|v| v.is_finite())
+        self.linear
+            .iter()
+            .chain(self.translation.iter())
+            .all(|v| v.is_finite())
     }
 
     /// The 12 numbers row by row, `[l00 l01 l02 t0, l10 …]` (the paper's c11 … c34).
@@ -100,7 +103,7 @@ pub fn fit_similarity(
     let n = src.len().min(dst.len());
     let w = |i: usize| weights.map_or(1.0, |w| w[i]);
     let wsum: f64 = (0..n).map(w).sum();
-    if n < 3 || !(wsum > 0.0) {
+    if n < 3 || wsum.is_nan() || wsum <= 0.0 {
         return None;
     }
     let cs = (0..n).map(|i| src[i] * w(i)).sum::<Vector3<f64>>() / wsum;
@@ -151,10 +154,15 @@ mod tests {
     fn kabsch_recovers_a_known_transform() {
         let r = Rotation3::from_euler_angles(0.3, -0.2, 1.1).into_inner();
         let t = Vector3::new(1.0, -2.0, 0.5);
-        let src: Vec<_> = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.3, 0.4, 1.5]]
-            .iter()
-            .map(|p| Vector3::new(p[0], p[1], p[2]))
-            .collect();
+        let src: Vec<_> = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 2.0, 0.0],
+            [0.3, 0.4, 1.5],
+        ]
+        .iter()
+        .map(|p| Vector3::new(p[0], p[1], p[2]))
+        .collect();
         let dst: Vec<_> = src.iter().map(|p| 1.5 * r * p + t).collect();
         let f = fit_similarity(&src, &dst, None, true).unwrap();
         assert!((f.rotation - r).norm() < 1e-12);

@@ -29,7 +29,11 @@ impl Running {
         (self.n > 0).then(|| Stat {
             mean: self.mean * scale,
             // sample standard deviation (n − 1), 0 for a single sample
-            std: if self.n > 1 { (self.m2 / (self.n - 1) as f64).sqrt() * scale } else { 0.0 },
+            std: if self.n > 1 {
+                (self.m2 / (self.n - 1) as f64).sqrt() * scale
+            } else {
+                0.0
+            },
             max: self.max * scale,
         })
     }
@@ -64,7 +68,12 @@ impl ErrorAccumulator {
         self.d3.count()
     }
     pub fn merge_from(&mut self, other: &ErrorAccumulator) {
-        for (a, b) in [(&mut self.x, &other.x), (&mut self.y, &other.y), (&mut self.z, &other.z), (&mut self.d3, &other.d3)] {
+        for (a, b) in [
+            (&mut self.x, &other.x),
+            (&mut self.y, &other.y),
+            (&mut self.z, &other.z),
+            (&mut self.d3, &other.d3),
+        ] {
             a.merge(b);
         }
     }

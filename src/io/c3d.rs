@@ -27,7 +27,9 @@ const BLOCK: usize = 512;
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum C3dProblem {
-    #[error("file is {len} bytes, too short to hold {what} (needs {needed} bytes from offset {offset})")]
+    #[error(
+        "file is {len} bytes, too short to hold {what} (needs {needed} bytes from offset {offset})"
+    )]
     Truncated {
         what: String,
         offset: u64,
@@ -175,17 +177,22 @@ fn parse_parameters(r: &Reader, start: usize) -> Result<Params, C3dProblem> {
     // The section's own block count bounds it: some writers leave a last offset that points
     // past the section (into the data), which must not be followed.
     let n_blocks = r.bytes.get(start + 2).copied().unwrap_or(0) as usize;
-    let end = if n_blocks == 0 { r.bytes.len() } else { (start + n_blocks * BLOCK).min(r.bytes.len()) };
+    let end = if n_blocks == 0 {
+        r.bytes.len()
+    } else {
+        (start + n_blocks * BLOCK).min(r.bytes.len())
+    };
     let mut pos = start + 4;
     let bad = |offset: usize, what: String| C3dProblem::BadParameterSection {
         offset: offset as u64,
         what,
     };
-    loop {
-        // The section may end exactly at end of file without a terminator.
-        let Some(head) = r.bytes.get(pos..(pos + 2).min(end)).filter(|h| h.len() == 2) else {
-            break;
-        };
+    // The section may end exactly at end of file without a terminator.
+    while let Some(head) = r
+        .bytes
+        .get(pos..(pos + 2).min(end))
+        .filter(|h| h.len() == 2)
+    {
         let name_len = (head[0] as i8).unsigned_abs() as usize;
         let id = head[1] as i8;
         if name_len == 0 || id == 0 {
@@ -194,7 +201,12 @@ fn parse_parameters(r: &Reader, start: usize) -> Result<Params, C3dProblem> {
         let name_bytes = r.slice(pos + 2, name_len, "a parameter name")?;
         let name = String::from_utf8_lossy(name_bytes).trim().to_uppercase();
         let off_pos = pos + 2 + name_len;
-        let offset = decode_i16(r.proc, r.slice(off_pos, 2, "a parameter offset")?.try_into().unwrap_or([0, 0]));
+        let offset = decode_i16(
+            r.proc,
+            r.slice(off_pos, 2, "a parameter offset")?
+                .try_into()
+                .unwrap_or([0, 0]),
+        );
         let body = off_pos + 2;
         if id < 0 {
             groups.insert(-id, name);
@@ -203,7 +215,10 @@ fn parse_parameters(r: &Reader, start: usize) -> Result<Params, C3dProblem> {
             let kind = t[0] as i8;
             let ndims = t[1] as usize;
             if !matches!(kind, -1 | 1 | 2 | 4) {
-                return Err(bad(body, format!("parameter {name} has unknown data type {kind}")));
+                return Err(bad(
+                    body,
+                    format!("parameter {name} has unknown data type {kind}"),
+                ));
             }
             let dims: Vec<usize> = r
                 .slice(body + 2, ndims, "parameter dimensions")?
@@ -213,7 +228,11 @@ fn parse_parameters(r: &Reader, start: usize) -> Result<Params, C3dProblem> {
             let count: usize = dims.iter().product();
             let len = count * kind.unsigned_abs() as usize;
             let data = r
-                .slice(body + 2 + ndims, len, &format!("the value of parameter {name}"))?
+                .slice(
+                    body + 2 + ndims,
+                    len,
+                    &format!("the value of parameter {name}"),
+                )?
                 .to_vec();
             raw.push((id, name, Param { kind, dims, data }));
         }
@@ -222,7 +241,10 @@ fn parse_parameters(r: &Reader, start: usize) -> Result<Params, C3dProblem> {
         }
         let next = off_pos as i64 + offset as i64;
         if next <= pos as i64 {
-            return Err(bad(off_pos, format!("offset {offset} to the next item points backwards")));
+            return Err(bad(
+                off_pos,
+                format!("offset {offset} to the next item points backwards"),
+            ));
         }
         pos = next as usize;
     }
@@ -270,14 +292,24 @@ fn param_number(
             .data
             .get(0..4)
             .map(|b| decode_f32(proc, [b[0], b[1], b[2], b[3]]) as f64),
-        _ => return Err(bad_param(group, name, "is text where a number was expected")),
+        _ => {
+            return Err(bad_param(
+                group,
+                name,
+                "is text where a number was expected",
+            ))
+        }
     };
     v.map(Some)
         .ok_or_else(|| bad_param(group, name, "has no value"))
 }
 
 /// A character array parameter as a list of trimmed strings.
-fn param_strings(params: &Params, group: &str, name: &str) -> Result<Option<Vec<String>>, C3dProblem> {
+fn param_strings(
+    params: &Params,
+    group: &str,
+    name: &str,
+) -> Result<Option<Vec<String>>, C3dProblem> {
     let Some(p) = get(params, group, name) else {
         return Ok(None);
     };
@@ -334,17 +366,25 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
     let header_data_start = r.u16_at(16, "header")? as usize;
     let header_rate = r.f32_at(20, "header")? as f64;
 
-    let n_points = param_number(&params, proc, "POINT", "USED")?
-        .map_or(header_points, |v| v as usize);
+    let n_points =
+        param_number(&params, proc, "POINT", "USED")?.map_or(header_points, |v| v as usize);
     let scale = param_number(&params, proc, "POINT", "SCALE")?.unwrap_or(header_scale);
     let rate = param_number(&params, proc, "POINT", "RATE")?.unwrap_or(header_rate);
     let data_start = param_number(&params, proc, "POINT", "DATA_START")?
         .map_or(header_data_start, |v| v as usize);
     if !scale.is_finite() || scale == 0.0 {
-        return Err(bad_param("POINT", "SCALE", format!("is {scale}, which cannot scale data")));
+        return Err(bad_param(
+            "POINT",
+            "SCALE",
+            format!("is {scale}, which cannot scale data"),
+        ));
     }
     if !(rate.is_finite() && rate > 0.0) {
-        return Err(bad_param("POINT", "RATE", format!("is {rate}; a rate must be a positive number of Hz")));
+        return Err(bad_param(
+            "POINT",
+            "RATE",
+            format!("is {rate}; a rate must be a positive number of Hz"),
+        ));
     }
     let n_frames = if last_frame >= first_frame {
         (last_frame - first_frame + 1) as usize
@@ -359,14 +399,23 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
         _ => n_frames,
     };
     if data_start == 0 {
-        return Err(bad_param("POINT", "DATA_START", "is 0; blocks are numbered from 1"));
+        return Err(bad_param(
+            "POINT",
+            "DATA_START",
+            "is 0; blocks are numbered from 1",
+        ));
     }
 
     let units_raw = param_strings(&params, "POINT", "UNITS")?
         .and_then(|v| v.into_iter().next())
         .unwrap_or_else(|| "mm".to_string());
-    let unit_m = length_unit_to_m(&units_raw)
-        .ok_or_else(|| bad_param("POINT", "UNITS", format!("is {units_raw:?}, not a length unit robcap knows (mm, cm, m)")))?;
+    let unit_m = length_unit_to_m(&units_raw).ok_or_else(|| {
+        bad_param(
+            "POINT",
+            "UNITS",
+            format!("is {units_raw:?}, not a length unit robcap knows (mm, cm, m)"),
+        )
+    })?;
 
     let mut labels = Vec::with_capacity(n_points);
     for name in ["LABELS", "LABELS2", "LABELS3", "LABELS4"] {
@@ -442,9 +491,8 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
             samples.push(sample);
         }
     }
-    let mut rec = Recording::from_samples(rate, labels, samples).ok_or_else(|| {
-        C3dProblem::Inconsistent("point count and sample count disagree".into())
-    })?;
+    let mut rec = Recording::from_samples(rate, labels, samples)
+        .ok_or_else(|| C3dProblem::Inconsistent("point count and sample count disagree".into()))?;
     rec.first_frame = first_frame;
     Ok((rec, notes))
 }
@@ -492,13 +540,15 @@ impl ParamWriter {
                 self.out.push(2);
                 self.out.push(dims.len() as u8);
                 self.out.extend_from_slice(&dims);
-                v.iter().for_each(|x| self.out.extend_from_slice(&x.to_le_bytes()));
+                v.iter()
+                    .for_each(|x| self.out.extend_from_slice(&x.to_le_bytes()));
             }
             Value::F32(v, dims) => {
                 self.out.push(4);
                 self.out.push(dims.len() as u8);
                 self.out.extend_from_slice(&dims);
-                v.iter().for_each(|x| self.out.extend_from_slice(&x.to_le_bytes()));
+                v.iter()
+                    .for_each(|x| self.out.extend_from_slice(&x.to_le_bytes()));
             }
             Value::Text(strings) => {
                 let width = strings.iter().map(|s| s.len()).max().unwrap_or(0).max(1);
@@ -550,26 +600,66 @@ pub fn encode_c3d(rec: &Recording) -> Result<Vec<u8>, String> {
         last_offset_pos: None,
     };
     pw.group(1, "POINT", "3-D point parameters");
-    pw.param(1, "USED", Value::I16(&[n_points as i16], vec![]), "number of points");
-    pw.param(1, "SCALE", Value::F32(&[WRITE_SCALE], vec![]), "negative: float storage");
+    pw.param(
+        1,
+        "USED",
+        Value::I16(&[n_points as i16], vec![]),
+        "number of points",
+    );
+    pw.param(
+        1,
+        "SCALE",
+        Value::F32(&[WRITE_SCALE], vec![]),
+        "negative: float storage",
+    );
     pw.param(1, "RATE", Value::F32(&[rate], vec![]), "frames per second");
     let data_start_pos = pw.out.len() + 2 + "DATA_START".len() + 2 + 2;
-    pw.param(1, "DATA_START", Value::I16(&[0], vec![]), "first block of data");
-    pw.param(1, "FRAMES", Value::I16(&[frames_u16], vec![]), "number of frames");
+    pw.param(
+        1,
+        "DATA_START",
+        Value::I16(&[0], vec![]),
+        "first block of data",
+    );
+    pw.param(
+        1,
+        "FRAMES",
+        Value::I16(&[frames_u16], vec![]),
+        "number of frames",
+    );
     pw.param(1, "UNITS", Value::Text(vec!["mm".into()]), "length unit");
     pw.param(1, "LABELS", Value::Text(labels), "point labels");
-    pw.param(1, "DESCRIPTIONS", Value::Text(descriptions), "point descriptions");
+    pw.param(
+        1,
+        "DESCRIPTIONS",
+        Value::Text(descriptions),
+        "point descriptions",
+    );
     pw.group(2, "ANALOG", "analog parameters");
     pw.param(2, "USED", Value::I16(&[0], vec![]), "no analog channels");
     pw.param(2, "RATE", Value::F32(&[rate], vec![]), "analog rate");
     pw.param(2, "GEN_SCALE", Value::F32(&[1.0], vec![]), "general scale");
     pw.group(3, "TRIAL", "trial parameters");
-    pw.param(3, "ACTUAL_START_FIELD", Value::I16(&[1, 0], vec![2]), "first frame");
+    pw.param(
+        3,
+        "ACTUAL_START_FIELD",
+        Value::I16(&[1, 0], vec![2]),
+        "first frame",
+    );
     let end = [n_frames as u16 as i16, (n_frames >> 16) as i16];
-    pw.param(3, "ACTUAL_END_FIELD", Value::I16(&end, vec![2]), "last frame");
+    pw.param(
+        3,
+        "ACTUAL_END_FIELD",
+        Value::I16(&end, vec![2]),
+        "last frame",
+    );
     pw.group(4, "MANUFACTURER", "writer");
     pw.param(4, "COMPANY", Value::Text(vec!["robcap".into()]), "");
-    pw.param(4, "SOFTWARE", Value::Text(vec![format!("robcap {}", env!("CARGO_PKG_VERSION"))]), "");
+    pw.param(
+        4,
+        "SOFTWARE",
+        Value::Text(vec![format!("robcap {}", env!("CARGO_PKG_VERSION"))]),
+        "",
+    );
     // The last item's offset stays 0: the end of the section.
     let mut params = pw.out;
     params.extend_from_slice(&[0, 0]);
@@ -603,7 +693,9 @@ pub fn encode_c3d(rec: &Recording) -> Result<Vec<u8>, String> {
             let (xyz, res) = match rec.sample(f, p) {
                 Some(s) if s.position.iter().all(|c| c.is_finite()) => {
                     let mm = s.position * 1000.0;
-                    let r = (s.residual * 1000.0 / res_unit_mm).round().clamp(0.0, 255.0);
+                    let r = (s.residual * 1000.0 / res_unit_mm)
+                        .round()
+                        .clamp(0.0, 255.0);
                     ([mm.x as f32, mm.y as f32, mm.z as f32], r as f32)
                 }
                 _ => ([0.0f32; 3], -1.0f32),
@@ -645,13 +737,19 @@ mod tests {
 
     #[test]
     fn short_or_unsigned_bytes_are_errors() {
-        assert!(matches!(parse_c3d(&[0u8; 10]), Err(C3dProblem::Truncated { .. })));
+        assert!(matches!(
+            parse_c3d(&[0u8; 10]),
+            Err(C3dProblem::Truncated { .. })
+        ));
         let mut b = vec![0u8; 1024];
         b[0] = 2;
         assert!(matches!(parse_c3d(&b), Err(C3dProblem::BadSignature(0))));
         b[1] = 0x50;
         assert!(matches!(parse_c3d(&b), Err(C3dProblem::BadProcessor(0))));
         b[0] = 9;
-        assert!(matches!(parse_c3d(&b), Err(C3dProblem::BadParameterBlock(9))));
+        assert!(matches!(
+            parse_c3d(&b),
+            Err(C3dProblem::BadParameterBlock(9))
+        ));
     }
 }

@@ -88,18 +88,32 @@ pub fn read_csv(path: &Path) -> Result<Recording, CsvError> {
 
 /// Parses CSV text; errors carry the 1-based line number.
 pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines.next().ok_or((1, "empty file, no header".to_string()))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (_, header) = lines
+        .next()
+        .ok_or((1, "empty file, no header".to_string()))?;
     let cols: Vec<&str> = header.split(',').map(str::trim).collect();
     if cols.len() < 2 || cols[0] != "frame" || cols[1] != "time" {
         return Err((1, "header must start with frame,time".into()));
     }
     if (cols.len() - 2) % 3 != 0 {
-        return Err((1, format!("{} marker columns is not a multiple of 3 (x, y, z per marker)", cols.len() - 2)));
+        return Err((
+            1,
+            format!(
+                "{} marker columns is not a multiple of 3 (x, y, z per marker)",
+                cols.len() - 2
+            ),
+        ));
     }
     let mut labels = Vec::new();
     for (k, chunk) in cols[2..].chunks(3).enumerate() {
-        let label = chunk[0].strip_suffix("_x").ok_or((1, format!("column {} is {:?}, expected <label>_x", 3 + 3 * k, chunk[0])))?;
+        let label = chunk[0].strip_suffix("_x").ok_or((
+            1,
+            format!("column {} is {:?}, expected <label>_x", 3 + 3 * k, chunk[0]),
+        ))?;
         for (axis, c) in ["_y", "_z"].iter().zip(&chunk[1..]) {
             if c.strip_suffix(axis) != Some(label) {
                 return Err((1, format!("column {c:?} should be {label}{axis}")));
@@ -115,17 +129,30 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
         let lineno = i + 1;
         let cells: Vec<&str> = line.split(',').map(str::trim).collect();
         if cells.len() != 2 + 3 * n {
-            return Err((lineno, format!("{} cells, the header has {}", cells.len(), 2 + 3 * n)));
+            return Err((
+                lineno,
+                format!("{} cells, the header has {}", cells.len(), 2 + 3 * n),
+            ));
         }
-        let frame: u32 = cells[0].parse().map_err(|_| (lineno, format!("frame {:?} is not a whole number", cells[0])))?;
+        let frame: u32 = cells[0].parse().map_err(|_| {
+            (
+                lineno,
+                format!("frame {:?} is not a whole number", cells[0]),
+            )
+        })?;
         let expected = first_frame.map(|f0: u32| f0 + times.len() as u32);
         if let Some(e) = expected {
             if frame != e {
-                return Err((lineno, format!("frame {frame} out of sequence, expected {e}")));
+                return Err((
+                    lineno,
+                    format!("frame {frame} out of sequence, expected {e}"),
+                ));
             }
         }
         first_frame.get_or_insert(frame);
-        let t: f64 = cells[1].parse().map_err(|_| (lineno, format!("time {:?} is not a number", cells[1])))?;
+        let t: f64 = cells[1]
+            .parse()
+            .map_err(|_| (lineno, format!("time {:?} is not a number", cells[1])))?;
         if !t.is_finite() {
             return Err((lineno, format!("time {t} is not finite")));
         }
@@ -137,7 +164,12 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
                 0 => {
                     let mut v = [0.0f64; 3];
                     for (a, c) in v.iter_mut().zip(xyz) {
-                        *a = c.parse().map_err(|_| (lineno, format!("marker {}: {c:?} is not a number", labels[k])))?;
+                        *a = c.parse().map_err(|_| {
+                            (
+                                lineno,
+                                format!("marker {}: {c:?} is not a number", labels[k]),
+                            )
+                        })?;
                         if !a.is_finite() {
                             return Err((lineno, format!("marker {}: coordinate {c} is not finite (leave the cells empty for a missing sample)", labels[k])));
                         }
@@ -147,7 +179,12 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
                         residual: 0.0,
                     })
                 }
-                _ => return Err((lineno, format!("marker {}: only some of x, y, z are empty", labels[k]))),
+                _ => {
+                    return Err((
+                        lineno,
+                        format!("marker {}: only some of x, y, z are empty", labels[k]),
+                    ))
+                }
             };
             samples.push(sample);
         }
@@ -156,14 +193,15 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
         [] | [_] => return Err((2, "fewer than two frames: the rate cannot be known".into())),
         [t0, .., tn] => {
             let dt = (tn - t0) / (times.len() - 1) as f64;
-            if !(dt > 0.0) {
+            if dt.is_nan() || dt <= 0.0 {
                 return Err((2, "time does not increase".into()));
             }
             // A rate is a round number of Hz in practice; keep the precision the file gives.
             1.0 / dt
         }
     };
-    let mut rec = Recording::from_samples(rate, labels, samples).ok_or((1, "inconsistent table".to_string()))?;
+    let mut rec = Recording::from_samples(rate, labels, samples)
+        .ok_or((1, "inconsistent table".to_string()))?;
     rec.first_frame = first_frame.unwrap_or(1);
     Ok(rec)
 }

@@ -81,7 +81,10 @@ pub struct AcquisitionSpec {
 #[non_exhaustive]
 pub enum DatasetError {
     #[error("{path}: cannot read: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {message}")]
     Syntax { path: PathBuf, message: String },
     #[error("{path}: {what}")]
@@ -91,21 +94,31 @@ pub enum DatasetError {
 /// Reads and validates `DIR/dataset.toml`.
 pub fn load_spec(dir: &Path) -> Result<DatasetSpec, DatasetError> {
     let path = dir.join(DATASET_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|source| DatasetError::Io { path: path.clone(), source })?;
-    let raw: RawDataset = toml::from_str(&text).map_err(|e| DatasetError::Syntax { path: path.clone(), message: e.to_string() })?;
+    let text = std::fs::read_to_string(&path).map_err(|source| DatasetError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let raw: RawDataset = toml::from_str(&text).map_err(|e| DatasetError::Syntax {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
     validate(dir, raw).map_err(|what| DatasetError::Invalid { path, what })
 }
 
 fn validate(dir: &Path, raw: RawDataset) -> Result<DatasetSpec, String> {
-    let frame_markers: [String; 3] = raw
-        .frame_markers
-        .clone()
-        .try_into()
-        .map_err(|_| format!("frame_markers must name exactly three markers (O, A, B), got {}", raw.frame_markers.len()))?;
+    let frame_markers: [String; 3] = raw.frame_markers.clone().try_into().map_err(|_| {
+        format!(
+            "frame_markers must name exactly three markers (O, A, B), got {}",
+            raw.frame_markers.len()
+        )
+    })?;
     let mut all: Vec<&String> = frame_markers.iter().chain(&raw.tracked).collect();
     all.sort();
     if let Some(w) = all.windows(2).find(|w| w[0] == w[1]) {
-        return Err(format!("marker {:?} is named twice in frame_markers/tracked", w[0]));
+        return Err(format!(
+            "marker {:?} is named twice in frame_markers/tracked",
+            w[0]
+        ));
     }
     if raw.tracked.is_empty() {
         return Err("tracked names no marker".into());
@@ -122,7 +135,10 @@ fn validate(dir: &Path, raw: RawDataset) -> Result<DatasetSpec, String> {
         None => None,
         Some(p) => {
             let v = |c: [f64; 3]| Vector3::new(mm_to_m(c[0]), mm_to_m(c[1]), mm_to_m(c[2]));
-            Some(PlateGeometry::from_points(&v(p.o), &v(p.a), &v(p.b)).map_err(|e| format!("[plate]: {e}"))?)
+            Some(
+                PlateGeometry::from_points(&v(p.o), &v(p.a), &v(p.b))
+                    .map_err(|e| format!("[plate]: {e}"))?,
+            )
         }
     };
     let acquisitions = raw
@@ -135,7 +151,13 @@ fn validate(dir: &Path, raw: RawDataset) -> Result<DatasetSpec, String> {
             truth: a.truth.as_ref().map(|t| dir.join(t)),
         })
         .collect();
-    Ok(DatasetSpec { dir: dir.to_path_buf(), frame_markers, tracked: raw.tracked, nominal_plate, acquisitions })
+    Ok(DatasetSpec {
+        dir: dir.to_path_buf(),
+        frame_markers,
+        tracked: raw.tracked,
+        nominal_plate,
+        acquisitions,
+    })
 }
 
 /// One acquisition's tracks, aligned frame by frame.
@@ -162,13 +184,23 @@ pub enum AcquisitionError {
     #[error("{path}: {source}")]
     Label { path: PathBuf, source: LabelError },
     #[error("{mobile} and {fixed} {what}")]
-    Mismatch { mobile: PathBuf, fixed: PathBuf, what: String },
+    Mismatch {
+        mobile: PathBuf,
+        fixed: PathBuf,
+        what: String,
+    },
 }
 
 fn tracks(rec: &Recording, path: &Path, labels: &[String]) -> Result<Vec<usize>, AcquisitionError> {
     labels
         .iter()
-        .map(|l| rec.point_index(l).map_err(|source| AcquisitionError::Label { path: path.to_path_buf(), source }))
+        .map(|l| {
+            rec.point_index(l)
+                .map_err(|source| AcquisitionError::Label {
+                    path: path.to_path_buf(),
+                    source,
+                })
+        })
         .collect()
 }
 
@@ -177,15 +209,29 @@ fn positions(rec: &Recording, point: usize) -> Vec<Option<Vector3<f64>>> {
 }
 
 /// Reads one acquisition's files and checks that they agree.
-pub fn load_acquisition(spec: &DatasetSpec, acq: &AcquisitionSpec) -> Result<Acquisition, AcquisitionError> {
+pub fn load_acquisition(
+    spec: &DatasetSpec,
+    acq: &AcquisitionSpec,
+) -> Result<Acquisition, AcquisitionError> {
     let mobile = read_recording(&acq.mobile)?;
     let fixed = read_recording(&acq.fixed)?;
-    let mismatch = |what: String| AcquisitionError::Mismatch { mobile: acq.mobile.clone(), fixed: acq.fixed.clone(), what };
+    let mismatch = |what: String| AcquisitionError::Mismatch {
+        mobile: acq.mobile.clone(),
+        fixed: acq.fixed.clone(),
+        what,
+    };
     if (mobile.rate_hz - fixed.rate_hz).abs() > 1e-6 * fixed.rate_hz {
-        return Err(mismatch(format!("differ in rate ({} Hz vs {} Hz); the two systems must be synchronised", mobile.rate_hz, fixed.rate_hz)));
+        return Err(mismatch(format!(
+            "differ in rate ({} Hz vs {} Hz); the two systems must be synchronised",
+            mobile.rate_hz, fixed.rate_hz
+        )));
     }
     if mobile.n_frames() != fixed.n_frames() {
-        return Err(mismatch(format!("differ in frame count ({} vs {}); the two systems must be synchronised", mobile.n_frames(), fixed.n_frames())));
+        return Err(mismatch(format!(
+            "differ in frame count ({} vs {}); the two systems must be synchronised",
+            mobile.n_frames(),
+            fixed.n_frames()
+        )));
     }
     let m_idx = tracks(&mobile, &acq.mobile, &spec.tracked)?;
     let f_idx = tracks(&fixed, &acq.fixed, &spec.tracked)?;
@@ -195,7 +241,12 @@ pub fn load_acquisition(spec: &DatasetSpec, acq: &AcquisitionSpec) -> Result<Acq
         Some(path) => {
             let t = read_recording(path)?;
             if t.n_frames() != fixed.n_frames() {
-                return Err(mismatch(format!("have {} frames but the truth file {} has {}", fixed.n_frames(), path.display(), t.n_frames())));
+                return Err(mismatch(format!(
+                    "have {} frames but the truth file {} has {}",
+                    fixed.n_frames(),
+                    path.display(),
+                    t.n_frames()
+                )));
             }
             let idx = tracks(&t, path, &spec.tracked)?;
             Some(idx.iter().map(|&i| positions(&t, i)).collect())
@@ -205,9 +256,20 @@ pub fn load_acquisition(spec: &DatasetSpec, acq: &AcquisitionSpec) -> Result<Acq
         name: acq.name.clone(),
         rate_hz: fixed.rate_hz,
         n_frames: fixed.n_frames(),
-        mobile: m_idx.iter().map(|&i| (0..mobile.n_frames()).map(|f| mobile.sample(f, i)).collect()).collect(),
+        mobile: m_idx
+            .iter()
+            .map(|&i| {
+                (0..mobile.n_frames())
+                    .map(|f| mobile.sample(f, i))
+                    .collect()
+            })
+            .collect(),
         fixed: f_idx.iter().map(|&i| positions(&fixed, i)).collect(),
-        plate: [positions(&fixed, p_idx[0]), positions(&fixed, p_idx[1]), positions(&fixed, p_idx[2])],
+        plate: [
+            positions(&fixed, p_idx[0]),
+            positions(&fixed, p_idx[1]),
+            positions(&fixed, p_idx[2]),
+        ],
         truth,
     })
 }
@@ -215,6 +277,10 @@ pub fn load_acquisition(spec: &DatasetSpec, acq: &AcquisitionSpec) -> Result<Acq
 /// Writes `dataset.toml` for a list of acquisitions.
 pub fn write_spec(dir: &Path, raw: &RawDataset) -> Result<(), DatasetError> {
     let path = dir.join(DATASET_FILE);
-    let text = toml::to_string_pretty(raw).map_err(|e| DatasetError::Invalid { path: path.clone(), what: e.to_string() })?;
-    crate::io::write_atomically(&path, text.as_bytes()).map_err(|source| DatasetError::Io { path, source })
+    let text = toml::to_string_pretty(raw).map_err(|e| DatasetError::Invalid {
+        path: path.clone(),
+        what: e.to_string(),
+    })?;
+    crate::io::write_atomically(&path, text.as_bytes())
+        .map_err(|source| DatasetError::Io { path, source })
 }

@@ -2,7 +2,7 @@
 //! caller loads files and writes outputs ([`super::run`]).
 
 use nalgebra::Vector3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::core::calibration::{self, Calibration, Correspondence, FitLimits, Model, Robust};
 use crate::core::frames::{plate_pose, smooth_poses, Basis, FrameError, PlateGeometry, PlatePose};
@@ -13,7 +13,7 @@ use crate::io::dataset::Acquisition;
 use crate::recording::{Recording, Sample};
 
 /// Where the rigid basis takes the plate's shape from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PlateSource {
     /// The mean |OA|, |OB| and angle AOB over every frame the fixed Mocap saw: the plate is
@@ -24,7 +24,7 @@ pub enum PlateSource {
 }
 
 /// Which frames of the calibration acquisition supply its NC points.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Selection {
     /// The first NC usable frames, as the paper.
@@ -223,19 +223,31 @@ pub struct Evaluation {
 }
 
 /// Applies the detection filter and fills gaps.
-pub fn prepare(acq: &Acquisition, min_presence: f64, tracked: &[String], frame_markers: &[String; 3]) -> Result<Prepared, String> {
+pub fn prepare(
+    acq: &Acquisition,
+    min_presence: f64,
+    tracked: &[String],
+    frame_markers: &[String; 3],
+) -> Result<Prepared, String> {
     let n = acq.n_frames;
     if n == 0 {
         return Err("no frames".into());
     }
-    let mobile_pos: Vec<Vec<Option<Vector3<f64>>>> = acq.mobile.iter().map(|t| t.iter().map(|s| s.map(|s| s.position)).collect()).collect();
+    let mobile_pos: Vec<Vec<Option<Vector3<f64>>>> = acq
+        .mobile
+        .iter()
+        .map(|t| t.iter().map(|s| s.map(|s| s.position)).collect())
+        .collect();
     let mut needed: Vec<(String, &Vec<Option<Vector3<f64>>>)> = Vec::new();
     for (i, l) in tracked.iter().enumerate() {
         needed.push((format!("{l} in the mobile recording"), &mobile_pos[i]));
         needed.push((format!("{l} in the fixed recording"), &acq.fixed[i]));
     }
     for (i, l) in frame_markers.iter().enumerate() {
-        needed.push((format!("frame marker {l} in the fixed recording"), &acq.plate[i]));
+        needed.push((
+            format!("frame marker {l} in the fixed recording"),
+            &acq.plate[i],
+        ));
     }
     let low: Vec<String> = needed
         .iter()
@@ -245,16 +257,32 @@ pub fn prepare(acq: &Acquisition, min_presence: f64, tracked: &[String], frame_m
         })
         .collect();
     if !low.is_empty() {
-        return Err(format!("{} (detection filter: at least {:.1} %)", low.join("; "), 100.0 * min_presence));
+        return Err(format!(
+            "{} (detection filter: at least {:.1} %)",
+            low.join("; "),
+            100.0 * min_presence
+        ));
     }
-    let fill = |t: &Vec<Option<Vector3<f64>>>| fill_linear(t).ok_or("a needed marker is never present".to_string());
+    let fill = |t: &Vec<Option<Vector3<f64>>>| {
+        fill_linear(t).ok_or("a needed marker is never present".to_string())
+    };
     let mobile = mobile_pos.iter().map(fill).collect::<Result<Vec<_>, _>>()?;
     let fixed = acq.fixed.iter().map(fill).collect::<Result<Vec<_>, _>>()?;
-    let plate_seen: Vec<bool> = (0..n).map(|f| acq.plate.iter().all(|t| t[f].is_some())).collect();
-    let observed = (0..tracked.len())
-        .map(|i| (0..n).map(|f| plate_seen[f] && mobile_pos[i][f].is_some() && acq.fixed[i][f].is_some()).collect())
+    let plate_seen: Vec<bool> = (0..n)
+        .map(|f| acq.plate.iter().all(|t| t[f].is_some()))
         .collect();
-    let mobile_residual = acq.mobile.iter().map(|t| t.iter().map(|s| s.map_or(0.0, |s| s.residual)).collect()).collect();
+    let observed = (0..tracked.len())
+        .map(|i| {
+            (0..n)
+                .map(|f| plate_seen[f] && mobile_pos[i][f].is_some() && acq.fixed[i][f].is_some())
+                .collect()
+        })
+        .collect();
+    let mobile_residual = acq
+        .mobile
+        .iter()
+        .map(|t| t.iter().map(|s| s.map_or(0.0, |s| s.residual)).collect())
+        .collect();
     Ok(Prepared {
         name: acq.name.clone(),
         rate_hz: acq.rate_hz,
@@ -271,14 +299,28 @@ pub fn prepare(acq: &Acquisition, min_presence: f64, tracked: &[String], frame_m
 }
 
 /// Computes `T_F_M` for every frame from the gap-filled plate markers.
-pub fn compute_poses(p: &mut Prepared, plate_tracks: &[Vec<Vector3<f64>>; 3], basis: Basis, plate: &PlateGeometry, smooth: usize) {
+pub fn compute_poses(
+    p: &mut Prepared,
+    plate_tracks: &[Vec<Vector3<f64>>; 3],
+    basis: Basis,
+    plate: &PlateGeometry,
+    smooth: usize,
+) {
     let raw: Vec<Option<PlatePose>> = (0..p.n_frames)
-        .map(|f| match plate_pose(basis, plate, &plate_tracks[0][f], &plate_tracks[1][f], &plate_tracks[2][f]) {
-            Ok(pose) => Some(pose),
-            Err(e) => {
-                p.degenerate_frames += 1;
-                p.first_degenerate.get_or_insert((f, e));
-                None
+        .map(|f| {
+            match plate_pose(
+                basis,
+                plate,
+                &plate_tracks[0][f],
+                &plate_tracks[1][f],
+                &plate_tracks[2][f],
+            ) {
+                Ok(pose) => Some(pose),
+                Err(e) => {
+                    p.degenerate_frames += 1;
+                    p.first_degenerate.get_or_insert((f, e));
+                    None
+                }
             }
         })
         .collect();
@@ -286,13 +328,17 @@ pub fn compute_poses(p: &mut Prepared, plate_tracks: &[Vec<Vector3<f64>>; 3], ba
 }
 
 fn select_frames(p: &Prepared, nc: usize, sel: Selection) -> Vec<usize> {
-    let usable: Vec<usize> = (0..p.n_frames).filter(|&f| p.poses[f].is_some() && p.observed.iter().all(|o| o[f])).collect();
+    let usable: Vec<usize> = (0..p.n_frames)
+        .filter(|&f| p.poses[f].is_some() && p.observed.iter().all(|o| o[f]))
+        .collect();
     if nc >= usable.len() {
         return usable;
     }
     match sel {
         Selection::First => usable[..nc].to_vec(),
-        Selection::Spread => (0..nc).map(|k| usable[(k * usable.len() + usable.len() / (2 * nc)) / nc]).collect(),
+        Selection::Spread => (0..nc)
+            .map(|k| usable[(k * usable.len() + usable.len() / (2 * nc)) / nc])
+            .collect(),
     }
 }
 
@@ -301,7 +347,11 @@ fn correspondences(p: &Prepared, frames: &[usize]) -> Vec<Correspondence> {
     for &f in frames {
         let Some(pose) = p.poses[f] else { continue };
         for m in 0..p.mobile.len() {
-            out.push(Correspondence { p_m: p.mobile[m][f], t_f_m: pose.t_f_m, p_f: p.fixed[m][f] });
+            out.push(Correspondence {
+                p_m: p.mobile[m][f],
+                t_f_m: pose.t_f_m,
+                p_f: p.fixed[m][f],
+            });
         }
     }
     out
@@ -329,9 +379,14 @@ fn accumulate(p: &Prepared, cal: &Calibration, truth: bool, acc: &mut ErrorAccum
     }
 }
 
-fn errors<'a>(ps: impl IntoIterator<Item = &'a Prepared>, cal: &Calibration, truth: bool) -> Option<AxisErrors> {
+fn errors<'a>(
+    ps: impl IntoIterator<Item = &'a Prepared>,
+    cal: &Calibration,
+    truth: bool,
+) -> Option<AxisErrors> {
     let mut acc = ErrorAccumulator::default();
-    ps.into_iter().for_each(|p| accumulate(p, cal, truth, &mut acc));
+    ps.into_iter()
+        .for_each(|p| accumulate(p, cal, truth, &mut acc));
     acc.summary_mm()
 }
 
@@ -370,7 +425,10 @@ pub fn evaluate(
                 prepared.push(p);
                 plate_tracks.push((filled, acq.plate.clone()));
             }
-            Err(reason) => rejected.push(Rejection { name: acq.name.clone(), reason }),
+            Err(reason) => rejected.push(Rejection {
+                name: acq.name.clone(),
+                reason,
+            }),
         }
     }
     let pipeline = opts.describe();
@@ -395,17 +453,28 @@ pub fn evaluate(
     }
 
     let estimated = PlateGeometry::estimate(plate_tracks.iter().flat_map(|(_, raw)| {
-        (0..raw[0].len()).filter_map(move |f| Some([raw[0][f].as_ref()?, raw[1][f].as_ref()?, raw[2][f].as_ref()?]))
+        (0..raw[0].len()).filter_map(move |f| {
+            Some([
+                raw[0][f].as_ref()?,
+                raw[1][f].as_ref()?,
+                raw[2][f].as_ref()?,
+            ])
+        })
     }))
     .ok_or("no frame shows O, A and B in a usable configuration")?;
     let plate = match opts.plate {
         PlateSource::Estimated => estimated,
-        PlateSource::Nominal => *nominal_plate.ok_or("--plate nominal needs a [plate] table in dataset.toml")?,
+        PlateSource::Nominal => {
+            *nominal_plate.ok_or("--plate nominal needs a [plate] table in dataset.toml")?
+        }
     };
     for (p, (filled, _)) in prepared.iter_mut().zip(&plate_tracks) {
         compute_poses(p, filled, opts.basis, &plate, opts.smooth_frames);
     }
-    let (res_sum, res_n) = prepared.iter().flat_map(|p| p.poses.iter().flatten()).fold((0.0, 0usize), |(s, n), q| (s + q.residual_m, n + 1));
+    let (res_sum, res_n) = prepared
+        .iter()
+        .flat_map(|p| p.poses.iter().flatten())
+        .fold((0.0, 0usize), |(s, n), q| (s + q.residual_m, n + 1));
     let plate_report = PlateReport {
         source: opts.plate,
         oa_mm: (plate.a - plate.o).norm() * 1e3,
@@ -413,7 +482,11 @@ pub fn evaluate(
         angle_aob_deg: plate.angle_aob_rad().to_degrees(),
         nominal_angle_aob_deg: nominal_plate.map(|p| p.angle_aob_rad().to_degrees()),
         degenerate_frames: prepared.iter().map(|p| p.degenerate_frames).sum(),
-        mean_fit_residual_mm: if res_n > 0 { res_sum / res_n as f64 * 1e3 } else { 0.0 },
+        mean_fit_residual_mm: if res_n > 0 {
+            res_sum / res_n as f64 * 1e3
+        } else {
+            0.0
+        },
     };
 
     let identity = Calibration::identity();
@@ -433,15 +506,25 @@ pub fn evaluate(
         },
     };
     let cal_acq = &prepared[cal_idx];
-    let held_out: Vec<&Prepared> = prepared.iter().enumerate().filter(|(i, _)| *i != cal_idx).map(|(_, p)| p).collect();
+    let held_out: Vec<&Prepared> = prepared
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != cal_idx)
+        .map(|(_, p)| p)
+        .collect();
     // With a single acquisition there is nothing held out: evaluate on it, and say so by
     // leaving `calibrated` equal to `calibration_acquisition`.
-    let eval_set: Vec<&Prepared> = if held_out.is_empty() { vec![cal_acq] } else { held_out.clone() };
+    let eval_set: Vec<&Prepared> = if held_out.is_empty() {
+        vec![cal_acq]
+    } else {
+        held_out.clone()
+    };
 
     let fit_nc = |nc: usize, model: Model| -> Result<Calibration, String> {
         let frames = select_frames(cal_acq, nc, opts.selection);
         let pts = correspondences(cal_acq, &frames);
-        calibration::fit(model, opts.robust, &pts, &opts.limits).map_err(|e| format!("acquisition {}: {e}", cal_acq.name))
+        calibration::fit(model, opts.robust, &pts, &opts.limits)
+            .map_err(|e| format!("acquisition {}: {e}", cal_acq.name))
     };
 
     let (calibration, calibration_error) = match opts.model {
@@ -464,7 +547,10 @@ pub fn evaluate(
         rms_residual_mm: c.rms_residual_m * 1e3,
         condition: c.condition,
         iterations: c.iterations,
-        parameters: CalibrationParameters { room: mm_rows(&c.room), bar: mm_rows(&c.bar) },
+        parameters: CalibrationParameters {
+            room: mm_rows(&c.room),
+            bar: mm_rows(&c.bar),
+        },
     });
 
     let nc_sweep = match opts.model {
@@ -473,31 +559,61 @@ pub fn evaluate(
             .sweep
             .iter()
             .map(|&nc| {
-                let r = if nc == 0 { Ok(identity.clone()) } else { fit_nc(nc, model) };
+                let r = if nc == 0 {
+                    Ok(identity.clone())
+                } else {
+                    fit_nc(nc, model)
+                };
                 match r {
                     Ok(c) => {
                         let e = errors(eval_set.iter().copied(), &c, false).map(|e| e.d3);
-                        SweepPoint { nc, mean: e.map(|s| s.mean), std: e.map(|s| s.std), max: e.map(|s| s.max), error: None }
+                        SweepPoint {
+                            nc,
+                            mean: e.map(|s| s.mean),
+                            std: e.map(|s| s.std),
+                            max: e.map(|s| s.max),
+                            error: None,
+                        }
                     }
-                    Err(e) => SweepPoint { nc, mean: None, std: None, max: None, error: Some(e) },
+                    Err(e) => SweepPoint {
+                        nc,
+                        mean: None,
+                        std: None,
+                        max: None,
+                        error: Some(e),
+                    },
                 }
             })
             .collect(),
     };
 
-    let calibrated = calibration.as_ref().and_then(|c| errors(eval_set.iter().copied(), c, false));
-    let calibrated_all = calibration.as_ref().and_then(|c| errors(&prepared, c, false));
-    let calibration_acquisition = calibration.as_ref().and_then(|c| errors([cal_acq], c, false));
-    let against_truth = prepared.iter().any(|p| p.truth.is_some()).then(|| TruthReport {
-        fixed_mocap: fixed_vs_truth(eval_set.iter().copied()),
-        uncalibrated: errors(eval_set.iter().copied(), &identity, true),
-        calibrated: calibration.as_ref().and_then(|c| errors(eval_set.iter().copied(), c, true)),
-    });
+    let calibrated = calibration
+        .as_ref()
+        .and_then(|c| errors(eval_set.iter().copied(), c, false));
+    let calibrated_all = calibration
+        .as_ref()
+        .and_then(|c| errors(&prepared, c, false));
+    let calibration_acquisition = calibration
+        .as_ref()
+        .and_then(|c| errors([cal_acq], c, false));
+    let against_truth = prepared
+        .iter()
+        .any(|p| p.truth.is_some())
+        .then(|| TruthReport {
+            fixed_mocap: fixed_vs_truth(eval_set.iter().copied()),
+            uncalibrated: errors(eval_set.iter().copied(), &identity, true),
+            calibrated: calibration
+                .as_ref()
+                .and_then(|c| errors(eval_set.iter().copied(), c, true)),
+        });
 
     Ok(Evaluation {
         report: Report {
             pipeline,
-            acquisitions: AcquisitionsReport { used: prepared.len(), rejected },
+            acquisitions: AcquisitionsReport {
+                used: prepared.len(),
+                rejected,
+            },
             plate: Some(plate_report),
             uncalibrated,
             calibrated,
@@ -526,7 +642,10 @@ impl Evaluation {
     /// was fitted), as a recording. Interpolated samples get residual 0; frames without a
     /// plate pose are missing.
     pub fn transformed(&self, p: &Prepared, labels: &[String]) -> Recording {
-        let cal = self.calibration.clone().unwrap_or_else(Calibration::identity);
+        let cal = self
+            .calibration
+            .clone()
+            .unwrap_or_else(Calibration::identity);
         let mut rec = Recording::new(p.rate_hz, labels.to_vec());
         let mut frame = vec![None; labels.len()];
         for f in 0..p.n_frames {
@@ -544,16 +663,31 @@ impl Evaluation {
     /// One marker's fixed, uncalibrated and calibrated coordinates over time (Fig. 3), from
     /// the first acquisition not used to calibrate (or the only one).
     pub fn overlay(&self, calibrate_with: Option<&str>) -> Option<Overlay> {
-        let cal_name = calibrate_with.map(str::to_string).or_else(|| self.prepared.first().map(|p| p.name.clone()))?;
-        let p = self.prepared.iter().find(|p| p.name != cal_name).or(self.prepared.first())?;
+        let cal_name = calibrate_with
+            .map(str::to_string)
+            .or_else(|| self.prepared.first().map(|p| p.name.clone()))?;
+        let p = self
+            .prepared
+            .iter()
+            .find(|p| p.name != cal_name)
+            .or(self.prepared.first())?;
         let cal = self.calibration.clone();
-        let mut o = Overlay { acquisition: p.name.clone(), time_s: Vec::new(), fixed: Vec::new(), uncalibrated: Vec::new(), calibrated: Vec::new() };
+        let mut o = Overlay {
+            acquisition: p.name.clone(),
+            time_s: Vec::new(),
+            fixed: Vec::new(),
+            uncalibrated: Vec::new(),
+            calibrated: Vec::new(),
+        };
         for f in 0..p.n_frames {
             let Some(pose) = p.poses[f] else { continue };
             o.time_s.push(f as f64 / p.rate_hz);
             o.fixed.push(p.fixed[0][f]);
             o.uncalibrated.push(pose.t_f_m.apply(&p.mobile[0][f]));
-            o.calibrated.push(cal.as_ref().map_or(Vector3::repeat(f64::NAN), |c| c.apply(&pose.t_f_m, &p.mobile[0][f])));
+            o.calibrated
+                .push(cal.as_ref().map_or(Vector3::repeat(f64::NAN), |c| {
+                    c.apply(&pose.t_f_m, &p.mobile[0][f])
+                }));
         }
         Some(o)
     }
@@ -568,4 +702,3 @@ pub struct Overlay {
     pub uncalibrated: Vec<Vector3<f64>>,
     pub calibrated: Vec<Vector3<f64>>,
 }
-

@@ -31,7 +31,11 @@ pub struct EvaluateOutput {
 
 /// Loads `dataset`, evaluates it and writes `out/report.json`, `out/table1.md`,
 /// `out/transformed/<name>.c3d`, `out/fig3_overlay.svg` and `out/fig4_nc_sweep.svg`.
-pub fn run_evaluate(dataset: &Path, out: &Path, opts: &EvaluateOptions) -> Result<EvaluateOutput, PipelineError> {
+pub fn run_evaluate(
+    dataset: &Path,
+    out: &Path,
+    opts: &EvaluateOptions,
+) -> Result<EvaluateOutput, PipelineError> {
     let spec = load_spec(dataset)?;
     let mut loaded = Vec::new();
     let mut failures = Vec::new();
@@ -41,36 +45,70 @@ pub fn run_evaluate(dataset: &Path, out: &Path, opts: &EvaluateOptions) -> Resul
             Ok(acq) => loaded.push(acq),
             Err(e) => {
                 tracing::warn!(acquisition = %a.name, "rejected: {e}");
-                failures.push(Rejection { name: a.name.clone(), reason: e.to_string() });
+                failures.push(Rejection {
+                    name: a.name.clone(),
+                    reason: e.to_string(),
+                });
             }
         }
     }
-    tracing::info!(loaded = loaded.len(), failed = failures.len(), "dataset read");
-    let ev = evaluate(&loaded, failures, &spec.tracked, &spec.frame_markers, spec.nominal_plate.as_ref(), opts).map_err(PipelineError::Evaluation)?;
+    tracing::info!(
+        loaded = loaded.len(),
+        failed = failures.len(),
+        "dataset read"
+    );
+    let ev = evaluate(
+        &loaded,
+        failures,
+        &spec.tracked,
+        &spec.frame_markers,
+        spec.nominal_plate.as_ref(),
+        opts,
+    )
+    .map_err(PipelineError::Evaluation)?;
     let mut files = Vec::new();
     let wr = |path: PathBuf, bytes: &[u8], files: &mut Vec<PathBuf>| -> Result<(), PipelineError> {
-        crate::io::write_atomically(&path, bytes).map_err(|e| PipelineError::Output { path: path.clone(), what: e.to_string() })?;
+        crate::io::write_atomically(&path, bytes).map_err(|e| PipelineError::Output {
+            path: path.clone(),
+            what: e.to_string(),
+        })?;
         files.push(path);
         Ok(())
     };
-    let json = serde_json::to_string_pretty(&ev.report).map_err(|e| PipelineError::Evaluation(e.to_string()))?;
+    let json = serde_json::to_string_pretty(&ev.report)
+        .map_err(|e| PipelineError::Evaluation(e.to_string()))?;
     wr(out.join("report.json"), json.as_bytes(), &mut files)?;
     let table = table::table1(&ev.report);
     wr(out.join("table1.md"), table.as_bytes(), &mut files)?;
     for p in &ev.prepared {
         let path = out.join("transformed").join(format!("{}.c3d", p.name));
-        crate::io::c3d::write_c3d(&path, &ev.transformed(p, &spec.tracked)).map_err(|e| PipelineError::Output { path: path.clone(), what: e.to_string() })?;
+        crate::io::c3d::write_c3d(&path, &ev.transformed(p, &spec.tracked)).map_err(|e| {
+            PipelineError::Output {
+                path: path.clone(),
+                what: e.to_string(),
+            }
+        })?;
         files.push(path);
     }
     if let Some(o) = ev.overlay(opts.calibrate_with.as_deref()) {
         let path = out.join("fig3_overlay.svg");
-        plots::overlay(&path, &o, &spec.tracked[0]).map_err(|what| PipelineError::Output { path: path.clone(), what })?;
+        plots::overlay(&path, &o, &spec.tracked[0]).map_err(|what| PipelineError::Output {
+            path: path.clone(),
+            what,
+        })?;
         files.push(path);
     }
     if !ev.report.nc_sweep.is_empty() {
         let path = out.join("fig4_nc_sweep.svg");
-        plots::nc_sweep(&path, &ev.report.nc_sweep).map_err(|what| PipelineError::Output { path: path.clone(), what })?;
+        plots::nc_sweep(&path, &ev.report.nc_sweep).map_err(|what| PipelineError::Output {
+            path: path.clone(),
+            what,
+        })?;
         files.push(path);
     }
-    Ok(EvaluateOutput { evaluation: ev, table, files })
+    Ok(EvaluateOutput {
+        evaluation: ev,
+        table,
+        files,
+    })
 }

@@ -11,7 +11,11 @@ fn block(e: Option<&AxisErrors>) -> [[String; 4]; 3] {
         None => std::array::from_fn(|_| std::array::from_fn(|_| "–".to_string())),
         Some(e) => {
             let cols = [e.x, e.y, e.z, e.d3];
-            [cols.map(|s| f(s.mean)), cols.map(|s| f(s.std)), cols.map(|s| f(s.max))]
+            [
+                cols.map(|s| f(s.mean)),
+                cols.map(|s| f(s.std)),
+                cols.map(|s| f(s.max)),
+            ]
         }
     }
 }
@@ -21,42 +25,89 @@ pub fn table1(r: &Report) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Table I — 3D reconstruction error (mm)\n");
     let _ = writeln!(s, "Pipeline: `{}`  ", r.pipeline);
-    let _ = writeln!(s, "Acquisitions used: {}, rejected: {}\n", r.acquisitions.used, r.acquisitions.rejected.len());
-    let nc = r.calibration.as_ref().map_or("–".to_string(), |c| format!("{} ({} points, {})", c.nc, c.points, c.model));
+    let _ = writeln!(
+        s,
+        "Acquisitions used: {}, rejected: {}\n",
+        r.acquisitions.used,
+        r.acquisitions.rejected.len()
+    );
+    let nc = r.calibration.as_ref().map_or("–".to_string(), |c| {
+        format!("{} ({} points, {})", c.nc, c.points, c.model)
+    });
     let _ = writeln!(s, "| error (mm) | x | y | z | 3D | x | y | z | 3D |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
-    let _ = writeln!(s, "| | **without calibration** | | | | **with calibration, NC = {nc}** | | | |");
+    let _ = writeln!(
+        s,
+        "| | **without calibration** | | | | **with calibration, NC = {nc}** | | | |"
+    );
     let u = block(r.uncalibrated.as_ref());
     let c = block(r.calibrated.as_ref());
     for (i, name) in ["mean", "std", "max"].iter().enumerate() {
-        let _ = writeln!(s, "| {name} | {} | {} |", u[i].join(" | "), c[i].join(" | "));
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {} |",
+            u[i].join(" | "),
+            c[i].join(" | ")
+        );
     }
-    let _ = writeln!(s, "\nCalibrated errors above exclude the calibration acquisition.");
+    let _ = writeln!(
+        s,
+        "\nCalibrated errors above exclude the calibration acquisition."
+    );
     for (title, e) in [
-        ("calibrated, every acquisition including the calibration one (the paper's way)", &r.calibrated_all),
-        ("calibrated, the calibration acquisition alone", &r.calibration_acquisition),
+        (
+            "calibrated, every acquisition including the calibration one (the paper's way)",
+            &r.calibrated_all,
+        ),
+        (
+            "calibrated, the calibration acquisition alone",
+            &r.calibration_acquisition,
+        ),
     ] {
         if let Some(e) = e {
-            let _ = writeln!(s, "- {title}: 3D {:.2} ± {:.2} mm (max {:.2})", e.d3.mean, e.d3.std, e.d3.max);
+            let _ = writeln!(
+                s,
+                "- {title}: 3D {:.2} ± {:.2} mm (max {:.2})",
+                e.d3.mean, e.d3.std, e.d3.max
+            );
         }
     }
     if let Some(t) = &r.against_truth {
-        let _ = writeln!(s, "\nAgainst simulated ground truth (held-out acquisitions):");
-        for (title, e) in [("fixed Mocap", &t.fixed_mocap), ("uncalibrated", &t.uncalibrated), ("calibrated", &t.calibrated)] {
+        let _ = writeln!(
+            s,
+            "\nAgainst simulated ground truth (held-out acquisitions):"
+        );
+        for (title, e) in [
+            ("fixed Mocap", &t.fixed_mocap),
+            ("uncalibrated", &t.uncalibrated),
+            ("calibrated", &t.calibrated),
+        ] {
             if let Some(e) = e {
-                let _ = writeln!(s, "- {title}: 3D {:.2} ± {:.2} mm (max {:.2})", e.d3.mean, e.d3.std, e.d3.max);
+                let _ = writeln!(
+                    s,
+                    "- {title}: 3D {:.2} ± {:.2} mm (max {:.2})",
+                    e.d3.mean, e.d3.std, e.d3.max
+                );
             }
         }
     }
     if !r.nc_sweep.is_empty() {
-        let _ = writeln!(s, "\n## Fig. 4 — NC sweep (3D error, mm)\n\n| NC | mean | std | max |\n|---|---|---|---|");
+        let _ = writeln!(
+            s,
+            "\n## Fig. 4 — NC sweep (3D error, mm)\n\n| NC | mean | std | max |\n|---|---|---|---|"
+        );
         for p in &r.nc_sweep {
             match (p.mean, p.std, p.max) {
                 (Some(m), Some(sd), Some(mx)) => {
                     let _ = writeln!(s, "| {} | {m:.2} | {sd:.2} | {mx:.2} |", p.nc);
                 }
                 _ => {
-                    let _ = writeln!(s, "| {} | refused: {} | | |", p.nc, p.error.as_deref().unwrap_or("no data"));
+                    let _ = writeln!(
+                        s,
+                        "| {} | refused: {} | | |",
+                        p.nc,
+                        p.error.as_deref().unwrap_or("no data")
+                    );
                 }
             }
         }

@@ -59,7 +59,10 @@ pub enum Subject {
     /// A smooth random wrist path (sum of sinusoids) with a turning four-marker cluster.
     Synthetic { frames: usize, rate_hz: f64 },
     /// Four markers of a real recording (their own gaps become the mobile Mocap's gaps).
-    Recording { recording: Recording, markers: Vec<usize> },
+    Recording {
+        recording: Recording,
+        markers: Vec<usize>,
+    },
 }
 
 /// The simulated rig's error sources. Lengths in metres, angles in degrees.
@@ -95,7 +98,10 @@ impl Default for SimConfig {
         Self {
             acquisitions: 12,
             seed: 1,
-            subject: Subject::Synthetic { frames: 1000, rate_hz: 100.0 },
+            subject: Subject::Synthetic {
+                frames: 1000,
+                rate_hz: 100.0,
+            },
             plate_angle_deg: 90.3,
             plate_side_m: 0.1,
             mobile_noise_m: (0.05e-3, 0.3e-3),
@@ -129,15 +135,26 @@ pub const FRAME_MARKERS: [&str; 3] = ["O", "A", "B"];
 
 /// Adds noise that is `lateral` across and `depth` along the line of sight from `camera`,
 /// both scaled to the distance (lateral ∝ d, depth ∝ d², reference 3 m).
-fn noisy(rng: &mut Rng, p: &Vector3<f64>, camera: &Vector3<f64>, (lat, dep): (f64, f64)) -> Vector3<f64> {
+fn noisy(
+    rng: &mut Rng,
+    p: &Vector3<f64>,
+    camera: &Vector3<f64>,
+    (lat, dep): (f64, f64),
+) -> Vector3<f64> {
     let los = p - camera;
     let d = los.norm().max(0.1);
     let z = los / d;
-    let x = if z.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+    let x = if z.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
     let x = (x - z * z.dot(&x)).normalize();
     let y = z.cross(&x);
     let k = d / 3.0;
-    p + x * (rng.normal() * lat * k) + y * (rng.normal() * lat * k) + z * (rng.normal() * dep * k * k)
+    p + x * (rng.normal() * lat * k)
+        + y * (rng.normal() * lat * k)
+        + z * (rng.normal() * dep * k * k)
 }
 
 /// Camera orientation with depth `z` along `dir`, `y` as close to up as possible.
@@ -166,24 +183,42 @@ fn occlude(rng: &mut Rng, track: &mut [bool], bursts: usize, len: (usize, usize)
 }
 
 /// Subject marker positions in the room (metres), `[frame][marker]`, and a presence mask.
-fn subject_paths(cfg: &SimConfig, rng: &mut Rng) -> (f64, Vec<[Vector3<f64>; 4]>, Vec<[bool; 4]>) {
+/// Rate, positions `[frame][marker]` and presence `[frame][marker]` of the subject.
+type SubjectPaths = (f64, Vec<[Vector3<f64>; 4]>, Vec<[bool; 4]>);
+
+fn subject_paths(cfg: &SimConfig, rng: &mut Rng) -> SubjectPaths {
     let yaw = Rotation3::from_axis_angle(&Vector3::z_axis(), rng.range(-0.6, 0.6)).into_inner();
     let centre = Vector3::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), 1.1);
     match &cfg.subject {
         Subject::Synthetic { frames, rate_hz } => {
-            let ph: Vec<f64> = (0..8).map(|_| rng.range(0.0, std::f64::consts::TAU)).collect();
-            let offsets = [Vector3::new(0.03, 0.0, 0.0), Vector3::new(-0.03, 0.0, 0.0), Vector3::new(0.0, 0.03, 0.01), Vector3::new(0.0, -0.02, 0.03)];
+            let ph: Vec<f64> = (0..8)
+                .map(|_| rng.range(0.0, std::f64::consts::TAU))
+                .collect();
+            let offsets = [
+                Vector3::new(0.03, 0.0, 0.0),
+                Vector3::new(-0.03, 0.0, 0.0),
+                Vector3::new(0.0, 0.03, 0.01),
+                Vector3::new(0.0, -0.02, 0.03),
+            ];
             let mut out = Vec::with_capacity(*frames);
             for f in 0..*frames {
                 let t = f as f64 / rate_hz;
                 let w = std::f64::consts::TAU;
                 let c = centre
-                    + yaw * Vector3::new(
-                        0.45 * (w * 0.11 * t + ph[0]).sin() + 0.15 * (w * 0.37 * t + ph[1]).sin(),
-                        0.35 * (w * 0.07 * t + ph[2]).sin() + 0.12 * (w * 0.29 * t + ph[3]).sin(),
-                        0.30 * (w * 0.13 * t + ph[4]).sin() + 0.08 * (w * 0.41 * t + ph[5]).sin(),
-                    );
-                let hand = Rotation3::from_euler_angles(0.6 * (w * 0.2 * t + ph[6]).sin(), 0.4 * (w * 0.17 * t + ph[7]).sin(), 0.8 * t);
+                    + yaw
+                        * Vector3::new(
+                            0.45 * (w * 0.11 * t + ph[0]).sin()
+                                + 0.15 * (w * 0.37 * t + ph[1]).sin(),
+                            0.35 * (w * 0.07 * t + ph[2]).sin()
+                                + 0.12 * (w * 0.29 * t + ph[3]).sin(),
+                            0.30 * (w * 0.13 * t + ph[4]).sin()
+                                + 0.08 * (w * 0.41 * t + ph[5]).sin(),
+                        );
+                let hand = Rotation3::from_euler_angles(
+                    0.6 * (w * 0.2 * t + ph[6]).sin(),
+                    0.4 * (w * 0.17 * t + ph[7]).sin(),
+                    0.8 * t,
+                );
                 out.push(offsets.map(|o| c + hand * o));
             }
             let n = out.len();
@@ -193,11 +228,18 @@ fn subject_paths(cfg: &SimConfig, rng: &mut Rng) -> (f64, Vec<[Vector3<f64>; 4]>
             let n = recording.n_frames();
             let filled: Vec<Vec<Vector3<f64>>> = markers
                 .iter()
-                .map(|&m| crate::core::gaps::fill_linear(&recording.track(m)).unwrap_or_else(|| vec![Vector3::zeros(); n]))
+                .map(|&m| {
+                    crate::core::gaps::fill_linear(&recording.track(m))
+                        .unwrap_or_else(|| vec![Vector3::zeros(); n])
+                })
                 .collect();
             let origin = (0..4).map(|k| filled[k][0]).sum::<Vector3<f64>>() / 4.0;
-            let out = (0..n).map(|f| std::array::from_fn(|k| centre + yaw * (filled[k][f] - origin))).collect();
-            let mask = (0..n).map(|f| std::array::from_fn(|k| recording.sample(f, markers[k]).is_some())).collect();
+            let out = (0..n)
+                .map(|f| std::array::from_fn(|k| centre + yaw * (filled[k][f] - origin)))
+                .collect();
+            let mask = (0..n)
+                .map(|f| std::array::from_fn(|k| recording.sample(f, markers[k]).is_some()))
+                .collect();
             (recording.rate_hz, out, mask)
         }
     }
@@ -209,7 +251,8 @@ pub fn simulate(cfg: &SimConfig) -> Vec<SimAcquisition> {
     // Fixed to the room for the whole dataset: the fixed Mocap and its distortion.
     let fixed_camera = Vector3::new(2.0, -2.5, 1.8);
     let distortion = AffineMap::new(
-        Matrix3::identity() + Matrix3::from_fn(|_, _| rng.range(-cfg.fixed_distortion, cfg.fixed_distortion)),
+        Matrix3::identity()
+            + Matrix3::from_fn(|_, _| rng.range(-cfg.fixed_distortion, cfg.fixed_distortion)),
         Vector3::zeros(),
     );
     // Fixed to the bar: where the plate sits on the chassis and how the mobile Mocap's
@@ -222,18 +265,32 @@ pub fn simulate(cfg: &SimConfig) -> Vec<SimAcquisition> {
         Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize() * cfg.mobile_alignment_m,
     );
     let reported_p_c = alignment.compose(&t_p_c);
-    let scale = Matrix3::from_diagonal(&Vector3::new(1.0 + cfg.mobile_scale[0], 1.0 + cfg.mobile_scale[1], 1.0 + cfg.mobile_scale[2]));
+    let scale = Matrix3::from_diagonal(&Vector3::new(
+        1.0 + cfg.mobile_scale[0],
+        1.0 + cfg.mobile_scale[1],
+        1.0 + cfg.mobile_scale[2],
+    ));
     let s = cfg.plate_side_m;
     let ang = cfg.plate_angle_deg.to_radians();
-    let plate_p = [Vector3::zeros(), Vector3::new(s, 0.0, 0.0), Vector3::new(s * ang.cos(), s * ang.sin(), 0.0)];
+    let plate_p = [
+        Vector3::zeros(),
+        Vector3::new(s, 0.0, 0.0),
+        Vector3::new(s * ang.cos(), s * ang.sin(), 0.0),
+    ];
 
     (0..cfg.acquisitions)
         .map(|j| {
             let (rate, paths, subject_mask) = subject_paths(cfg, &mut rng);
             let n = paths.len();
-            let side = Rotation3::from_axis_angle(&Vector3::z_axis(), rng.range(-cfg.bar_side_deg, cfg.bar_side_deg).to_radians()).into_inner();
+            let side = Rotation3::from_axis_angle(
+                &Vector3::z_axis(),
+                rng.range(-cfg.bar_side_deg, cfg.bar_side_deg).to_radians(),
+            )
+            .into_inner();
             let standoff = side * Vector3::new(3.0, 0.0, 0.3);
-            let wob: Vec<f64> = (0..6).map(|_| rng.range(0.0, std::f64::consts::TAU)).collect();
+            let wob: Vec<f64> = (0..6)
+                .map(|_| rng.range(0.0, std::f64::consts::TAU))
+                .collect();
             let mut follow = (0..4).map(|k| paths[0][k]).sum::<Vector3<f64>>() / 4.0;
             let alpha = 1.0 - (-1.0 / (0.6 * rate)).exp(); // 0.6 s follow lag
             let mut masks_m = vec![vec![true; n]; 4];
@@ -255,20 +312,40 @@ pub fn simulate(cfg: &SimConfig) -> Vec<SimAcquisition> {
                 occlude(&mut rng, &mut masks_f[1], 1, (n / 10, n / 10 + 5));
             }
             let mut mobile = Recording::new(rate, TRACKED.map(String::from).to_vec());
-            let mut fixed = Recording::new(rate, TRACKED.iter().chain(&FRAME_MARKERS).map(|s| s.to_string()).collect());
+            let mut fixed = Recording::new(
+                rate,
+                TRACKED
+                    .iter()
+                    .chain(&FRAME_MARKERS)
+                    .map(|s| s.to_string())
+                    .collect(),
+            );
             let mut truth = Recording::new(rate, TRACKED.map(String::from).to_vec());
             for f in 0..n {
                 let t = f as f64 / rate;
                 let centroid = paths[f].iter().sum::<Vector3<f64>>() / 4.0;
                 follow += (centroid - follow) * alpha;
                 let w = std::f64::consts::TAU;
-                let bar = follow + standoff + Vector3::new(0.05 * (w * 0.3 * t + wob[0]).sin(), 0.05 * (w * 0.23 * t + wob[1]).sin(), 0.04 * (w * 0.19 * t + wob[2]).sin());
+                let bar = follow
+                    + standoff
+                    + Vector3::new(
+                        0.05 * (w * 0.3 * t + wob[0]).sin(),
+                        0.05 * (w * 0.23 * t + wob[1]).sin(),
+                        0.04 * (w * 0.19 * t + wob[2]).sin(),
+                    );
                 let a = cfg.bar_wobble_deg.to_radians();
-                let tilt = Rotation3::from_euler_angles(a * (w * 0.21 * t + wob[3]).sin(), a * (w * 0.17 * t + wob[4]).sin(), a * (w * 0.13 * t + wob[5]).sin()).into_inner();
+                let tilt = Rotation3::from_euler_angles(
+                    a * (w * 0.21 * t + wob[3]).sin(),
+                    a * (w * 0.17 * t + wob[4]).sin(),
+                    a * (w * 0.13 * t + wob[5]).sin(),
+                )
+                .into_inner();
                 let t_w_c = AffineMap::new(tilt * look(&(follow - bar)), bar);
                 let t_c_w = t_w_c.inverse().unwrap_or_else(AffineMap::identity);
                 let t_w_p = t_w_c.compose(&t_c_p);
-                let room = |p: &Vector3<f64>, rng: &mut Rng| noisy(rng, &distortion.apply(p), &fixed_camera, cfg.fixed_noise_m);
+                let room = |p: &Vector3<f64>, rng: &mut Rng| {
+                    noisy(rng, &distortion.apply(p), &fixed_camera, cfg.fixed_noise_m)
+                };
                 let mut fm = [None; 4];
                 let mut ff = [None; 7];
                 let mut ft = [None; 4];
@@ -277,20 +354,37 @@ pub fn simulate(cfg: &SimConfig) -> Vec<SimAcquisition> {
                     let p_c = scale * t_c_w.apply(&p);
                     let p_c = noisy(&mut rng, &p_c, &Vector3::zeros(), cfg.mobile_noise_m);
                     let p_m = reported_p_c.apply(&p_c);
-                    fm[k] = masks_m[k][f].then_some(Sample { position: p_m, residual: 1e-4 });
+                    fm[k] = masks_m[k][f].then_some(Sample {
+                        position: p_m,
+                        residual: 1e-4,
+                    });
                     let p_f = room(&p, &mut rng);
-                    ff[k] = masks_f[k][f].then_some(Sample { position: p_f, residual: 1e-4 });
-                    ft[k] = Some(Sample { position: p, residual: 0.0 });
+                    ff[k] = masks_f[k][f].then_some(Sample {
+                        position: p_f,
+                        residual: 1e-4,
+                    });
+                    ft[k] = Some(Sample {
+                        position: p,
+                        residual: 0.0,
+                    });
                 }
                 for (i, q) in plate_p.iter().enumerate() {
                     let p_f = room(&t_w_p.apply(q), &mut rng);
-                    ff[4 + i] = masks_f[4 + i][f].then_some(Sample { position: p_f, residual: 1e-4 });
+                    ff[4 + i] = masks_f[4 + i][f].then_some(Sample {
+                        position: p_f,
+                        residual: 1e-4,
+                    });
                 }
                 mobile.push_frame(&fm);
                 fixed.push_frame(&ff);
                 truth.push_frame(&ft);
             }
-            SimAcquisition { name: format!("trial{j:03}"), mobile, fixed, truth }
+            SimAcquisition {
+                name: format!("trial{j:03}"),
+                mobile,
+                fixed,
+                truth,
+            }
         })
         .collect()
 }
@@ -302,16 +396,32 @@ pub fn write_dataset(dir: &Path, cfg: &SimConfig) -> Result<usize, String> {
     let mut raw = RawDataset {
         frame_markers: FRAME_MARKERS.map(String::from).to_vec(),
         tracked: TRACKED.map(String::from).to_vec(),
-        plate: Some(RawPlate { o: [0.0, 0.0, 0.0], a: [cfg.plate_side_m * 1e3, 0.0, 0.0], b: [0.0, cfg.plate_side_m * 1e3, 0.0] }),
+        plate: Some(RawPlate {
+            o: [0.0, 0.0, 0.0],
+            a: [cfg.plate_side_m * 1e3, 0.0, 0.0],
+            b: [0.0, cfg.plate_side_m * 1e3, 0.0],
+        }),
         acquisition: Vec::new(),
     };
     for a in &acqs {
-        let files = [("mobile", &a.mobile), ("fixed", &a.fixed), ("truth", &a.truth)].map(|(kind, rec)| {
+        let files = [
+            ("mobile", &a.mobile),
+            ("fixed", &a.fixed),
+            ("truth", &a.truth),
+        ]
+        .map(|(kind, rec)| {
             let file = format!("{}_{kind}.c3d", a.name);
-            crate::io::c3d::write_c3d(&dir.join(&file), rec).map(|_| file).map_err(|e| e.to_string())
+            crate::io::c3d::write_c3d(&dir.join(&file), rec)
+                .map(|_| file)
+                .map_err(|e| e.to_string())
         });
         let [mobile, fixed, truth] = files;
-        raw.acquisition.push(RawAcquisition { name: a.name.clone(), mobile: mobile?, fixed: fixed?, truth: Some(truth?) });
+        raw.acquisition.push(RawAcquisition {
+            name: a.name.clone(),
+            mobile: mobile?,
+            fixed: fixed?,
+            truth: Some(truth?),
+        });
     }
     write_spec(dir, &raw).map_err(|e| e.to_string())?;
     Ok(acqs.len())
