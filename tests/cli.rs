@@ -1,0 +1,136 @@
+//! The `robcap` binary as a user runs it.
+
+use std::path::Path;
+use std::process::Command;
+
+fn robcap(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn text(o: &std::process::Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn help_explains_the_commands() {
+    let o = robcap(&["--help"]);
+    assert!(o.status.success());
+    let t = text(&o);
+    for cmd in ["evaluate", "simulate-dataset", "convert", "demo"] {
+        assert!(t.contains(cmd), "{t}");
+    }
+    let t = text(&robcap(&["evaluate", "--help"]));
+    assert!(
+        t.contains("--basis") && t.contains("--calibration") && t.contains("--nc"),
+        "{t}"
+    );
+}
+
+#[test]
+fn missing_dataset_is_a_clear_error() {
+    let o = robcap(&[
+        "evaluate",
+        "--dataset",
+        "/nonexistent/ds",
+        "--out",
+        "/tmp/robcap-nowhere",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("/nonexistent/ds/dataset.toml"),
+        "{}",
+        text(&o)
+    );
+}
+
+#[test]
+fn simulation_is_deterministic_and_evaluation_writes_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    for d in [&a, &b] {
+        let o = robcap(&[
+            "simulate-dataset",
+            "--out",
+            d.to_str().unwrap(),
+            "--acquisitions",
+            "3",
+            "--frames",
+            "400",
+            "--seed",
+            "7",
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    for f in [
+        "dataset.toml",
+        "trial000_mobile.c3d",
+        "trial001_fixed.c3d",
+        "trial002_truth.c3d",
+    ] {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f} differs between identical runs"
+        );
+    }
+    let out = dir.path().join("out");
+    let o = robcap(&[
+        "evaluate",
+        "--dataset",
+        a.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--paper",
+        "--nc",
+        "150",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(
+        t.contains("basis=paper") && t.contains("nc=150") && t.contains("Table I"),
+        "{t}"
+    );
+    assert!(Path::new(&out.join("report.json")).exists());
+}
+
+#[test]
+fn convert_round_trips_c3d_through_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/data/Vicon.c3d");
+    let csv = dir.path().join("v.csv");
+    let back = dir.path().join("v.c3d");
+    assert!(robcap(&["convert", src, csv.to_str().unwrap()])
+        .status
+        .success());
+    assert!(
+        robcap(&["convert", csv.to_str().unwrap(), back.to_str().unwrap()])
+            .status
+            .success()
+    );
+    let (a, _) = robcap::io::c3d::read_c3d(Path::new(src)).unwrap();
+    let (b, _) = robcap::io::c3d::read_c3d(&back).unwrap();
+    assert_eq!(a.labels, b.labels);
+    assert!((a.rate_hz - b.rate_hz).abs() < 1e-6);
+    for f in 0..a.n_frames() {
+        for p in 0..a.n_points() {
+            match (a.position(f, p), b.position(f, p)) {
+                (None, None) => {}
+                (Some(x), Some(y)) => assert!((x - y).norm() < 1e-6),
+                _ => panic!("presence differs at {f},{p}"),
+            }
+        }
+    }
+    let o = robcap(&["convert", src, dir.path().join("v.xyz").to_str().unwrap()]);
+    assert!(
+        !o.status.success() && text(&o).contains("unknown recording format"),
+        "{}",
+        text(&o)
+    );
+}
