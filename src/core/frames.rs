@@ -7,7 +7,9 @@ use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::geometry::{fit_similarity, nearest_rotation, AffineMap};
+use nalgebra::Rotation3;
+
+use super::geometry::{nearest_rotation, AffineMap};
 
 /// How `T_F_M` is built from the observed O, A, B.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -136,6 +138,16 @@ fn checked_edges(
     Ok((u, v))
 }
 
+/// The orthonormal basis (x to A, z normal) of the plate's coordinates in M: the identity
+/// for a plate in canonical form, kept general for a nominal plate given otherwise.
+fn plate_frame(plate: &PlateGeometry) -> Matrix3<f64> {
+    let u = plate.a - plate.o;
+    let v = plate.b - plate.o;
+    let x = u.normalize();
+    let z = u.cross(&v).normalize();
+    Matrix3::from_columns(&[x, z.cross(&x), z])
+}
+
 /// `T_F_M` for one frame, and the rigid fit's RMS residual (0 for the other bases).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlatePose {
@@ -171,10 +183,30 @@ pub fn plate_pose(
             })
         }
         Basis::Rigid => {
+            // Kabsch: the rotation maximising tr(Rᵀ H) is the polar factor of the
+            // cross-covariance H. With three points H has rank 2, which rules out plain
+            // Newton polar iterations; Müller et al.'s robust extraction
+            // (`Rotation3::from_matrix_eps`) copes, and started from the orthonormal basis
+            // (already within noise of the answer) it needs a few iterations instead of an
+            // SVD. `rigid_basis_matches_svd_kabsch` checks it against the SVD solution.
             let src = [plate.o, plate.a, plate.b];
             let dst = [*o, *a, *b];
-            let fit = fit_similarity(&src, &dst, None, false).ok_or(FrameError::NonFinite)?;
-            let map = fit.map();
+            let cs = (src[0] + src[1] + src[2]) / 3.0;
+            let cd = (dst[0] + dst[1] + dst[2]) / 3.0;
+            let h = (0..3).fold(Matrix3::zeros(), |h, i| {
+                h + (dst[i] - cd) * (src[i] - cs).transpose()
+            });
+            let x = u.normalize();
+            let z = u.cross(&v).normalize();
+            let guess =
+                Matrix3::from_columns(&[x, z.cross(&x), z]) * plate_frame(plate).transpose();
+            let r =
+                Rotation3::from_matrix_eps(&h, 1e-12, 50, Rotation3::from_matrix_unchecked(guess))
+                    .into_inner();
+            let map = AffineMap::new(r, cd - r * cs);
+            if !map.is_finite() {
+                return Err(FrameError::NonFinite);
+            }
             let rms = (src
                 .iter()
                 .zip(&dst)
@@ -365,6 +397,24 @@ mod tests {
             }
             let est = PlateGeometry::from_points(&o, &a, &b).unwrap();
             prop_assert!((est.b - plate.b).norm() < 1e-9);
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn rigid_basis_matches_svd_kabsch(
+            roll in -3.0..3.0f64, pitch in -1.5..1.5f64, yaw in -3.0..3.0f64,
+            noise in proptest::collection::vec(-2e-3..2e-3f64, 9), angle in 80.0..100.0f64,
+        ) {
+            let r = Rotation3::from_euler_angles(roll, pitch, yaw).into_inner();
+            let t = v(0.5, -1.0, 2.0);
+            let plate = PlateGeometry::from_shape(0.1, 0.12, angle.to_radians());
+            let src = [plate.o, plate.a, plate.b];
+            let dst: Vec<Vector3<f64>> = src.iter().enumerate().map(|(i, p)| r * p + t + v(noise[3 * i], noise[3 * i + 1], noise[3 * i + 2])).collect();
+            let fast = plate_pose(Basis::Rigid, &plate, &dst[0], &dst[1], &dst[2]).unwrap();
+            let svd = crate::core::geometry::fit_similarity(&src, &dst, None, false).unwrap();
+            prop_assert!((fast.t_f_m.linear - svd.rotation).norm() < 1e-9, "{} vs {}", fast.t_f_m.linear, svd.rotation);
+            prop_assert!((fast.t_f_m.translation - svd.translation).norm() < 1e-9);
         }
     }
 
