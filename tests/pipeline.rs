@@ -245,3 +245,27 @@ fn outputs_are_written_and_transformed_files_cover_every_frame() {
         / 600.0;
     assert!(mean < 0.01, "{mean}");
 }
+
+#[test]
+fn degenerate_frame_markers_are_counted_not_fatal() {
+    let ds = tempfile::tempdir().unwrap();
+    write_dataset(ds.path(), &small(16)).unwrap();
+    let path = ds.path().join("trial001_fixed.c3d");
+    let (mut rec, _) = robcap::io::c3d::read_c3d(&path).unwrap();
+    let (o, a, b) = (rec.point_index("O").unwrap(), rec.point_index("A").unwrap(), rec.point_index("B").unwrap());
+    for f in 100..110 {
+        let s = rec.sample(f, o);
+        rec.set_sample(f, a, s); // A on top of O: a marker swap or ghost
+    }
+    for f in 200..205 {
+        let (so, sa) = (rec.sample(f, o).unwrap(), rec.sample(f, a).unwrap());
+        let mut sb = so;
+        sb.position = so.position + (sa.position - so.position) * 2.0; // B on the line OA
+        rec.set_sample(f, b, Some(sb));
+    }
+    robcap::io::c3d::write_c3d(&path, &rec).unwrap();
+    let r = run(ds.path(), &EvaluateOptions { smooth_frames: 0, ..EvaluateOptions::default() });
+    assert_eq!(r.plate.as_ref().unwrap().degenerate_frames, 15);
+    assert_eq!(r.acquisitions.used, 4);
+    assert!(r.uncalibrated.unwrap().d3.mean < 20.0);
+}
