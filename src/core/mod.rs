@@ -4,4 +4,5 @@ pub mod calibration;
 pub mod frames;
 pub mod gaps;
 pub mod geometry;
+pub mod kinematics;
 pub mod stats;
