@@ -105,3 +105,17 @@ fn bad_robot_files_name_the_joint() {
     let e = load_robot(&p).unwrap_err().to_string();
     assert!(e.contains("5 [[joint]]"), "{e}");
 }
+
+#[test]
+fn shipped_rig_loads_and_the_bar_looks_forward_level_at_home() {
+    let rig = robcap::io::rig::load_rig(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml")).unwrap();
+    let c = rig.camera_pose(&rig.start_q);
+    let (x, y, z) = (c.rotation * Vector3::x(), c.rotation * Vector3::y(), c.rotation * Vector3::z());
+    assert!((z - Vector3::x()).norm() < 1e-9, "depth axis {z}");
+    assert!((y - Vector3::z()).norm() < 1e-9, "up axis {y}");
+    assert!((x - Vector3::y()).norm() < 1e-9, "bar axis {x}");
+    assert!((c.translation.vector - Vector3::new(1.965, 0.0, 2.290)).norm() < 1e-9, "{}", c.translation.vector);
+    assert_eq!(rig.mocap.nominal.volume_m3(), 75.0);
+    assert_eq!(rig.mocap.operational.volume_m3(), 105.0);
+    assert!(rig.mocap.nominal.contains(&Vector3::new(0.0, 0.0, 4.0)));
+}

@@ -5,4 +5,5 @@ pub mod frames;
 pub mod gaps;
 pub mod geometry;
 pub mod kinematics;
+pub mod mocap;
 pub mod stats;
