@@ -41,6 +41,10 @@ pub enum Command {
         /// Output `.c3d` or `.csv`.
         output: PathBuf,
     },
+    /// The capture volume the robot sweeps with the bar (Monte Carlo over joint space,
+    /// counted on voxels): writes OUT/volume.json and top and side views as PNG, and
+    /// compares with the paper's 75 → 523 m³ (nominal) and 105 → 1436 m³ (operational).
+    Volume(VolumeArgs),
     /// The embedded example: simulate a rig around the bundled real recording, evaluate it,
     /// print Table I and write plots to `--out`.
     Demo {
@@ -121,6 +125,37 @@ pub enum CalibrationArg {
 pub enum SelectionArg {
     First,
     Spread,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct VolumeArgs {
+    /// Rig file (robot, Mocap, mount, base).
+    #[arg(long, default_value = "config/rig.toml")]
+    pub config: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Keep the bar's up axis within this many degrees of the vertical.
+    #[arg(long, default_value_t = 10.0)]
+    pub level_deg: f64,
+    /// Keep the bar facing the base's +x axis within this many degrees (default: any heading).
+    #[arg(long)]
+    pub heading_deg: Option<f64>,
+    /// Voxel edge (m).
+    #[arg(long, default_value_t = 0.25)]
+    pub voxel: f64,
+    /// Samples per batch; batches go on until one adds less than --tolerance.
+    #[arg(long, default_value_t = 4000)]
+    pub batch: usize,
+    /// Stop after this many samples even if not converged.
+    #[arg(long, default_value_t = 64000)]
+    pub max_samples: usize,
+    /// Relative growth of a batch below which the volume counts as converged.
+    #[arg(long, default_value_t = 0.005)]
+    pub tolerance: f64,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 #[derive(clap::Args, Debug)]
@@ -268,6 +303,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Demo { out } => demo(&out),
+        Command::Volume(args) => volume(&args),
     }
 }
 
@@ -320,6 +356,84 @@ fn evaluate_and_print(dataset: &Path, out: &Path, opts: &EvaluateOptions) -> Res
     if res.evaluation.report.acquisitions.used == 0 {
         return Err("no acquisition was usable; see the rejections above".into());
     }
+    Ok(())
+}
+
+fn volume(args: &VolumeArgs) -> Result<(), String> {
+    use crate::pipeline::volume::{analyse, write_views, VolumeOptions};
+    let rig = crate::io::rig::load_rig(&args.config).map_err(|e| e.to_string())?;
+    if !(args.voxel.is_finite() && args.voxel >= 0.02) {
+        return Err(format!("--voxel {}: use at least 0.02 m", args.voxel));
+    }
+    if !(0.0..=90.0).contains(&args.level_deg) {
+        return Err(format!(
+            "--level-deg {}: an angle between 0 and 90",
+            args.level_deg
+        ));
+    }
+    if args.batch < 2 {
+        return Err("--batch must be at least 2".into());
+    }
+    let opts = VolumeOptions {
+        level_deg: args.level_deg,
+        voxel_m: args.voxel,
+        batch: args.batch,
+        max_samples: args.max_samples.max(args.batch),
+        tolerance: args.tolerance,
+        seed: args.seed,
+        heading_deg: args.heading_deg,
+        ..VolumeOptions::default()
+    };
+    println!("rig {}: {} with {} (nominal {:.0} m³, operational {:.0} m³); bar level within ±{}°, voxel {} m", rig.path.display(), rig.chain.name, rig.mocap.name, rig.mocap.nominal.volume_m3(), rig.mocap.operational.volume_m3(), opts.level_deg, opts.voxel_m);
+    let res = analyse(&rig, &opts, |c| {
+        eprintln!(
+            "  {:>6} samples ({:>5} kept): nominal {:>7.1} m³, operational {:>7.1} m³",
+            c.samples, c.accepted, c.nominal_m3, c.operational_m3
+        )
+    });
+    let r = &res.report;
+    let json = serde_json::to_string_pretty(r).map_err(|e| e.to_string())?;
+    let path = args.out.join("volume.json");
+    crate::io::write_atomically(&path, json.as_bytes())
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let views = write_views(&res, &rig, &args.out)?;
+    println!(
+        "{}",
+        if r.converged {
+            format!(
+                "converged after {} samples ({} kept)",
+                r.samples, r.accepted_samples
+            )
+        } else {
+            format!(
+                "NOT converged after {} samples ({} kept): raise --max-samples",
+                r.samples, r.accepted_samples
+            )
+        }
+    );
+    println!("                     fixed bar    swept     paper (fixed → swept)");
+    println!(
+        "nominal volume     {:>8.1} m³ {:>7.1} m³   75 → 523 m³",
+        r.fixed_nominal_m3, r.swept_nominal_m3
+    );
+    println!(
+        "operational volume {:>8.1} m³ {:>7.1} m³  105 → 1436 m³",
+        r.fixed_operational_m3, r.swept_operational_m3
+    );
+    println!(
+        "(voxel error: the fixed volumes count {:.1} and {:.1} m³ on this grid)",
+        r.fixed_nominal_voxelised_m3, r.fixed_operational_voxelised_m3
+    );
+    println!("The paper does not say how its swept volumes were computed. Sweeping every reachable, level bar pose in every direction gives far more; 523 / 1436 m³ fit a bar that keeps facing one motion area (try --heading-deg) over the part of the reach the lab used.");
+    println!(
+        "wrote {} and {}",
+        path.display(),
+        views
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     Ok(())
 }
 

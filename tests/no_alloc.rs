@@ -42,7 +42,10 @@ fn counted<R>(f: impl FnOnce() -> R) -> (R, usize) {
 
 #[test]
 fn kinematics_allocate_nothing() {
-    let chain = load_robot(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/robots/kr500_r2830.toml")).unwrap();
+    let chain = load_robot(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/robots/kr500_r2830.toml"),
+    )
+    .unwrap();
     let mount = Isometry3::translation(0.0, 0.0, 0.15);
     let ((), n) = counted(|| {
         let mut acc = 0.0;
@@ -50,7 +53,10 @@ fn kinematics_allocate_nothing() {
             let q = [0.001 * k as f64, -1.5, 1.5, 0.2, 0.4, -0.3];
             let frames = chain.link_frames(&q);
             let (x, j) = chain.jacobian(&q, &mount);
-            acc += frames[6].translation.x + x.translation.y + manipulability(&j) + translational_manipulability(&j);
+            acc += frames[6].translation.x
+                + x.translation.y
+                + manipulability(&j)
+                + translational_manipulability(&j);
             acc += chain.normalised_limit_margin(&q) + chain.limit_margin(&q).1;
         }
         std::hint::black_box(acc);

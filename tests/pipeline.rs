@@ -252,7 +252,11 @@ fn degenerate_frame_markers_are_counted_not_fatal() {
     write_dataset(ds.path(), &small(16)).unwrap();
     let path = ds.path().join("trial001_fixed.c3d");
     let (mut rec, _) = robcap::io::c3d::read_c3d(&path).unwrap();
-    let (o, a, b) = (rec.point_index("O").unwrap(), rec.point_index("A").unwrap(), rec.point_index("B").unwrap());
+    let (o, a, b) = (
+        rec.point_index("O").unwrap(),
+        rec.point_index("A").unwrap(),
+        rec.point_index("B").unwrap(),
+    );
     for f in 100..110 {
         let s = rec.sample(f, o);
         rec.set_sample(f, a, s); // A on top of O: a marker swap or ghost
@@ -264,7 +268,13 @@ fn degenerate_frame_markers_are_counted_not_fatal() {
         rec.set_sample(f, b, Some(sb));
     }
     robcap::io::c3d::write_c3d(&path, &rec).unwrap();
-    let r = run(ds.path(), &EvaluateOptions { smooth_frames: 0, ..EvaluateOptions::default() });
+    let r = run(
+        ds.path(),
+        &EvaluateOptions {
+            smooth_frames: 0,
+            ..EvaluateOptions::default()
+        },
+    );
     assert_eq!(r.plate.as_ref().unwrap().degenerate_frames, 15);
     assert_eq!(r.acquisitions.used, 4);
     assert!(r.uncalibrated.unwrap().d3.mean < 20.0);

@@ -59,11 +59,21 @@ pub struct DhRow {
 
 impl DhRow {
     pub fn joint(&self, name: &str, limits: JointLimits) -> Joint {
-        let fixed = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), self.alpha_rad))
-            * Isometry3::translation(self.a_m, 0.0, 0.0)
-            * Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.theta_offset_rad))
+        let fixed = Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), self.alpha_rad),
+        ) * Isometry3::translation(self.a_m, 0.0, 0.0)
+            * Isometry3::from_parts(
+                Translation3::identity(),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.theta_offset_rad),
+            )
             * Isometry3::translation(0.0, 0.0, self.d_m);
-        Joint { name: name.to_string(), fixed, axis: Unit::new_unchecked(Vector3::z() * self.sign.signum()), limits }
+        Joint {
+            name: name.to_string(),
+            fixed,
+            axis: Unit::new_unchecked(Vector3::z() * self.sign.signum()),
+            limits,
+        }
     }
 }
 
@@ -77,7 +87,12 @@ impl Chain {
         let mut t = Isometry3::identity();
         for i in 0..N_JOINTS {
             let j = &self.joints[i];
-            t = t * j.fixed * Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&j.axis, q[i]));
+            t = t
+                * j.fixed
+                * Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&j.axis, q[i]),
+                );
             frames[i] = t;
         }
         frames[N_JOINTS] = t * self.flange;
@@ -109,7 +124,9 @@ impl Chain {
 
     /// Whether every joint is within its position limits.
     pub fn within_limits(&self, q: &Joints) -> bool {
-        q.iter().zip(&self.joints).all(|(v, j)| *v >= j.limits.min_rad && *v <= j.limits.max_rad)
+        q.iter()
+            .zip(&self.joints)
+            .all(|(v, j)| *v >= j.limits.min_rad && *v <= j.limits.max_rad)
     }
 
     /// The joint nearest a position limit: `(index, margin in rad)` (negative when beyond).

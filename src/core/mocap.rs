@@ -15,14 +15,31 @@ pub enum Volume {
     Box { center: [f64; 3], size: [f64; 3] },
     /// A truncated pyramid along +z from the camera: depths `near..far`, half-angles about
     /// y (horizontal, `half_x_rad`) and x (vertical, `half_y_rad`).
-    Frustum { near: f64, far: f64, half_x_rad: f64, half_y_rad: f64 },
+    Frustum {
+        near: f64,
+        far: f64,
+        half_x_rad: f64,
+        half_y_rad: f64,
+    },
 }
 
 impl Volume {
     pub fn contains(&self, p: &Vector3<f64>) -> bool {
         match *self {
-            Volume::Box { center, size } => (0..3).all(|k| (p[k] - center[k]).abs() <= 0.5 * size[k]),
-            Volume::Frustum { near, far, half_x_rad, half_y_rad } => p.z >= near && p.z <= far && p.x.abs() <= p.z * half_x_rad.tan() && p.y.abs() <= p.z * half_y_rad.tan(),
+            Volume::Box { center, size } => {
+                (0..3).all(|k| (p[k] - center[k]).abs() <= 0.5 * size[k])
+            }
+            Volume::Frustum {
+                near,
+                far,
+                half_x_rad,
+                half_y_rad,
+            } => {
+                p.z >= near
+                    && p.z <= far
+                    && p.x.abs() <= p.z * half_x_rad.tan()
+                    && p.y.abs() <= p.z * half_y_rad.tan()
+            }
         }
     }
 
@@ -30,7 +47,12 @@ impl Volume {
     pub fn volume_m3(&self) -> f64 {
         match *self {
             Volume::Box { size, .. } => size[0] * size[1] * size[2],
-            Volume::Frustum { near, far, half_x_rad, half_y_rad } => 4.0 * half_x_rad.tan() * half_y_rad.tan() * (far.powi(3) - near.powi(3)) / 3.0,
+            Volume::Frustum {
+                near,
+                far,
+                half_x_rad,
+                half_y_rad,
+            } => 4.0 * half_x_rad.tan() * half_y_rad.tan() * (far.powi(3) - near.powi(3)) / 3.0,
         }
     }
 
@@ -41,10 +63,19 @@ impl Volume {
             Volume::Box { center, size } => {
                 for (i, c) in out.iter_mut().enumerate() {
                     let s = |k: usize| if i >> k & 1 == 1 { 0.5 } else { -0.5 };
-                    *c = Vector3::new(center[0] + s(0) * size[0], center[1] + s(1) * size[1], center[2] + s(2) * size[2]);
+                    *c = Vector3::new(
+                        center[0] + s(0) * size[0],
+                        center[1] + s(1) * size[1],
+                        center[2] + s(2) * size[2],
+                    );
                 }
             }
-            Volume::Frustum { near, far, half_x_rad, half_y_rad } => {
+            Volume::Frustum {
+                near,
+                far,
+                half_x_rad,
+                half_y_rad,
+            } => {
                 for (i, c) in out.iter_mut().enumerate() {
                     let z = if i & 4 == 4 { far } else { near };
                     let sx = if i & 1 == 1 { 1.0 } else { -1.0 };
@@ -79,7 +110,10 @@ impl NoiseModel {
     /// (lateral, depth) standard deviations at distance `d` (m).
     pub fn sigmas(&self, d: f64) -> (f64, f64) {
         let k = (d / self.reference_m).max(0.0);
-        (self.lateral_m * k.powf(self.lateral_exponent), self.depth_m * k.powf(self.depth_exponent))
+        (
+            self.lateral_m * k.powf(self.lateral_exponent),
+            self.depth_m * k.powf(self.depth_exponent),
+        )
     }
 }
 
@@ -120,18 +154,38 @@ mod tests {
 
     #[test]
     fn volumes_and_containment() {
-        let b = Volume::Box { center: [0.0, 0.0, 4.0], size: [5.0, 3.0, 5.0] };
+        let b = Volume::Box {
+            center: [0.0, 0.0, 4.0],
+            size: [5.0, 3.0, 5.0],
+        };
         assert_eq!(b.volume_m3(), 75.0);
         assert!(b.contains(&Vector3::new(2.4, -1.4, 6.4)));
         assert!(!b.contains(&Vector3::new(0.0, 0.0, 1.4)));
-        let f = Volume::Frustum { near: 1.0, far: 7.0, half_x_rad: 0.5, half_y_rad: 0.3 };
+        let f = Volume::Frustum {
+            near: 1.0,
+            far: 7.0,
+            half_x_rad: 0.5,
+            half_y_rad: 0.3,
+        };
         // Monte Carlo of the frustum inside its bounding box agrees with the formula
         let mut rng = crate::sim::dataset::Rng::new(5);
         let (hx, hy) = (7.0 * 0.5f64.tan(), 7.0 * 0.3f64.tan());
         let n = 200_000;
-        let inside = (0..n).filter(|_| f.contains(&Vector3::new(rng.range(-hx, hx), rng.range(-hy, hy), rng.range(0.0, 7.0)))).count();
+        let inside = (0..n)
+            .filter(|_| {
+                f.contains(&Vector3::new(
+                    rng.range(-hx, hx),
+                    rng.range(-hy, hy),
+                    rng.range(0.0, 7.0),
+                ))
+            })
+            .count();
         let mc = inside as f64 / n as f64 * (2.0 * hx) * (2.0 * hy) * 7.0;
-        assert!((mc - f.volume_m3()).abs() / f.volume_m3() < 0.02, "{mc} vs {}", f.volume_m3());
+        assert!(
+            (mc - f.volume_m3()).abs() / f.volume_m3() < 0.02,
+            "{mc} vs {}",
+            f.volume_m3()
+        );
         for c in f.corners() {
             assert!(f.contains(&(c * (1.0 - 1e-9) + Vector3::new(0.0, 0.0, 1e-9))));
         }

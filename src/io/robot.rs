@@ -26,11 +26,18 @@ use crate::units::mm_to_m;
 #[non_exhaustive]
 pub enum RobotFileError {
     #[error("{path}: cannot read: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {message}")]
     Syntax { path: PathBuf, message: String },
     #[error("{path}: joint {joint}: {what}")]
-    Joint { path: PathBuf, joint: String, what: String },
+    Joint {
+        path: PathBuf,
+        joint: String,
+        what: String,
+    },
     #[error("{path}: {what}")]
     Invalid { path: PathBuf, what: String },
 }
@@ -77,46 +84,111 @@ struct RawLimits {
 
 /// Loads a robot model file.
 pub fn load_robot(path: &Path) -> Result<Chain, RobotFileError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RobotFileError::Io { path: path.to_path_buf(), source })?;
-    let raw: RawRobot = toml::from_str(&text).map_err(|e| RobotFileError::Syntax { path: path.to_path_buf(), message: e.to_string() })?;
-    let invalid = |what: String| RobotFileError::Invalid { path: path.to_path_buf(), what };
+    let text = std::fs::read_to_string(path).map_err(|source| RobotFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let raw: RawRobot = toml::from_str(&text).map_err(|e| RobotFileError::Syntax {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let invalid = |what: String| RobotFileError::Invalid {
+        path: path.to_path_buf(),
+        what,
+    };
     if raw.joints.len() != N_JOINTS {
-        return Err(invalid(format!("{} [[joint]] entries; robcap models {N_JOINTS}-axis arms", raw.joints.len())));
+        return Err(invalid(format!(
+            "{} [[joint]] entries; robcap models {N_JOINTS}-axis arms",
+            raw.joints.len()
+        )));
     }
     match &raw.urdf {
         None => {
             let mut joints = Vec::with_capacity(N_JOINTS);
             for j in &raw.joints {
-                let bad = |what: String| RobotFileError::Joint { path: path.to_path_buf(), joint: j.name.clone(), what };
-                let dh = j.dh.ok_or_else(|| bad("has no dh row (and the file names no urdf)".into()))?;
+                let bad = |what: String| RobotFileError::Joint {
+                    path: path.to_path_buf(),
+                    joint: j.name.clone(),
+                    what,
+                };
+                let dh =
+                    j.dh.ok_or_else(|| bad("has no dh row (and the file names no urdf)".into()))?;
                 let sign = j.sign.unwrap_or(1.0);
                 if sign != 1.0 && sign != -1.0 {
                     return Err(bad(format!("sign {sign} must be 1 or -1")));
                 }
                 let limits = limits(&j.limits, None).map_err(bad)?;
-                let row = DhRow { alpha_rad: dh.alpha_deg.to_radians(), a_m: mm_to_m(dh.a_mm), d_m: mm_to_m(dh.d_mm), theta_offset_rad: dh.theta_offset_deg.to_radians(), sign };
+                let row = DhRow {
+                    alpha_rad: dh.alpha_deg.to_radians(),
+                    a_m: mm_to_m(dh.a_mm),
+                    d_m: mm_to_m(dh.d_mm),
+                    theta_offset_rad: dh.theta_offset_deg.to_radians(),
+                    sign,
+                };
                 joints.push(row.joint(&j.name, limits));
             }
-            let joints: [Joint; N_JOINTS] = joints.try_into().map_err(|_| invalid("joint count".into()))?;
-            Ok(Chain { name: raw.name, joints, flange: Isometry3::identity() })
+            let joints: [Joint; N_JOINTS] = joints
+                .try_into()
+                .map_err(|_| invalid("joint count".into()))?;
+            Ok(Chain {
+                name: raw.name,
+                joints,
+                flange: Isometry3::identity(),
+            })
         }
         Some(urdf) => {
             let upath = path.parent().unwrap_or(Path::new(".")).join(urdf);
-            let text = std::fs::read_to_string(&upath).map_err(|source| RobotFileError::Io { path: upath.clone(), source })?;
-            chain_from_urdf(&raw.name, &text, raw.base_link.as_deref(), raw.tip_link.as_deref(), &raw.joints).map_err(|what| RobotFileError::Invalid { path: upath, what })
+            let text = std::fs::read_to_string(&upath).map_err(|source| RobotFileError::Io {
+                path: upath.clone(),
+                source,
+            })?;
+            chain_from_urdf(
+                &raw.name,
+                &text,
+                raw.base_link.as_deref(),
+                raw.tip_link.as_deref(),
+                &raw.joints,
+            )
+            .map_err(|what| RobotFileError::Invalid { path: upath, what })
         }
     }
 }
 
 fn limits(raw: &RawLimits, urdf: Option<(f64, f64, f64)>) -> Result<JointLimits, String> {
-    let min = raw.min_deg.map(f64::to_radians).or(urdf.map(|u| u.0)).ok_or("limits need min_deg")?;
-    let max = raw.max_deg.map(f64::to_radians).or(urdf.map(|u| u.1)).ok_or("limits need max_deg")?;
-    let vel = raw.vel_deg_s.map(f64::to_radians).or(urdf.map(|u| u.2)).ok_or("limits need vel_deg_s")?;
-    let l = JointLimits { min_rad: min, max_rad: max, vel_rad_s: vel, acc_rad_s2: raw.acc_rad_s2, jerk_rad_s3: raw.jerk_rad_s3 };
+    let min = raw
+        .min_deg
+        .map(f64::to_radians)
+        .or(urdf.map(|u| u.0))
+        .ok_or("limits need min_deg")?;
+    let max = raw
+        .max_deg
+        .map(f64::to_radians)
+        .or(urdf.map(|u| u.1))
+        .ok_or("limits need max_deg")?;
+    let vel = raw
+        .vel_deg_s
+        .map(f64::to_radians)
+        .or(urdf.map(|u| u.2))
+        .ok_or("limits need vel_deg_s")?;
+    let l = JointLimits {
+        min_rad: min,
+        max_rad: max,
+        vel_rad_s: vel,
+        acc_rad_s2: raw.acc_rad_s2,
+        jerk_rad_s3: raw.jerk_rad_s3,
+    };
     if !(min.is_finite() && max.is_finite() && min < max) {
-        return Err(format!("position limits {:.3}..{:.3} deg are not an interval", min.to_degrees(), max.to_degrees()));
+        return Err(format!(
+            "position limits {:.3}..{:.3} deg are not an interval",
+            min.to_degrees(),
+            max.to_degrees()
+        ));
     }
-    for (what, v) in [("vel_deg_s", vel), ("acc_rad_s2", l.acc_rad_s2), ("jerk_rad_s3", l.jerk_rad_s3)] {
+    for (what, v) in [
+        ("vel_deg_s", vel),
+        ("acc_rad_s2", l.acc_rad_s2),
+        ("jerk_rad_s3", l.jerk_rad_s3),
+    ] {
         if !(v.is_finite() && v > 0.0) {
             return Err(format!("{what} must be a positive number"));
         }
@@ -127,17 +199,31 @@ fn limits(raw: &RawLimits, urdf: Option<(f64, f64, f64)>) -> Result<JointLimits,
 fn iso(p: &urdf_rs::Pose) -> Isometry3<f64> {
     let [x, y, z] = *p.xyz;
     let [r, pi, ya] = *p.rpy;
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, pi, ya))
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(r, pi, ya),
+    )
 }
 
 /// The revolute chain from `base` to `tip` (default: the URDF's root and its only leaf
 /// path). Fixed joints fold into the next joint's fixed transform, or into the flange.
-pub fn chain_from_urdf(name: &str, text: &str, base: Option<&str>, tip: Option<&str>, raw_joints: &[RawJoint]) -> Result<Chain, String> {
+pub fn chain_from_urdf(
+    name: &str,
+    text: &str,
+    base: Option<&str>,
+    tip: Option<&str>,
+    raw_joints: &[RawJoint],
+) -> Result<Chain, String> {
     let robot = urdf_rs::read_from_string(text).map_err(|e| format!("URDF: {e}"))?;
     let children: Vec<&str> = robot.joints.iter().map(|j| j.child.link.as_str()).collect();
     let root = match base {
         Some(b) => b.to_string(),
-        None => robot.links.iter().map(|l| l.name.clone()).find(|l| !children.contains(&l.as_str())).ok_or("URDF has no root link")?,
+        None => robot
+            .links
+            .iter()
+            .map(|l| l.name.clone())
+            .find(|l| !children.contains(&l.as_str()))
+            .ok_or("URDF has no root link")?,
     };
     let mut joints = Vec::new();
     let mut pending = Isometry3::identity();
@@ -146,28 +232,55 @@ pub fn chain_from_urdf(name: &str, text: &str, base: Option<&str>, tip: Option<&
         if Some(link.as_str()) == tip {
             break;
         }
-        let next: Vec<&urdf_rs::Joint> = robot.joints.iter().filter(|j| j.parent.link == link).collect();
+        let next: Vec<&urdf_rs::Joint> = robot
+            .joints
+            .iter()
+            .filter(|j| j.parent.link == link)
+            .collect();
         let j = match next.as_slice() {
             [] => break,
             [j] => *j,
             many => match tip {
-                Some(_) => return Err(format!("link {link} branches ({} children); robcap follows one chain — check tip_link", many.len())),
-                None => return Err(format!("link {link} branches ({} children); name tip_link", many.len())),
+                Some(_) => return Err(format!(
+                    "link {link} branches ({} children); robcap follows one chain — check tip_link",
+                    many.len()
+                )),
+                None => {
+                    return Err(format!(
+                        "link {link} branches ({} children); name tip_link",
+                        many.len()
+                    ))
+                }
             },
         };
         pending *= iso(&j.origin);
         match &j.joint_type {
             urdf_rs::JointType::Fixed => {}
             urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
-                let raw = raw_joints.iter().find(|r| r.name == j.name).ok_or(format!("joint {} has no [[joint]] entry with its limits", j.name))?;
+                let raw = raw_joints.iter().find(|r| r.name == j.name).ok_or(format!(
+                    "joint {} has no [[joint]] entry with its limits",
+                    j.name
+                ))?;
                 let u = (j.limit.lower, j.limit.upper, j.limit.velocity);
-                let lim = limits(&raw.limits, Some(u)).map_err(|e| format!("joint {}: {e}", j.name))?;
+                let lim =
+                    limits(&raw.limits, Some(u)).map_err(|e| format!("joint {}: {e}", j.name))?;
                 let [ax, ay, az] = *j.axis.xyz;
-                let axis = Unit::try_new(Vector3::new(ax, ay, az), 1e-9).ok_or(format!("joint {} has a zero axis", j.name))?;
-                joints.push(Joint { name: j.name.clone(), fixed: pending, axis, limits: lim });
+                let axis = Unit::try_new(Vector3::new(ax, ay, az), 1e-9)
+                    .ok_or(format!("joint {} has a zero axis", j.name))?;
+                joints.push(Joint {
+                    name: j.name.clone(),
+                    fixed: pending,
+                    axis,
+                    limits: lim,
+                });
                 pending = Isometry3::identity();
             }
-            other => return Err(format!("joint {} is {other:?}; robcap models revolute arms", j.name)),
+            other => {
+                return Err(format!(
+                    "joint {} is {other:?}; robcap models revolute arms",
+                    j.name
+                ))
+            }
         }
         link = j.child.link.clone();
     }
@@ -177,18 +290,30 @@ pub fn chain_from_urdf(name: &str, text: &str, base: Option<&str>, tip: Option<&
         }
     }
     let n = joints.len();
-    let joints: [Joint; N_JOINTS] = joints.try_into().map_err(|_| format!("the chain from {root} to {link} has {n} revolute joints, not {N_JOINTS}"))?;
-    Ok(Chain { name: name.to_string(), joints, flange: pending })
+    let joints: [Joint; N_JOINTS] = joints.try_into().map_err(|_| {
+        format!("the chain from {root} to {link} has {n} revolute joints, not {N_JOINTS}")
+    })?;
+    Ok(Chain {
+        name: name.to_string(),
+        joints,
+        flange: pending,
+    })
 }
 
 /// Renders a chain as a URDF (for ROS users, and to check the URDF path against DH).
 pub fn to_urdf(chain: &Chain) -> String {
-    let mut s = format!("<?xml version=\"1.0\"?>\n<robot name=\"{}\">\n  <link name=\"base_link\"/>\n", chain.name.replace(['"', '<', '>', '&'], "_"));
+    let mut s = format!(
+        "<?xml version=\"1.0\"?>\n<robot name=\"{}\">\n  <link name=\"base_link\"/>\n",
+        chain.name.replace(['"', '<', '>', '&'], "_")
+    );
     let mut parent = "base_link".to_string();
     let fmt_pose = |t: &Isometry3<f64>| {
         let (r, p, y) = t.rotation.euler_angles();
         let v = t.translation.vector;
-        format!("<origin xyz=\"{:.9} {:.9} {:.9}\" rpy=\"{:.12} {:.12} {:.12}\"/>", v.x, v.y, v.z, r, p, y)
+        format!(
+            "<origin xyz=\"{:.9} {:.9} {:.9}\" rpy=\"{:.12} {:.12} {:.12}\"/>",
+            v.x, v.y, v.z, r, p, y
+        )
     };
     for (i, j) in chain.joints.iter().enumerate() {
         let child = format!("link_{}", i + 1);
@@ -210,7 +335,13 @@ impl RawJoint {
             name: name.into(),
             dh: None,
             sign: None,
-            limits: RawLimits { min_deg: Some(l.min_rad.to_degrees()), max_deg: Some(l.max_rad.to_degrees()), vel_deg_s: Some(l.vel_rad_s.to_degrees()), acc_rad_s2: l.acc_rad_s2, jerk_rad_s3: l.jerk_rad_s3 },
+            limits: RawLimits {
+                min_deg: Some(l.min_rad.to_degrees()),
+                max_deg: Some(l.max_rad.to_degrees()),
+                vel_deg_s: Some(l.vel_rad_s.to_degrees()),
+                acc_rad_s2: l.acc_rad_s2,
+                jerk_rad_s3: l.jerk_rad_s3,
+            },
         }
     }
 }

@@ -3,6 +3,7 @@
 pub mod evaluate;
 pub mod plots;
 pub mod table;
+pub mod volume;
 
 use std::path::{Path, PathBuf};
 

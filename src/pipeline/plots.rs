@@ -6,6 +6,19 @@ use plotters::prelude::*;
 
 use super::evaluate::{Overlay, SweepPoint};
 
+/// DejaVu Sans (see data/README.md), so that bitmap plots draw text on any machine.
+const FONT: &[u8] = include_bytes!("../../data/fonts/DejaVuSans.ttf");
+
+/// Registers the embedded font as "sans-serif" for the bitmap backend (once).
+pub fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_err() {
+            tracing::warn!("the embedded font could not be loaded; PNG plots will lack text");
+        }
+    });
+}
+
 fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = vals
         .filter(|v| v.is_finite())
