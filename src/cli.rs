@@ -45,6 +45,28 @@ pub enum Command {
     /// counted on voxels): writes OUT/volume.json and top and side views as PNG, and
     /// compares with the paper's 75 → 523 m³ (nominal) and 105 → 1436 m³ (operational).
     Volume(VolumeArgs),
+    /// Calibrations that need the robot.
+    #[command(subcommand)]
+    Calibrate(CalibrateCommand),
+    /// Write simulated hand-eye samples (a known mount and base, noisy O, A, B) to try
+    /// `calibrate hand-eye` with.
+    SimulateHandEye {
+        /// Rig file: its mount and base are the truth, slightly perturbed.
+        #[arg(long, default_value = "config/rig.toml")]
+        config: PathBuf,
+        /// Output CSV.
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of robot stops.
+        #[arg(long, default_value_t = 30)]
+        samples: usize,
+        /// Standard deviation of the fixed Mocap's marker coordinates (mm).
+        #[arg(long, default_value_t = 0.2)]
+        noise_mm: f64,
+        /// Random seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// The embedded example: simulate a rig around the bundled real recording, evaluate it,
     /// print Table I and write plots to `--out`.
     Demo {
@@ -125,6 +147,27 @@ pub enum CalibrationArg {
 pub enum SelectionArg {
     First,
     Spread,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum CalibrateCommand {
+    /// Robot-world–hand-eye calibration (Z·A·X = B): the mount T_E_M and the base T_F_B
+    /// from robot stops seen by the fixed Mocap. Samples: CSV with
+    /// a1_deg..a6_deg,O_x,O_y,O_z,A_x,A_y,A_z,B_x,B_y,B_z (mm in F), one row per stop.
+    HandEye {
+        /// Samples CSV.
+        #[arg(long)]
+        samples: PathBuf,
+        /// Rig file (for the robot model).
+        #[arg(long, default_value = "config/rig.toml")]
+        config: PathBuf,
+        /// Output TOML with [mount] and [base].
+        #[arg(long)]
+        out: PathBuf,
+        /// Refuse sample sets whose flange rotations span less than this (degrees).
+        #[arg(long, default_value_t = 15.0)]
+        min_rotation_deg: f64,
+    },
 }
 
 #[derive(clap::Args, Debug)]
@@ -304,6 +347,51 @@ pub fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Demo { out } => demo(&out),
         Command::Volume(args) => volume(&args),
+        Command::Calibrate(CalibrateCommand::HandEye {
+            samples,
+            config,
+            out,
+            min_rotation_deg,
+        }) => {
+            let rig = crate::io::rig::load_rig(&config).map_err(|e| e.to_string())?;
+            let rows = crate::io::handeye::read_samples(&samples).map_err(|e| e.to_string())?;
+            let limits = crate::core::handeye::HandEyeLimits {
+                min_rotation_deg,
+                ..Default::default()
+            };
+            let run = crate::pipeline::handeye::run(&rig.chain, &rows, &limits)
+                .map_err(|e| format!("{}: {e}", samples.display()))?;
+            for (i, why) in &run.skipped {
+                tracing::warn!("{}: sample row {} skipped: {why}", samples.display(), i + 1);
+            }
+            let text = crate::pipeline::handeye::render(&run, &samples.display().to_string());
+            crate::io::write_atomically(&out, text.as_bytes())
+                .map_err(|e| format!("{}: {e}", out.display()))?;
+            print!("{text}");
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+        Command::SimulateHandEye {
+            config,
+            out,
+            samples,
+            noise_mm,
+            seed,
+        } => {
+            let rig = crate::io::rig::load_rig(&config).map_err(|e| e.to_string())?;
+            let sim = crate::sim::handeye::HandEyeSim::around_rig(
+                &rig,
+                crate::units::mm_to_m(noise_mm),
+                seed,
+            );
+            let rows = sim.samples(samples, seed);
+            crate::io::write_atomically(&out, crate::io::handeye::encode_samples(&rows).as_bytes())
+                .map_err(|e| format!("{}: {e}", out.display()))?;
+            let m = crate::io::rig::RawPose::from_isometry(&sim.t_e_m);
+            let b = crate::io::rig::RawPose::from_isometry(&sim.t_f_b);
+            println!("wrote {samples} samples to {}; the true mount is {:?} mm / {:?} deg, the true base {:?} mm / {:?} deg", out.display(), m.translation_mm, m.rpy_deg, b.translation_mm, b.rpy_deg);
+            Ok(())
+        }
     }
 }
 

@@ -4,6 +4,7 @@ pub mod calibration;
 pub mod frames;
 pub mod gaps;
 pub mod geometry;
+pub mod handeye;
 pub mod kinematics;
 pub mod mocap;
 pub mod stats;

@@ -3,6 +3,7 @@
 pub mod c3d;
 pub mod csv;
 pub mod dataset;
+pub mod handeye;
 pub mod rig;
 pub mod robot;
 

@@ -241,10 +241,12 @@ pub fn chain_from_urdf(
             [] => break,
             [j] => *j,
             many => match tip {
-                Some(_) => return Err(format!(
+                Some(_) => {
+                    return Err(format!(
                     "link {link} branches ({} children); robcap follows one chain — check tip_link",
                     many.len()
-                )),
+                ))
+                }
                 None => {
                     return Err(format!(
                         "link {link} branches ({} children); name tip_link",

@@ -1,6 +1,7 @@
 //! The offline pipeline as commands: load a dataset, evaluate, write the outputs.
 
 pub mod evaluate;
+pub mod handeye;
 pub mod plots;
 pub mod table;
 pub mod volume;

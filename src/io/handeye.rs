@@ -1,0 +1,106 @@
+//! Hand-eye sample files (CSV) and the calibration output (TOML in the rig's pose format).
+//!
+//! One row per robot stop: the six joint angles in degrees as the controller reports them,
+//! and the frame markers O, A, B as the fixed Mocap sees them, in mm in F:
+//! `a1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg,O_x,O_y,O_z,A_x,A_y,A_z,B_x,B_y,B_z`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+use thiserror::Error;
+
+use crate::core::kinematics::{Joints, N_JOINTS};
+use crate::units::{m_to_mm, mm_to_m};
+
+pub const HEADER: [&str; 15] = [
+    "a1_deg", "a2_deg", "a3_deg", "a4_deg", "a5_deg", "a6_deg", "O_x", "O_y", "O_z", "A_x", "A_y",
+    "A_z", "B_x", "B_y", "B_z",
+];
+
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum SamplesError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}, line {line}: {what}")]
+    Format {
+        path: PathBuf,
+        line: usize,
+        what: String,
+    },
+}
+
+/// One sample: joints (rad) and O, A, B (m, in F).
+pub type RawSample = (Joints, [Vector3<f64>; 3]);
+
+pub fn parse_samples(text: &str) -> Result<Vec<RawSample>, (usize, String)> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
+    let (hl, header) = lines.next().ok_or((1, "empty file".to_string()))?;
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    if cols != HEADER {
+        return Err((hl + 1, format!("header must be {}", HEADER.join(","))));
+    }
+    let mut out = Vec::new();
+    for (i, line) in lines {
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        if cells.len() != HEADER.len() {
+            return Err((
+                i + 1,
+                format!("{} cells, expected {}", cells.len(), HEADER.len()),
+            ));
+        }
+        let mut v = [0.0f64; 15];
+        for (k, (c, slot)) in cells.iter().zip(v.iter_mut()).enumerate() {
+            *slot = c
+                .parse()
+                .map_err(|_| (i + 1, format!("{}: {c:?} is not a number", HEADER[k])))?;
+            if !slot.is_finite() {
+                return Err((i + 1, format!("{}: {c} is not finite", HEADER[k])));
+            }
+        }
+        let q: Joints = std::array::from_fn(|j| v[j].to_radians());
+        let p = |o: usize| Vector3::new(mm_to_m(v[o]), mm_to_m(v[o + 1]), mm_to_m(v[o + 2]));
+        out.push((q, [p(6), p(9), p(12)]));
+    }
+    Ok(out)
+}
+
+pub fn read_samples(path: &Path) -> Result<Vec<RawSample>, SamplesError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SamplesError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_samples(&text).map_err(|(line, what)| SamplesError::Format {
+        path: path.to_path_buf(),
+        line,
+        what,
+    })
+}
+
+pub fn encode_samples(samples: &[RawSample]) -> String {
+    let mut s = HEADER.join(",");
+    s.push('\n');
+    for (q, p) in samples {
+        let q: Vec<String> = q.iter().map(|v| format!("{:.6}", v.to_degrees())).collect();
+        let _ = write!(s, "{}", q.join(","));
+        for v in p {
+            let _ = write!(
+                s,
+                ",{:.4},{:.4},{:.4}",
+                m_to_mm(v.x),
+                m_to_mm(v.y),
+                m_to_mm(v.z)
+            );
+        }
+        s.push('\n');
+    }
+    debug_assert_eq!(N_JOINTS, 6);
+    s
+}
