@@ -41,7 +41,7 @@ fn counted<R>(f: impl FnOnce() -> R) -> (R, usize) {
 }
 
 #[test]
-fn kinematics_allocate_nothing() {
+fn kinematics_and_the_mocap_model_allocate_nothing() {
     let chain = load_robot(
         &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/robots/kr500_r2830.toml"),
     )
@@ -62,6 +62,18 @@ fn kinematics_allocate_nothing() {
         std::hint::black_box(acc);
     });
     assert_eq!(n, 0, "{n} allocations");
+    let model = robcap::io::rig::load_mocap(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/mocap/cx1.toml"),
+    )
+    .unwrap();
+    let mut sim = robcap::sim::mocap::MocapSim::new(model, 4, 1);
+    let ((), n) = counted(|| {
+        for k in 0..1000 {
+            let p = nalgebra::Vector3::new(0.001 * k as f64, 0.2, 3.0);
+            std::hint::black_box(sim.observe(k as f64 * 0.01, k % 4, &p));
+        }
+    });
+    assert_eq!(n, 0, "the Mocap simulator allocated {n} times");
     // the counter works: a Vec allocates
     let (_, n) = counted(|| std::hint::black_box(vec![1u8; 16]));
     assert!(n >= 1);

@@ -1,2 +1,6 @@
+//! Simulations with known truth: datasets, the Mocap's measurements, subjects, hand-eye sessions.
+
 pub mod dataset;
 pub mod handeye;
+pub mod mocap;
+pub mod subject;
