@@ -35,6 +35,7 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
 /// Fig. 3: one marker's x, y, z (mm) over time, fixed Mocap vs RobCap before and after
 /// calibration.
 pub fn overlay(path: &Path, o: &Overlay, marker: &str) -> Result<(), String> {
+    register_font();
     let root = SVGBackend::new(path, (1000, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let root = root
@@ -103,6 +104,7 @@ pub fn overlay(path: &Path, o: &Overlay, marker: &str) -> Result<(), String> {
 
 /// Fig. 4: 3D error (mean ± std, and max) against NC.
 pub fn nc_sweep(path: &Path, sweep: &[SweepPoint]) -> Result<(), String> {
+    register_font();
     let pts: Vec<(f64, f64, f64, f64)> = sweep
         .iter()
         .filter_map(|p| Some((p.nc as f64, p.mean?, p.std?, p.max?)))
