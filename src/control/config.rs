@@ -1,0 +1,150 @@
+//! The follow controller's settings (`config/follow.toml`), SI units, validated once.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use thiserror::Error;
+
+/// Every tunable of the follow loop. Defaults are the shipped `config/follow.toml`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FollowConfig {
+    /// The robot's interpolation cycle (s): one controller tick per cycle.
+    pub cycle_s: f64,
+    /// From the set-point's computation to its effect on the bar (s): the prediction horizon
+    /// of latency compensation (the robot's delay plus its servo lag).
+    pub effect_latency_s: f64,
+    /// Proportional gain on the centring error, per camera axis (x, y, depth), 1/s.
+    pub gain: [f64; 3],
+    /// Feed-forward of the marker's estimated velocity (0 = none, 1 = full).
+    pub feed_forward: f64,
+    /// Centring errors smaller than this (per camera axis, m) are not chased.
+    pub dead_band_m: [f64; 3],
+    /// Gain of the orientation task (level bar, depth axis towards the subject), 1/s.
+    pub orientation_gain: f64,
+    /// Weights of the task rows: translation, orientation.
+    pub weight_translation: f64,
+    pub weight_orientation: f64,
+    /// Damping of joint velocities (Levenberg–Marquardt term).
+    pub damping: f64,
+    /// Weight and gain of the posture term pulling towards the start pose.
+    pub posture_weight: f64,
+    pub posture_gain: f64,
+    /// Fractions of the robot's limits the controller plans with (the rest is margin).
+    pub velocity_scale: f64,
+    pub acceleration_scale: f64,
+    /// Horizon over which the QP may change joint velocities by the acceleration limit (s).
+    pub acceleration_horizon_s: f64,
+    /// Keep joints this far from their position limits (rad).
+    pub limit_margin_rad: f64,
+    /// Minimum distance between the bar and the subject's marker (m), and how fast the
+    /// distance may close towards it (1/s).
+    pub min_separation_m: f64,
+    pub separation_gain: f64,
+    /// Marker samples older than this stop the follow: hold (s).
+    pub marker_timeout_s: f64,
+    /// Robot states older than this: stop (s).
+    pub robot_timeout_s: f64,
+    /// Estimator: acceleration noise density (m²/s³), measurement noise (m), outlier gate
+    /// (standard deviations), and rejections in a row after which the track restarts.
+    pub process_noise: f64,
+    pub measurement_noise_m: f64,
+    pub gate_sigma: f64,
+    pub gate_min_m: f64,
+    pub max_rejections: u32,
+    /// The marker counts as lost (hold) if its estimated speed exceeds this (m/s).
+    pub max_marker_speed: f64,
+}
+
+impl Default for FollowConfig {
+    fn default() -> Self {
+        Self {
+            cycle_s: 0.004,
+            effect_latency_s: 0.05,
+            gain: [1.5, 1.5, 1.0],
+            feed_forward: 1.0,
+            dead_band_m: [0.05, 0.05, 0.10],
+            orientation_gain: 1.5,
+            weight_translation: 1.0,
+            weight_orientation: 0.3,
+            damping: 1e-3,
+            posture_weight: 1e-3,
+            posture_gain: 0.5,
+            velocity_scale: 0.95,
+            acceleration_scale: 0.9,
+            acceleration_horizon_s: 0.1,
+            limit_margin_rad: 0.05,
+            min_separation_m: 1.5,
+            separation_gain: 2.0,
+            marker_timeout_s: 0.25,
+            robot_timeout_s: 0.05,
+            process_noise: 5.0,
+            measurement_noise_m: 0.0005,
+            gate_sigma: 6.0,
+            gate_min_m: 0.05,
+            max_rejections: 10,
+            max_marker_speed: 10.0,
+        }
+    }
+}
+
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum FollowConfigError {
+    #[error("{path}: cannot read: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Syntax { path: PathBuf, message: String },
+    #[error("{path}: {key}: {what}")]
+    Invalid { path: PathBuf, key: &'static str, what: String },
+}
+
+impl FollowConfig {
+    /// Checks every value; returns the key at fault and why.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        let pos = |k: &'static str, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err((k, format!("{v} must be a positive number"))) };
+        let nonneg = |k: &'static str, v: f64| if v.is_finite() && v >= 0.0 { Ok(()) } else { Err((k, format!("{v} must be ≥ 0"))) };
+        pos("cycle_s", self.cycle_s)?;
+        if self.cycle_s > 0.1 {
+            return Err(("cycle_s", format!("{} s is not a robot cycle (RSI runs at 0.004 or 0.012 s)", self.cycle_s)));
+        }
+        nonneg("effect_latency_s", self.effect_latency_s)?;
+        for g in self.gain {
+            nonneg("gain", g)?;
+        }
+        for d in self.dead_band_m {
+            nonneg("dead_band_m", d)?;
+        }
+        nonneg("feed_forward", self.feed_forward)?;
+        nonneg("orientation_gain", self.orientation_gain)?;
+        pos("weight_translation", self.weight_translation)?;
+        nonneg("weight_orientation", self.weight_orientation)?;
+        pos("damping", self.damping)?;
+        nonneg("posture_weight", self.posture_weight)?;
+        nonneg("posture_gain", self.posture_gain)?;
+        for (k, v) in [("velocity_scale", self.velocity_scale), ("acceleration_scale", self.acceleration_scale)] {
+            if !(v > 0.0 && v <= 1.0) {
+                return Err((k, format!("{v} must be in (0, 1]: the controller may not plan beyond the robot's limits")));
+            }
+        }
+        pos("acceleration_horizon_s", self.acceleration_horizon_s)?;
+        nonneg("limit_margin_rad", self.limit_margin_rad)?;
+        nonneg("min_separation_m", self.min_separation_m)?;
+        pos("separation_gain", self.separation_gain)?;
+        pos("marker_timeout_s", self.marker_timeout_s)?;
+        pos("robot_timeout_s", self.robot_timeout_s)?;
+        pos("process_noise", self.process_noise)?;
+        pos("measurement_noise_m", self.measurement_noise_m)?;
+        pos("gate_sigma", self.gate_sigma)?;
+        nonneg("gate_min_m", self.gate_min_m)?;
+        pos("max_marker_speed", self.max_marker_speed)?;
+        Ok(())
+    }
+
+    pub fn load(path: &Path) -> Result<Self, FollowConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| FollowConfigError::Io { path: path.to_path_buf(), source })?;
+        let c: FollowConfig = toml::from_str(&text).map_err(|e| FollowConfigError::Syntax { path: path.to_path_buf(), message: e.to_string() })?;
+        c.validate().map_err(|(key, what)| FollowConfigError::Invalid { path: path.to_path_buf(), key, what })?;
+        Ok(c)
+    }
+}

@@ -1,0 +1,465 @@
+//! The follow controller: each tick, from the latest marker samples and robot state to a
+//! jerk-limited joint set-point that keeps the marker centred in the nominal volume.
+//!
+//! Pure: time is an input (`now`), nothing is read from a clock or a file, nothing is logged,
+//! and once built a tick allocates nothing. The real-time daemon and the offline replay call
+//! the same [`Controller::step`].
+//!
+//! One tick: estimate (Kalman, outlier gate) → predict to when the set-point takes effect →
+//! follow law (camera twist) → QP (joint velocities within velocity, acceleration and
+//! braking-distance bounds, and a minimum separation) → Ruckig (jerk-limited set-point) →
+//! supervisor (idle, following, holding, stopping, faulted).
+
+pub mod config;
+pub mod estimator;
+pub mod qp;
+
+use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Rotation3, Vector3, Vector6};
+use rsruckig::prelude::*;
+use serde::Serialize;
+
+use crate::core::kinematics::{Chain, Joints, N_JOINTS};
+pub use config::FollowConfig;
+use estimator::{Estimator, EstimatorSettings, Update};
+use qp::{QpPath, QpProblem, QpSolver};
+
+/// The supervisor's states.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, PartialOrd, Ord)]
+#[serde(rename_all = "lowercase")]
+pub enum State {
+    /// Not enabled, or waiting for a marker; at rest.
+    Idle,
+    Following,
+    /// The marker is stale: decelerate to rest within limits and wait for it.
+    Holding,
+    /// Decelerating to rest (operator disable, stale robot state, non-finite input).
+    Stopping,
+    /// Stopped after a fault; re-enable (disable, then enable) to leave.
+    Faulted,
+}
+
+impl State {
+    pub const ALL: [State; 5] = [State::Idle, State::Following, State::Holding, State::Stopping, State::Faulted];
+    pub fn name(self) -> &'static str {
+        match self {
+            State::Idle => "idle",
+            State::Following => "following",
+            State::Holding => "holding",
+            State::Stopping => "stopping",
+            State::Faulted => "faulted",
+        }
+    }
+}
+
+/// Why the controller is stopping or faulted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum StopReason {
+    Disabled,
+    StaleRobotState,
+    NonFiniteInput,
+    TrajectoryError,
+}
+
+/// One marker sample from the mobile Mocap.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarkerSample {
+    /// When the frame was exposed (s, the controller's clock).
+    pub exposure_s: f64,
+    /// The marker in the camera frame C (m).
+    pub position_c: Vector3<f64>,
+    /// `T_F_C` at exposure from the fixed Mocap's O, A, B, if that source is used; otherwise
+    /// the controller computes it from the joint history and the calibrated mount.
+    pub bar_pose: Option<Isometry3<f64>>,
+}
+
+/// The robot's measured joint state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotState {
+    pub stamp_s: f64,
+    pub q: Joints,
+    pub qd: Joints,
+}
+
+/// What one tick receives.
+#[derive(Debug, Clone, Copy)]
+pub struct TickInputs<'a> {
+    pub now: f64,
+    /// Samples that arrived since the last tick, oldest first.
+    pub markers: &'a [MarkerSample],
+    pub robot: Option<RobotState>,
+    /// The operator's enable.
+    pub enable: bool,
+}
+
+/// The set-point to the robot driver.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SetPoint {
+    pub q: Joints,
+    pub qd: Joints,
+    pub qdd: Joints,
+}
+
+/// How the tick's joint velocities came about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SolverReport {
+    /// No QP this tick (not following).
+    None,
+    Unconstrained,
+    Solved { iterations: u32 },
+    /// The QP failed; the tick decelerated instead.
+    Fallback,
+}
+
+/// Everything a tick did, for the runtime to log.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Report {
+    pub state: State,
+    pub stop_reason: Option<StopReason>,
+    /// The predicted marker in C minus the volume's centre (m), while a track exists.
+    pub centring_error: Option<Vector3<f64>>,
+    /// Bit i: joint i at a bound; bit 6: separation row.
+    pub active_constraints: u8,
+    pub solver: SolverReport,
+    pub separation_m: Option<f64>,
+    /// Marker samples rejected as outliers this tick.
+    pub rejected: u32,
+    pub setpoint: SetPoint,
+}
+
+const HISTORY: usize = 64;
+
+/// The controller and every buffer it needs, allocated once.
+pub struct Controller {
+    cfg: FollowConfig,
+    chain: Chain,
+    t_e_c: Isometry3<f64>,
+    t_f_b: Isometry3<f64>,
+    centre: Vector3<f64>,
+    posture: Joints,
+    estimator: Estimator,
+    qp: QpSolver,
+    otg: Ruckig<N_JOINTS, IgnoreErrorHandler>,
+    input: InputParameter<N_JOINTS>,
+    output: OutputParameter<N_JOINTS>,
+    state: State,
+    stop_reason: Option<StopReason>,
+    setpoint: Option<SetPoint>,
+    history: [(f64, Joints); HISTORY],
+    history_len: usize,
+    history_head: usize,
+}
+
+fn joints_of(v: &Vector6<f64>) -> Joints {
+    [v[0], v[1], v[2], v[3], v[4], v[5]]
+}
+
+impl Controller {
+    /// `centre` is the nominal volume's centre in C; `posture` the start pose.
+    pub fn new(cfg: FollowConfig, chain: Chain, t_e_c: Isometry3<f64>, t_f_b: Isometry3<f64>, centre: Vector3<f64>, posture: Joints) -> Self {
+        let estimator = Estimator::new(EstimatorSettings { process_noise: cfg.process_noise, measurement_noise_m: cfg.measurement_noise_m, gate_sigma: cfg.gate_sigma, gate_min_m: cfg.gate_min_m, max_rejections: cfg.max_rejections });
+        let mut input = InputParameter::new(None);
+        input.control_interface = ControlInterface::Velocity;
+        input.synchronization = Synchronization::None;
+        for i in 0..N_JOINTS {
+            let l = &chain.joints[i].limits;
+            input.max_velocity[i] = l.vel_rad_s * cfg.velocity_scale;
+            input.max_acceleration[i] = l.acc_rad_s2 * cfg.acceleration_scale;
+            input.max_jerk[i] = l.jerk_rad_s3 * cfg.acceleration_scale;
+        }
+        Self {
+            otg: Ruckig::new(None, cfg.cycle_s),
+            output: OutputParameter::new(None),
+            input,
+            estimator,
+            qp: QpSolver::new(),
+            cfg,
+            chain,
+            t_e_c,
+            t_f_b,
+            centre,
+            posture,
+            state: State::Idle,
+            stop_reason: None,
+            setpoint: None,
+            history: [(f64::NEG_INFINITY, [0.0; N_JOINTS]); HISTORY],
+            history_len: 0,
+            history_head: 0,
+        }
+    }
+
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    pub fn config(&self) -> &FollowConfig {
+        &self.cfg
+    }
+
+    /// `T_F_C` for joint angles `q`.
+    pub fn camera_pose(&self, q: &Joints) -> Isometry3<f64> {
+        self.t_f_b * self.chain.flange_pose(q) * self.t_e_c
+    }
+
+    fn push_history(&mut self, t: f64, q: Joints) {
+        if self.history_len > 0 {
+            let last = (self.history_head + HISTORY - 1) % HISTORY;
+            if t <= self.history[last].0 {
+                return; // duplicate or out of order
+            }
+        }
+        self.history[self.history_head] = (t, q);
+        self.history_head = (self.history_head + 1) % HISTORY;
+        self.history_len = (self.history_len + 1).min(HISTORY);
+    }
+
+    /// Joint angles at time `t`, interpolated in the history (clamped to its ends).
+    fn joints_at(&self, t: f64) -> Option<Joints> {
+        if self.history_len == 0 {
+            return None;
+        }
+        let at = |k: usize| self.history[(self.history_head + HISTORY - self.history_len + k) % HISTORY];
+        let first = at(0);
+        if t <= first.0 {
+            return Some(first.1);
+        }
+        for k in 1..self.history_len {
+            let (t1, q1) = at(k);
+            if t <= t1 {
+                let (t0, q0) = at(k - 1);
+                let s = (t - t0) / (t1 - t0);
+                return Some(std::array::from_fn(|i| q0[i] + s * (q1[i] - q0[i])));
+            }
+        }
+        Some(at(self.history_len - 1).1)
+    }
+
+    fn begin_stop(&mut self, reason: StopReason) {
+        if !matches!(self.state, State::Faulted) {
+            self.state = State::Stopping;
+            // a fault outranks an operator stop
+            if self.stop_reason.is_none() || reason != StopReason::Disabled {
+                self.stop_reason = Some(reason);
+            }
+        }
+    }
+
+    /// One control tick. Never allocates, never logs, never panics on input.
+    pub fn step(&mut self, inp: &TickInputs) -> Report {
+        let mut rejected = 0;
+        let now = inp.now;
+        // Robot state: freshness and finiteness.
+        let robot = match inp.robot {
+            Some(r) if !(r.stamp_s.is_finite() && r.q.iter().chain(&r.qd).all(|v| v.is_finite())) => {
+                self.begin_stop(StopReason::NonFiniteInput);
+                None
+            }
+            Some(r) if now - r.stamp_s > self.cfg.robot_timeout_s => {
+                if self.setpoint.is_some() {
+                    self.begin_stop(StopReason::StaleRobotState);
+                }
+                None
+            }
+            other => other,
+        };
+        if let Some(r) = robot {
+            self.push_history(r.stamp_s, r.q);
+            if self.setpoint.is_none() {
+                // Start from where the robot is, at rest: no jump.
+                self.setpoint = Some(SetPoint { q: r.q, qd: [0.0; N_JOINTS], qdd: [0.0; N_JOINTS] });
+            }
+        }
+        if !now.is_finite() {
+            self.begin_stop(StopReason::NonFiniteInput);
+        }
+        let Some(sp) = self.setpoint else {
+            // Never saw the robot: nothing to command.
+            return Report { state: self.state, stop_reason: self.stop_reason, centring_error: None, active_constraints: 0, solver: SolverReport::None, separation_m: None, rejected: 0, setpoint: SetPoint::default() };
+        };
+
+        // Markers into the estimator, each at the bar pose of its exposure.
+        for m in inp.markers {
+            if !(m.exposure_s.is_finite() && m.position_c.iter().all(|v| v.is_finite())) {
+                self.begin_stop(StopReason::NonFiniteInput);
+                continue;
+            }
+            let pose = match m.bar_pose {
+                Some(p) => p,
+                None => match self.joints_at(m.exposure_s) {
+                    Some(q) => self.camera_pose(&q),
+                    None => continue,
+                },
+            };
+            let p_f = pose * Point3::from(m.position_c);
+            if self.estimator.update(m.exposure_s, &p_f.coords) == Update::Rejected {
+                rejected += 1;
+            }
+        }
+        let fresh = self.estimator.last_measurement().is_some_and(|t| now - t <= self.cfg.marker_timeout_s);
+        let t_eff = now + self.cfg.effect_latency_s;
+        let prediction = self.estimator.predict(t_eff).filter(|(_, v)| v.norm() <= self.cfg.max_marker_speed);
+
+        // Supervisor transitions.
+        match self.state {
+            State::Idle if inp.enable && fresh && robot.is_some() && prediction.is_some() => self.state = State::Following,
+            State::Following | State::Holding if !inp.enable => self.begin_stop(StopReason::Disabled),
+            State::Following if !fresh || prediction.is_none() => self.state = State::Holding,
+            State::Holding if fresh && prediction.is_some() && robot.is_some() => self.state = State::Following,
+            State::Faulted if !inp.enable => {
+                self.state = State::Idle;
+                self.stop_reason = None;
+            }
+            _ => {}
+        }
+
+        // Camera and task.
+        let q_meas = robot.map_or(sp.q, |r| r.q);
+        let (x_b, jac) = self.chain.jacobian(&q_meas, &self.t_e_c);
+        let cam = self.t_f_b * x_b;
+        let r_fc = cam.rotation.to_rotation_matrix().into_inner();
+        let o_c = cam.translation.vector;
+        let (centring_error, separation) = match prediction {
+            Some((p, _)) => (Some(r_fc.transpose() * (p - o_c) - self.centre), Some((p - o_c).norm())),
+            None => (None, None),
+        };
+
+        let mut solver = SolverReport::None;
+        let mut active = 0u8;
+        let mut target = [0.0; N_JOINTS];
+        if self.state == State::Following {
+            if let Some((p, v)) = prediction {
+                let pb = self.problem(&sp, &jac, &r_fc, &o_c, &p, &v);
+                let sol = self.qp.solve(&pb);
+                active = sol.active;
+                match sol.path {
+                    QpPath::Unconstrained => {
+                        solver = SolverReport::Unconstrained;
+                        target = joints_of(&sol.qd);
+                    }
+                    QpPath::Solved { iterations } => {
+                        solver = SolverReport::Solved { iterations };
+                        target = joints_of(&sol.qd);
+                    }
+                    QpPath::Failed { .. } => solver = SolverReport::Fallback,
+                }
+            }
+        }
+
+        // Jerk-limited smoothing of the target velocity (zero unless following).
+        for i in 0..N_JOINTS {
+            self.input.current_position[i] = sp.q[i];
+            self.input.current_velocity[i] = sp.qd[i];
+            self.input.current_acceleration[i] = sp.qdd[i];
+            self.input.target_velocity[i] = target[i];
+            self.input.target_acceleration[i] = 0.0;
+        }
+        let next = match self.otg.update(&self.input, &mut self.output) {
+            Ok(RuckigResult::Working) | Ok(RuckigResult::Finished) => {
+                let o = &self.output;
+                let n = SetPoint { q: std::array::from_fn(|i| o.new_position[i]), qd: std::array::from_fn(|i| o.new_velocity[i]), qdd: std::array::from_fn(|i| o.new_acceleration[i]) };
+                if n.q.iter().chain(&n.qd).chain(&n.qdd).all(|v| v.is_finite()) {
+                    Some(n)
+                } else {
+                    None
+                }
+            }
+            _ => None,
+        };
+        let next = match next {
+            Some(n) => n,
+            None => {
+                // Ruckig refused: keep the previous set-point's motion decaying is not
+                // available, so hold position and report a fault stop.
+                self.begin_stop(StopReason::TrajectoryError);
+                SetPoint { q: sp.q, qd: [0.0; N_JOINTS], qdd: [0.0; N_JOINTS] }
+            }
+        };
+        self.setpoint = Some(next);
+        let at_rest = next.qd.iter().all(|v| v.abs() < 1e-6) && next.qdd.iter().all(|a| a.abs() < 1e-5);
+        if self.state == State::Stopping && at_rest {
+            self.state = match self.stop_reason {
+                Some(StopReason::Disabled) | None => State::Idle,
+                Some(_) => State::Faulted,
+            };
+            if self.state == State::Idle {
+                self.stop_reason = None;
+            }
+        }
+        Report { state: self.state, stop_reason: self.stop_reason, centring_error, active_constraints: active, solver, separation_m: separation, rejected, setpoint: next }
+    }
+
+    /// Builds the tick's QP from the follow law.
+    fn problem(&self, sp: &SetPoint, jac: &Matrix6<f64>, r_fc: &Matrix3<f64>, o_c: &Vector3<f64>, p: &Vector3<f64>, v: &Vector3<f64>) -> QpProblem {
+        let c = &self.cfg;
+        // Follow law in C: proportional on the dead-banded centring error, plus feed-forward.
+        let e = r_fc.transpose() * (p - o_c) - self.centre;
+        let db = |k: usize| e[k].signum() * (e[k].abs() - c.dead_band_m[k]).max(0.0);
+        let v_c = Vector3::new(c.gain[0] * db(0), c.gain[1] * db(1), c.gain[2] * db(2));
+        let v_des = v * c.feed_forward + r_fc * v_c;
+        // Orientation: bar level, depth axis towards the subject (horizontally).
+        let dir = p - o_c;
+        let h = Vector3::new(dir.x, dir.y, 0.0);
+        let w_des = if h.norm() > 0.3 {
+            let z = h.normalize();
+            let y = Vector3::z();
+            let x = y.cross(&z);
+            let r_des = Matrix3::from_columns(&[x, y, z]);
+            let err = Rotation3::from_matrix_unchecked(r_des * r_fc.transpose()).scaled_axis();
+            let yaw_ff = h.cross(&Vector3::new(v.x, v.y, 0.0)).z / h.norm_squared() * c.feed_forward;
+            err * c.orientation_gain + Vector3::new(0.0, 0.0, yaw_ff)
+        } else {
+            // too close overhead to define a heading: only keep level
+            let y = r_fc.column(1).into_owned();
+            y.cross(&Vector3::z()) * c.orientation_gain
+        };
+        // Task in the base frame (the Jacobian's).
+        let r_bf = self.t_f_b.rotation.inverse().to_rotation_matrix().into_inner();
+        let vb = r_bf * v_des;
+        let wb = r_bf * w_des;
+        let task = Vector6::new(vb.x, vb.y, vb.z, wb.x, wb.y, wb.z);
+        let wdiag = Vector6::new(c.weight_translation, c.weight_translation, c.weight_translation, c.weight_orientation, c.weight_orientation, c.weight_orientation);
+        let jw = jac.transpose() * Matrix6::from_diagonal(&wdiag);
+        let hessian = jw * jac + Matrix6::identity() * (c.damping + c.posture_weight);
+        let posture = Vector6::from_fn(|i, _| c.posture_gain * (self.posture[i] - sp.q[i]));
+        let linear = -(jw * task) - posture * c.posture_weight;
+        // Bounds: velocity, acceleration from the current set-point velocity, and braking.
+        let mut lower = Vector6::zeros();
+        let mut upper = Vector6::zeros();
+        for i in 0..N_JOINTS {
+            let l = &self.chain.joints[i].limits;
+            let vmax = l.vel_rad_s * c.velocity_scale;
+            let a = l.acc_rad_s2 * c.acceleration_scale;
+            let j = l.jerk_rad_s3 * c.acceleration_scale;
+            let lo_a = sp.qd[i] - a * c.acceleration_horizon_s;
+            let hi_a = sp.qd[i] + a * c.acceleration_horizon_s;
+            // The fastest speed from which a jerk-limited stop still fits in distance d:
+            // d = v²/(2a) + v·a/j (the deceleration ramp costs a/j seconds at speed v).
+            let brake = |d: f64| if d <= 0.0 { 0.0 } else { -a * a / j + (a.powi(4) / (j * j) + 2.0 * a * d).sqrt() };
+            let hi_p = brake(l.max_rad - c.limit_margin_rad - sp.q[i]);
+            let lo_p = -brake(sp.q[i] - (l.min_rad + c.limit_margin_rad));
+            let mut lo = (-vmax).max(lo_p).max(lo_a);
+            let mut hi = vmax.min(hi_p).min(hi_a);
+            if lo > hi {
+                // The braking bound asks more than the acceleration allows: brake as hard
+                // as allowed (the bound nearest the braking one).
+                let v = if hi_p < lo_a { lo_a } else { hi_a };
+                lo = v;
+                hi = v;
+            }
+            lower[i] = lo;
+            upper[i] = hi;
+        }
+        // Separation: the distance may close at most at separation_gain·(d − d_min).
+        let d = dir.norm();
+        let (sep_row, sep_rhs) = if d > 1e-6 {
+            let n_f = -dir / d; // marker → camera
+            let n_b = r_bf * n_f;
+            let jv = jac.fixed_view::<3, 6>(0, 0);
+            let row = -(jv.transpose() * n_b);
+            (row, c.separation_gain * (d - c.min_separation_m) - n_f.dot(v))
+        } else {
+            (Vector6::zeros(), 1.0)
+        };
+        QpProblem { hessian, linear, lower, upper, sep_row, sep_rhs }
+    }
+}
