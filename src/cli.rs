@@ -45,6 +45,11 @@ pub enum Command {
     /// counted on voxels): writes OUT/volume.json and top and side views as PNG, and
     /// compares with the paper's 75 → 523 m³ (nominal) and 105 → 1436 m³ (operational).
     Volume(VolumeArgs),
+    /// Closed-loop replay: the follow controller against a simulated rig (robot with servo
+    /// lag and limits, the Mocap's sensor model) with the subject moving as recorded, on a
+    /// simulated clock. Writes OUT/summary.json (with the bar standing still for
+    /// comparison), OUT/ticks.csv and plots.
+    Replay(ReplayArgs),
     /// Calibrations that need the robot.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
@@ -147,6 +152,60 @@ pub enum CalibrationArg {
 pub enum SelectionArg {
     First,
     Spread,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum UpArg {
+    Z,
+    Y,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum SyntheticArg {
+    Walk,
+    Run,
+    Reaching,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    /// The subject's recording (C3D or CSV).
+    #[arg(long, value_name = "FILE", required_unless_present = "synthetic", conflicts_with = "synthetic")]
+    pub trajectory: Option<PathBuf>,
+    /// The marker to follow; several (comma-separated) follow their centroid.
+    #[arg(long, value_delimiter = ',', required_unless_present = "synthetic")]
+    pub marker: Vec<String>,
+    /// A synthetic subject instead of a recording.
+    #[arg(long, value_enum)]
+    pub synthetic: Option<SyntheticArg>,
+    /// Duration of a synthetic subject (s).
+    #[arg(long, default_value_t = 30.0)]
+    pub duration: f64,
+    /// Rig file.
+    #[arg(long, default_value = "config/rig.toml")]
+    pub config: PathBuf,
+    /// Follow-controller settings (default: the built-in values of config/follow.toml).
+    #[arg(long, value_name = "FILE")]
+    pub follow: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The recording's up axis.
+    #[arg(long, value_enum, default_value = "z")]
+    pub up: UpArg,
+    /// Put the first valid sample here (x,y,z in m, fixed frame) instead of at the centre of
+    /// the nominal volume with the bar at its start pose.
+    #[arg(long, value_delimiter = ',', num_args = 3, value_name = "X,Y,Z")]
+    pub place_at: Option<Vec<f64>>,
+    /// Turn the recording about the vertical before placing it (deg).
+    #[arg(long, default_value_t = 0.0)]
+    pub yaw_deg: f64,
+    /// The simulated robot's servo lag (ms).
+    #[arg(long, default_value_t = 30.0)]
+    pub servo_lag_ms: f64,
+    /// Seed of the Mocap simulation (and of a synthetic subject).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 #[derive(Subcommand, Debug)]
@@ -347,6 +406,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Demo { out } => demo(&out),
         Command::Volume(args) => volume(&args),
+        Command::Replay(args) => replay(&args),
         Command::Calibrate(CalibrateCommand::HandEye {
             samples,
             config,
@@ -444,6 +504,78 @@ fn evaluate_and_print(dataset: &Path, out: &Path, opts: &EvaluateOptions) -> Res
     if res.evaluation.report.acquisitions.used == 0 {
         return Err("no acquisition was usable; see the rejections above".into());
     }
+    Ok(())
+}
+
+fn replay(args: &ReplayArgs) -> Result<(), String> {
+    use crate::sim::subject::{from_recording, long_walk, place_first_at, reaching, run, UpAxis};
+    let rig = crate::io::rig::load_rig(&args.config).map_err(|e| e.to_string())?;
+    let cfg = match &args.follow {
+        Some(p) => crate::control::FollowConfig::load(p).map_err(|e| e.to_string())?,
+        None => crate::control::FollowConfig::default(),
+    };
+    if !(args.servo_lag_ms.is_finite() && args.servo_lag_ms >= 0.0) {
+        return Err(format!("--servo-lag-ms {}: must be ≥ 0", args.servo_lag_ms));
+    }
+    let yaw = nalgebra::Isometry3::rotation(nalgebra::Vector3::z() * args.yaw_deg.to_radians());
+    let (raw, source) = match (&args.trajectory, args.synthetic) {
+        (_, Some(kind)) => {
+            if !(args.duration.is_finite() && args.duration > 0.0) {
+                return Err(format!("--duration {}: must be positive", args.duration));
+            }
+            let t = match kind {
+                SyntheticArg::Walk => long_walk(250.0, args.duration, args.seed),
+                SyntheticArg::Run => run(250.0, args.duration, args.seed),
+                SyntheticArg::Reaching => reaching(250.0, args.duration, args.seed),
+            };
+            (crate::sim::subject::Trajectory { rate_hz: t.rate_hz, positions: t.positions.iter().map(|p| p.map(|p| yaw * p)).collect() }, format!("synthetic {kind:?}"))
+        }
+        (Some(path), None) => {
+            let rec = crate::io::read_recording(path).map_err(|e| e.to_string())?;
+            let labels: Vec<&str> = args.marker.iter().map(String::as_str).collect();
+            let up = match args.up {
+                UpArg::Z => UpAxis::Z,
+                UpArg::Y => UpAxis::Y,
+            };
+            let t = from_recording(&rec, &labels, up, &yaw).map_err(|e| format!("{}: {e}", path.display()))?;
+            (t, format!("{} marker {}", path.display(), args.marker.join("+")))
+        }
+        (None, None) => return Err("give --trajectory FILE --marker LABEL, or --synthetic walk|run|reaching".into()),
+    };
+    let first = raw.first_present().ok_or("the marker is never present in the recording")?;
+    let target = match &args.place_at {
+        Some(v) => nalgebra::Vector3::new(v[0], v[1], v[2]),
+        None => (rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(rig.mocap.nominal.centre())).coords,
+    };
+    let place = place_first_at(&first, &target);
+    let traj = crate::sim::subject::Trajectory { rate_hz: raw.rate_hz, positions: raw.positions.iter().map(|p| p.map(|p| (place * nalgebra::Point3::from(p)).coords)).collect() };
+    println!("replaying {source}: {} frames at {} Hz ({:.1} s), first sample placed at ({:.2}, {:.2}, {:.2}) m", traj.positions.len(), traj.rate_hz, traj.duration_s(), target.x, target.y, target.z);
+    let opts = crate::sim::closed_loop::LoopOptions { servo_lag_s: args.servo_lag_ms * 1e-3, mocap_seed: args.seed, follow: true };
+    let wall = std::time::Instant::now();
+    let (summary, follow, still) = crate::pipeline::replay::replay(&rig, &cfg, &traj, &opts);
+    let elapsed = wall.elapsed().as_secs_f64();
+    let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+    let wr = |name: &str, bytes: &[u8]| -> Result<PathBuf, String> {
+        let p = args.out.join(name);
+        crate::io::write_atomically(&p, bytes).map_err(|e| format!("{}: {e}", p.display()))?;
+        Ok(p)
+    };
+    wr("summary.json", json.as_bytes())?;
+    wr("ticks.csv", crate::pipeline::replay::ticks_csv(&follow).as_bytes())?;
+    let plots = crate::pipeline::replay::plots(&args.out, &rig, &follow, &still)?;
+    let f = &summary.follow;
+    let s = &summary.standing_still;
+    println!("                         following   standing still");
+    println!("inside nominal volume    {:>8.1} %   {:>8.1} %", 100.0 * f.in_nominal_fraction, 100.0 * s.in_nominal_fraction);
+    println!("inside operational       {:>8.1} %   {:>8.1} %", 100.0 * f.in_operational_fraction, 100.0 * s.in_operational_fraction);
+    println!("marker visible           {:>8.1} %   {:>8.1} %", 100.0 * f.visible_fraction, 100.0 * s.visible_fraction);
+    println!("centring error mean      {:>8.0} mm  {:>8.0} mm", f.centring_error_mm.mean, s.centring_error_mm.mean);
+    println!("centring error p95 / max {:>5.0} / {:<5.0} mm {:>5.0} / {:<5.0} mm", f.centring_error_mm.p95, f.centring_error_mm.max, s.centring_error_mm.p95, s.centring_error_mm.max);
+    println!("limits: {} violations; peak speed {:.2}, acceleration {:.2}, jerk {:.2} of the limits; closest joint {:.1}° from a limit; closest approach {:.2} m", f.limit_violations, f.max_joint_speed_ratio, f.max_joint_accel_ratio, f.max_joint_jerk_ratio, f.min_joint_limit_margin_deg, f.min_separation_m);
+    println!("states: {}", f.states.iter().filter(|(_, v)| **v > 0.0).map(|(k, v)| format!("{k} {v:.2} s")).collect::<Vec<_>>().join(", "));
+    println!("QP: {} ticks unconstrained (solver skipped), {} solved, {} fell back", f.qp_unconstrained, f.qp_solved, f.qp_fallback);
+    println!("simulated {:.1} s in {:.2} s of CPU ({:.0}× real time)", f.duration_s, elapsed, f.duration_s / elapsed.max(1e-9));
+    println!("wrote {}/summary.json, ticks.csv, {}", args.out.display(), plots.iter().filter_map(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()).collect::<Vec<_>>().join(", "));
     Ok(())
 }
 

@@ -16,6 +16,10 @@ pub struct FollowConfig {
     pub effect_latency_s: f64,
     /// Proportional gain on the centring error, per camera axis (x, y, depth), 1/s.
     pub gain: [f64; 3],
+    /// The commanded approach speed never exceeds √(2·a·|e|), so the bar can brake in time
+    /// with this Cartesian deceleration (m/s²): without it a delayed, acceleration-limited
+    /// loop overshoots and rings.
+    pub max_cartesian_accel: f64,
     /// Feed-forward of the marker's estimated velocity (0 = none, 1 = full).
     pub feed_forward: f64,
     /// Centring errors smaller than this (per camera axis, m) are not chased.
@@ -61,14 +65,15 @@ impl Default for FollowConfig {
         Self {
             cycle_s: 0.004,
             effect_latency_s: 0.05,
-            gain: [1.5, 1.5, 1.0],
+            gain: [1.0, 1.0, 0.8],
+            max_cartesian_accel: 0.8,
             feed_forward: 1.0,
             dead_band_m: [0.05, 0.05, 0.10],
             orientation_gain: 1.5,
             weight_translation: 1.0,
-            weight_orientation: 0.3,
-            damping: 1e-3,
-            posture_weight: 1e-3,
+            weight_orientation: 10.0,
+            damping: 0.02,
+            posture_weight: 0.02,
             posture_gain: 0.5,
             velocity_scale: 0.95,
             acceleration_scale: 0.9,
@@ -116,6 +121,7 @@ impl FollowConfig {
             nonneg("dead_band_m", d)?;
         }
         nonneg("feed_forward", self.feed_forward)?;
+        pos("max_cartesian_accel", self.max_cartesian_accel)?;
         nonneg("orientation_gain", self.orientation_gain)?;
         pos("weight_translation", self.weight_translation)?;
         nonneg("weight_orientation", self.weight_orientation)?;

@@ -118,7 +118,8 @@ pub struct Report {
     pub stop_reason: Option<StopReason>,
     /// The predicted marker in C minus the volume's centre (m), while a track exists.
     pub centring_error: Option<Vector3<f64>>,
-    /// Bit i: joint i at a bound; bit 6: separation row.
+    /// Bit i: joint i at a bound; bit 6: separation row; bit 7: the braking check overrode
+    /// the command.
     pub active_constraints: u8,
     pub solver: SolverReport,
     pub separation_m: Option<f64>,
@@ -142,6 +143,11 @@ pub struct Controller {
     otg: Ruckig<N_JOINTS, IgnoreErrorHandler>,
     input: InputParameter<N_JOINTS>,
     output: OutputParameter<N_JOINTS>,
+    /// The braking check: from each candidate set-point, the time-optimal stop.
+    stop_otg: Ruckig<N_JOINTS, IgnoreErrorHandler>,
+    stop_input: InputParameter<N_JOINTS>,
+    stop_traj: Trajectory<N_JOINTS>,
+    stop_end: DataArrayOrVec<f64, N_JOINTS>,
     state: State,
     stop_reason: Option<StopReason>,
     setpoint: Option<SetPoint>,
@@ -167,9 +173,14 @@ impl Controller {
             input.max_acceleration[i] = l.acc_rad_s2 * cfg.acceleration_scale;
             input.max_jerk[i] = l.jerk_rad_s3 * cfg.acceleration_scale;
         }
+        let stop_input = input.clone();
         Self {
             otg: Ruckig::new(None, cfg.cycle_s),
             output: OutputParameter::new(None),
+            stop_otg: Ruckig::new(None, cfg.cycle_s),
+            stop_input,
+            stop_traj: Trajectory::new(None),
+            stop_end: DataArrayOrVec::new(None, 0.0),
             input,
             estimator,
             qp: QpSolver::new(),
@@ -345,31 +356,22 @@ impl Controller {
             }
         }
 
-        // Jerk-limited smoothing of the target velocity (zero unless following).
-        for i in 0..N_JOINTS {
-            self.input.current_position[i] = sp.q[i];
-            self.input.current_velocity[i] = sp.qd[i];
-            self.input.current_acceleration[i] = sp.qdd[i];
-            self.input.target_velocity[i] = target[i];
-            self.input.target_acceleration[i] = 0.0;
-        }
-        let next = match self.otg.update(&self.input, &mut self.output) {
-            Ok(RuckigResult::Working) | Ok(RuckigResult::Finished) => {
-                let o = &self.output;
-                let n = SetPoint { q: std::array::from_fn(|i| o.new_position[i]), qd: std::array::from_fn(|i| o.new_velocity[i]), qdd: std::array::from_fn(|i| o.new_acceleration[i]) };
-                if n.q.iter().chain(&n.qd).chain(&n.qdd).all(|v| v.is_finite()) {
-                    Some(n)
-                } else {
-                    None
-                }
+        // Jerk-limited smoothing of the target velocity (zero unless following), kept only
+        // if the bar could still stop inside the joint limits from where it leads; otherwise
+        // brake now. From rest within the limits this keeps every later set-point stoppable
+        // (the rest of a time-optimal stop is the time-optimal stop), so the position limits
+        // hold whatever the QP, the marker or the operator do.
+        let mut next = self.smooth(&sp, &target);
+        if let Some(n) = next {
+            if target.iter().any(|v| *v != 0.0) && !self.stoppable(&n) {
+                next = self.smooth(&sp, &[0.0; N_JOINTS]);
+                active |= 1 << 7;
             }
-            _ => None,
-        };
+        }
         let next = match next {
             Some(n) => n,
             None => {
-                // Ruckig refused: keep the previous set-point's motion decaying is not
-                // available, so hold position and report a fault stop.
+                // Ruckig refused the input: hold the position and stop with a fault.
                 self.begin_stop(StopReason::TrajectoryError);
                 SetPoint { q: sp.q, qd: [0.0; N_JOINTS], qdd: [0.0; N_JOINTS] }
             }
@@ -388,13 +390,69 @@ impl Controller {
         Report { state: self.state, stop_reason: self.stop_reason, centring_error, active_constraints: active, solver, separation_m: separation, rejected, setpoint: next }
     }
 
+    /// One Ruckig step from `sp` towards the joint velocities `target`.
+    fn smooth(&mut self, sp: &SetPoint, target: &Joints) -> Option<SetPoint> {
+        for i in 0..N_JOINTS {
+            self.input.current_position[i] = sp.q[i];
+            self.input.current_velocity[i] = sp.qd[i];
+            self.input.current_acceleration[i] = sp.qdd[i];
+            self.input.target_velocity[i] = target[i];
+            self.input.target_acceleration[i] = 0.0;
+        }
+        match self.otg.update(&self.input, &mut self.output) {
+            Ok(RuckigResult::Working) | Ok(RuckigResult::Finished) => {
+                let o = &self.output;
+                let n = SetPoint { q: std::array::from_fn(|i| o.new_position[i]), qd: std::array::from_fn(|i| o.new_velocity[i]), qdd: std::array::from_fn(|i| o.new_acceleration[i]) };
+                n.q.iter().chain(&n.qd).chain(&n.qdd).all(|v| v.is_finite()).then_some(n)
+            }
+            _ => None,
+        }
+    }
+
+    /// Whether the time-optimal stop from `sp` ends inside every joint's limits.
+    fn stoppable(&mut self, sp: &SetPoint) -> bool {
+        for i in 0..N_JOINTS {
+            self.stop_input.current_position[i] = sp.q[i];
+            self.stop_input.current_velocity[i] = sp.qd[i];
+            self.stop_input.current_acceleration[i] = sp.qdd[i];
+            self.stop_input.target_velocity[i] = 0.0;
+            self.stop_input.target_acceleration[i] = 0.0;
+        }
+        if self.stop_otg.calculate(&self.stop_input, &mut self.stop_traj).is_err() {
+            return false;
+        }
+        // The stop's extremes: at its end, or where a velocity overshoots through zero;
+        // sampling the profile at sixteen points and its end bounds both to within a
+        // sixteenth of the stop.
+        let t = self.stop_traj.get_duration();
+        for k in 1..=16 {
+            let tk = t * k as f64 / 16.0;
+            self.stop_traj.at_time(tk, &mut Some(&mut self.stop_end), &mut None, &mut None, &mut None, &mut None);
+            let inside = (0..N_JOINTS).all(|i| {
+                let l = &self.chain.joints[i].limits;
+                // keep half the planning margin in reserve: a stop may not touch a limit
+                let m = 0.5 * self.cfg.limit_margin_rad;
+                let p = self.stop_end[i];
+                p >= l.min_rad + m && p <= l.max_rad - m
+            });
+            if !inside {
+                return false;
+            }
+        }
+        true
+    }
+
     /// Builds the tick's QP from the follow law.
     fn problem(&self, sp: &SetPoint, jac: &Matrix6<f64>, r_fc: &Matrix3<f64>, o_c: &Vector3<f64>, p: &Vector3<f64>, v: &Vector3<f64>) -> QpProblem {
         let c = &self.cfg;
         // Follow law in C: proportional on the dead-banded centring error, plus feed-forward.
         let e = r_fc.transpose() * (p - o_c) - self.centre;
         let db = |k: usize| e[k].signum() * (e[k].abs() - c.dead_band_m[k]).max(0.0);
-        let v_c = Vector3::new(c.gain[0] * db(0), c.gain[1] * db(1), c.gain[2] * db(2));
+        let shaped = |k: usize| {
+            let d = db(k);
+            d.signum() * (c.gain[k] * d.abs()).min((2.0 * c.max_cartesian_accel * d.abs()).sqrt())
+        };
+        let v_c = Vector3::new(shaped(0), shaped(1), shaped(2));
         let v_des = v * c.feed_forward + r_fc * v_c;
         // Orientation: bar level, depth axis towards the subject (horizontally).
         let dir = p - o_c;
@@ -419,7 +477,12 @@ impl Controller {
         let task = Vector6::new(vb.x, vb.y, vb.z, wb.x, wb.y, wb.z);
         let wdiag = Vector6::new(c.weight_translation, c.weight_translation, c.weight_translation, c.weight_orientation, c.weight_orientation, c.weight_orientation);
         let jw = jac.transpose() * Matrix6::from_diagonal(&wdiag);
-        let hessian = jw * jac + Matrix6::identity() * (c.damping + c.posture_weight);
+        // Damping scaled by each joint's sluggishness: a joint that accelerates slowly (the
+        // wrist) costs more, so yaw comes from A1 and height from A2/A3, and the wrist does
+        // not wind up chasing the subject.
+        let a_ref = self.chain.joints.iter().map(|j| j.limits.acc_rad_s2).fold(0.0, f64::max);
+        let damp = Vector6::from_fn(|i, _| c.damping * (a_ref / self.chain.joints[i].limits.acc_rad_s2).powi(2) + c.posture_weight);
+        let hessian = jw * jac + Matrix6::from_diagonal(&damp);
         let posture = Vector6::from_fn(|i, _| c.posture_gain * (self.posture[i] - sp.q[i]));
         let linear = -(jw * task) - posture * c.posture_weight;
         // Bounds: velocity, acceleration from the current set-point velocity, and braking.

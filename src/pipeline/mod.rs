@@ -3,6 +3,7 @@
 pub mod evaluate;
 pub mod handeye;
 pub mod plots;
+pub mod replay;
 pub mod table;
 pub mod volume;
 
