@@ -67,7 +67,7 @@ impl Default for FollowConfig {
             effect_latency_s: 0.05,
             gain: [1.0, 1.0, 0.8],
             max_cartesian_accel: 0.8,
-            feed_forward: 1.0,
+            feed_forward: 0.5,
             dead_band_m: [0.05, 0.05, 0.10],
             orientation_gain: 1.5,
             weight_translation: 1.0,
