@@ -170,7 +170,12 @@ pub enum SyntheticArg {
 #[derive(clap::Args, Debug)]
 pub struct ReplayArgs {
     /// The subject's recording (C3D or CSV).
-    #[arg(long, value_name = "FILE", required_unless_present = "synthetic", conflicts_with = "synthetic")]
+    #[arg(
+        long,
+        value_name = "FILE",
+        required_unless_present = "synthetic",
+        conflicts_with = "synthetic"
+    )]
     pub trajectory: Option<PathBuf>,
     /// The marker to follow; several (comma-separated) follow their centroid.
     #[arg(long, value_delimiter = ',', required_unless_present = "synthetic")]
@@ -528,7 +533,13 @@ fn replay(args: &ReplayArgs) -> Result<(), String> {
                 SyntheticArg::Run => run(250.0, args.duration, args.seed),
                 SyntheticArg::Reaching => reaching(250.0, args.duration, args.seed),
             };
-            (crate::sim::subject::Trajectory { rate_hz: t.rate_hz, positions: t.positions.iter().map(|p| p.map(|p| yaw * p)).collect() }, format!("synthetic {kind:?}"))
+            (
+                crate::sim::subject::Trajectory {
+                    rate_hz: t.rate_hz,
+                    positions: t.positions.iter().map(|p| p.map(|p| yaw * p)).collect(),
+                },
+                format!("synthetic {kind:?}"),
+            )
         }
         (Some(path), None) => {
             let rec = crate::io::read_recording(path).map_err(|e| e.to_string())?;
@@ -537,20 +548,44 @@ fn replay(args: &ReplayArgs) -> Result<(), String> {
                 UpArg::Z => UpAxis::Z,
                 UpArg::Y => UpAxis::Y,
             };
-            let t = from_recording(&rec, &labels, up, &yaw).map_err(|e| format!("{}: {e}", path.display()))?;
-            (t, format!("{} marker {}", path.display(), args.marker.join("+")))
+            let t = from_recording(&rec, &labels, up, &yaw)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+            (
+                t,
+                format!("{} marker {}", path.display(), args.marker.join("+")),
+            )
         }
-        (None, None) => return Err("give --trajectory FILE --marker LABEL, or --synthetic walk|run|reaching".into()),
+        (None, None) => {
+            return Err(
+                "give --trajectory FILE --marker LABEL, or --synthetic walk|run|reaching".into(),
+            )
+        }
     };
-    let first = raw.first_present().ok_or("the marker is never present in the recording")?;
+    let first = raw
+        .first_present()
+        .ok_or("the marker is never present in the recording")?;
     let target = match &args.place_at {
         Some(v) => nalgebra::Vector3::new(v[0], v[1], v[2]),
-        None => (rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(rig.mocap.nominal.centre())).coords,
+        None => {
+            (rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(rig.mocap.nominal.centre()))
+                .coords
+        }
     };
     let place = place_first_at(&first, &target);
-    let traj = crate::sim::subject::Trajectory { rate_hz: raw.rate_hz, positions: raw.positions.iter().map(|p| p.map(|p| (place * nalgebra::Point3::from(p)).coords)).collect() };
+    let traj = crate::sim::subject::Trajectory {
+        rate_hz: raw.rate_hz,
+        positions: raw
+            .positions
+            .iter()
+            .map(|p| p.map(|p| (place * nalgebra::Point3::from(p)).coords))
+            .collect(),
+    };
     println!("replaying {source}: {} frames at {} Hz ({:.1} s), first sample placed at ({:.2}, {:.2}, {:.2}) m", traj.positions.len(), traj.rate_hz, traj.duration_s(), target.x, target.y, target.z);
-    let opts = crate::sim::closed_loop::LoopOptions { servo_lag_s: args.servo_lag_ms * 1e-3, mocap_seed: args.seed, follow: true };
+    let opts = crate::sim::closed_loop::LoopOptions {
+        servo_lag_s: args.servo_lag_ms * 1e-3,
+        mocap_seed: args.seed,
+        follow: true,
+    };
     let wall = std::time::Instant::now();
     let (summary, follow, still) = crate::pipeline::replay::replay(&rig, &cfg, &traj, &opts);
     let elapsed = wall.elapsed().as_secs_f64();
@@ -561,21 +596,70 @@ fn replay(args: &ReplayArgs) -> Result<(), String> {
         Ok(p)
     };
     wr("summary.json", json.as_bytes())?;
-    wr("ticks.csv", crate::pipeline::replay::ticks_csv(&follow).as_bytes())?;
+    wr(
+        "ticks.csv",
+        crate::pipeline::replay::ticks_csv(&follow).as_bytes(),
+    )?;
     let plots = crate::pipeline::replay::plots(&args.out, &rig, &follow, &still)?;
     let f = &summary.follow;
     let s = &summary.standing_still;
     println!("                         following   standing still");
-    println!("inside nominal volume    {:>8.1} %   {:>8.1} %", 100.0 * f.in_nominal_fraction, 100.0 * s.in_nominal_fraction);
-    println!("inside operational       {:>8.1} %   {:>8.1} %", 100.0 * f.in_operational_fraction, 100.0 * s.in_operational_fraction);
-    println!("marker visible           {:>8.1} %   {:>8.1} %", 100.0 * f.visible_fraction, 100.0 * s.visible_fraction);
-    println!("centring error mean      {:>8.0} mm  {:>8.0} mm", f.centring_error_mm.mean, s.centring_error_mm.mean);
-    println!("centring error p95 / max {:>5.0} / {:<5.0} mm {:>5.0} / {:<5.0} mm", f.centring_error_mm.p95, f.centring_error_mm.max, s.centring_error_mm.p95, s.centring_error_mm.max);
+    println!(
+        "inside nominal volume    {:>8.1} %   {:>8.1} %",
+        100.0 * f.in_nominal_fraction,
+        100.0 * s.in_nominal_fraction
+    );
+    println!(
+        "inside operational       {:>8.1} %   {:>8.1} %",
+        100.0 * f.in_operational_fraction,
+        100.0 * s.in_operational_fraction
+    );
+    println!(
+        "marker visible           {:>8.1} %   {:>8.1} %",
+        100.0 * f.visible_fraction,
+        100.0 * s.visible_fraction
+    );
+    println!(
+        "centring error mean      {:>8.0} mm  {:>8.0} mm",
+        f.centring_error_mm.mean, s.centring_error_mm.mean
+    );
+    println!(
+        "centring error p95 / max {:>5.0} / {:<5.0} mm {:>5.0} / {:<5.0} mm",
+        f.centring_error_mm.p95,
+        f.centring_error_mm.max,
+        s.centring_error_mm.p95,
+        s.centring_error_mm.max
+    );
     println!("limits: {} violations; peak speed {:.2}, acceleration {:.2}, jerk {:.2} of the limits; closest joint {:.1}° from a limit; closest approach {:.2} m", f.limit_violations, f.max_joint_speed_ratio, f.max_joint_accel_ratio, f.max_joint_jerk_ratio, f.min_joint_limit_margin_deg, f.min_separation_m);
-    println!("states: {}", f.states.iter().filter(|(_, v)| **v > 0.0).map(|(k, v)| format!("{k} {v:.2} s")).collect::<Vec<_>>().join(", "));
-    println!("QP: {} ticks unconstrained (solver skipped), {} solved, {} fell back", f.qp_unconstrained, f.qp_solved, f.qp_fallback);
-    println!("simulated {:.1} s in {:.2} s of CPU ({:.0}× real time)", f.duration_s, elapsed, f.duration_s / elapsed.max(1e-9));
-    println!("wrote {}/summary.json, ticks.csv, {}", args.out.display(), plots.iter().filter_map(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()).collect::<Vec<_>>().join(", "));
+    println!(
+        "states: {}",
+        f.states
+            .iter()
+            .filter(|(_, v)| **v > 0.0)
+            .map(|(k, v)| format!("{k} {v:.2} s"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    println!(
+        "QP: {} ticks unconstrained (solver skipped), {} solved, {} fell back",
+        f.qp_unconstrained, f.qp_solved, f.qp_fallback
+    );
+    println!(
+        "simulated {:.1} s in {:.2} s of CPU ({:.0}× real time)",
+        f.duration_s,
+        elapsed,
+        f.duration_s / elapsed.max(1e-9)
+    );
+    println!(
+        "wrote {}/summary.json, ticks.csv, {}",
+        args.out.display(),
+        plots
+            .iter()
+            .filter_map(|p| p.file_name())
+            .map(|n| n.to_string_lossy().into_owned())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     Ok(())
 }
 

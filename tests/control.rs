@@ -4,12 +4,16 @@
 use std::path::PathBuf;
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use robcap::control::{Controller, FollowConfig, MarkerSample, RobotState, State, StopReason, TickInputs};
+use robcap::control::{
+    Controller, FollowConfig, MarkerSample, RobotState, State, StopReason, TickInputs,
+};
 use robcap::io::c3d::read_c3d;
 use robcap::io::rig::{load_rig, Rig};
 use robcap::pipeline::replay::replay;
 use robcap::sim::closed_loop::{run, LoopOptions};
-use robcap::sim::subject::{from_recording, long_walk, place_first_at, run as running, Trajectory, UpAxis};
+use robcap::sim::subject::{
+    from_recording, long_walk, place_first_at, run as running, Trajectory, UpAxis,
+};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -23,7 +27,14 @@ fn rig() -> Rig {
 fn placed(rig: &Rig, t: Trajectory) -> Trajectory {
     let target = (rig.camera_pose(&rig.start_q) * Point3::from(rig.mocap.nominal.centre())).coords;
     let place = place_first_at(&t.first_present().unwrap(), &target);
-    Trajectory { rate_hz: t.rate_hz, positions: t.positions.iter().map(|p| p.map(|p| (place * Point3::from(p)).coords)).collect() }
+    Trajectory {
+        rate_hz: t.rate_hz,
+        positions: t
+            .positions
+            .iter()
+            .map(|p| p.map(|p| (place * Point3::from(p)).coords))
+            .collect(),
+    }
 }
 
 fn recording(path: PathBuf, marker: &str) -> Option<Trajectory> {
@@ -37,14 +48,23 @@ fn recording(path: PathBuf, marker: &str) -> Option<Trajectory> {
 
 #[test]
 fn shipped_follow_config_is_the_default() {
-    assert_eq!(FollowConfig::load(&root().join("config/follow.toml")).unwrap(), FollowConfig::default());
+    assert_eq!(
+        FollowConfig::load(&root().join("config/follow.toml")).unwrap(),
+        FollowConfig::default()
+    );
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("f.toml");
     std::fs::write(&p, "velocity_scale = 1.2\n").unwrap();
     let e = FollowConfig::load(&p).unwrap_err().to_string();
-    assert!(e.contains("velocity_scale") && e.contains("beyond the robot's limits"), "{e}");
+    assert!(
+        e.contains("velocity_scale") && e.contains("beyond the robot's limits"),
+        "{e}"
+    );
     std::fs::write(&p, "gian = [1, 1, 1]\n").unwrap();
-    assert!(FollowConfig::load(&p).unwrap_err().to_string().contains("gian"));
+    assert!(FollowConfig::load(&p)
+        .unwrap_err()
+        .to_string()
+        .contains("gian"));
 }
 
 #[test]
@@ -52,22 +72,36 @@ fn real_recordings_are_followed_within_every_limit() {
     let r = rig();
     let cfg = FollowConfig::default();
     let shared = root().join("../shared/data/c3d");
-    let cases = [(root().join("data/Vicon.c3d"), "Daphnee:WRIST"), (shared.join("shd01.c3d"), "RWRA"), (shared.join("Gait.c3d"), "RWRI")];
+    let cases = [
+        (root().join("data/Vicon.c3d"), "Daphnee:WRIST"),
+        (shared.join("shd01.c3d"), "RWRA"),
+        (shared.join("Gait.c3d"), "RWRI"),
+    ];
     for (path, marker) in cases {
-        let Some(t) = recording(path.clone(), marker) else { continue };
+        let Some(t) = recording(path.clone(), marker) else {
+            continue;
+        };
         let t = placed(&r, t);
         let (s, follow, _) = replay(&r, &cfg, &t, &LoopOptions::default());
         let f = &s.follow;
         eprintln!("{} {marker}: in nominal {:.3} (standing still {:.3}), centring error mean {:.0} mm (still {:.0}), speed {:.2} accel {:.2} jerk {:.2}", path.file_name().unwrap().to_string_lossy(), f.in_nominal_fraction, s.standing_still.in_nominal_fraction, f.centring_error_mm.mean, s.standing_still.centring_error_mm.mean, f.max_joint_speed_ratio, f.max_joint_accel_ratio, f.max_joint_jerk_ratio);
         assert_eq!(f.limit_violations, 0);
-        assert!(f.max_joint_speed_ratio <= 1.0 && f.max_joint_accel_ratio <= 1.0 && f.max_joint_jerk_ratio <= 1.0);
+        assert!(
+            f.max_joint_speed_ratio <= 1.0
+                && f.max_joint_accel_ratio <= 1.0
+                && f.max_joint_jerk_ratio <= 1.0
+        );
         assert!(f.min_joint_limit_margin_deg > 0.0);
         assert!(f.min_separation_m >= 1.5 - 0.05, "{}", f.min_separation_m);
         assert!(f.in_nominal_fraction >= 0.99, "{}", f.in_nominal_fraction);
         assert!(f.centring_error_mm.mean <= s.standing_still.centring_error_mm.mean * 1.05);
         // the arm ends at rest or coming to rest smoothly
         let last = follow.records.last().unwrap();
-        assert!(matches!(last.state, State::Following | State::Holding), "{:?}", last.state);
+        assert!(
+            matches!(last.state, State::Following | State::Holding),
+            "{:?}",
+            last.state
+        );
     }
 }
 
@@ -75,22 +109,53 @@ fn real_recordings_are_followed_within_every_limit() {
 fn a_lost_marker_brings_the_arm_to_rest_smoothly() {
     // Gait.c3d: RWRI is valid in frames 133–326 of 487; after that it is lost for good.
     let r = rig();
-    let Some(t) = recording(root().join("../shared/data/c3d/Gait.c3d"), "RWRI") else { return };
-    let res = run(&r, &FollowConfig::default(), &placed(&r, t), &LoopOptions::default());
+    let Some(t) = recording(root().join("../shared/data/c3d/Gait.c3d"), "RWRI") else {
+        return;
+    };
+    let res = run(
+        &r,
+        &FollowConfig::default(),
+        &placed(&r, t),
+        &LoopOptions::default(),
+    );
     let last = res.records.last().unwrap();
     assert_eq!(last.state, State::Holding);
-    assert!(last.setpoint.qd.iter().all(|v| v.abs() < 1e-6), "{:?}", last.setpoint.qd);
+    assert!(
+        last.setpoint.qd.iter().all(|v| v.abs() < 1e-6),
+        "{:?}",
+        last.setpoint.qd
+    );
     assert!(res.records.iter().any(|x| x.state == State::Following));
 }
 
 #[test]
 fn synthetic_walk_and_run_stay_within_limits() {
     let r = rig();
-    for (name, t) in [("walk", long_walk(250.0, 20.0, 3)), ("run", running(250.0, 10.0, 4))] {
+    for (name, t) in [
+        ("walk", long_walk(250.0, 20.0, 3)),
+        ("run", running(250.0, 10.0, 4)),
+    ] {
         // across the robot's front, so that it can follow for a while
-        let turned = Trajectory { rate_hz: t.rate_hz, positions: t.positions.iter().map(|p| p.map(|p| Vector3::new(0.0, p.x * 0.2, p.z) + Vector3::new(p.y, 0.0, 0.0))).collect() };
-        let (s, _, _) = replay(&r, &FollowConfig::default(), &placed(&r, turned), &LoopOptions::default());
-        eprintln!("{name}: in nominal {:.3} (still {:.3}), peak speed ratio {:.2}", s.follow.in_nominal_fraction, s.standing_still.in_nominal_fraction, s.follow.max_joint_speed_ratio);
+        let turned = Trajectory {
+            rate_hz: t.rate_hz,
+            positions: t
+                .positions
+                .iter()
+                .map(|p| p.map(|p| Vector3::new(0.0, p.x * 0.2, p.z) + Vector3::new(p.y, 0.0, 0.0)))
+                .collect(),
+        };
+        let (s, _, _) = replay(
+            &r,
+            &FollowConfig::default(),
+            &placed(&r, turned),
+            &LoopOptions::default(),
+        );
+        eprintln!(
+            "{name}: in nominal {:.3} (still {:.3}), peak speed ratio {:.2}",
+            s.follow.in_nominal_fraction,
+            s.standing_still.in_nominal_fraction,
+            s.follow.max_joint_speed_ratio
+        );
         assert_eq!(s.follow.limit_violations, 0);
         assert!(s.follow.max_joint_speed_ratio <= 1.0 && s.follow.max_joint_jerk_ratio <= 1.0);
         assert!(s.follow.in_nominal_fraction >= s.standing_still.in_nominal_fraction);
@@ -100,14 +165,20 @@ fn synthetic_walk_and_run_stay_within_limits() {
 #[test]
 fn the_same_replay_twice_is_bit_identical() {
     let r = rig();
-    let t = placed(&r, recording(root().join("data/Vicon.c3d"), "Daphnee:WRIST").unwrap());
+    let t = placed(
+        &r,
+        recording(root().join("data/Vicon.c3d"), "Daphnee:WRIST").unwrap(),
+    );
     let a = run(&r, &FollowConfig::default(), &t, &LoopOptions::default());
     let b = run(&r, &FollowConfig::default(), &t, &LoopOptions::default());
     assert_eq!(a.records.len(), b.records.len());
     for (x, y) in a.records.iter().zip(&b.records) {
         assert_eq!(x, y);
     }
-    assert_eq!(robcap::pipeline::replay::ticks_csv(&a), robcap::pipeline::replay::ticks_csv(&b));
+    assert_eq!(
+        robcap::pipeline::replay::ticks_csv(&a),
+        robcap::pipeline::replay::ticks_csv(&b)
+    );
 }
 
 /// A controller at the rig's start pose with a marker held at the volume's centre + offset.
@@ -122,11 +193,30 @@ struct Bench {
 impl Bench {
     fn new() -> Self {
         let rig = rig();
-        let ctl = Controller::new(FollowConfig::default(), rig.chain.clone(), rig.t_e_c, rig.t_f_b, rig.mocap.nominal.centre(), rig.start_q);
-        Self { q: rig.start_q, ctl, rig, qd: [0.0; 6], t: 0.0 }
+        let ctl = Controller::new(
+            FollowConfig::default(),
+            rig.chain.clone(),
+            rig.t_e_c,
+            rig.t_f_b,
+            rig.mocap.nominal.centre(),
+            rig.start_q,
+        );
+        Self {
+            q: rig.start_q,
+            ctl,
+            rig,
+            qd: [0.0; 6],
+            t: 0.0,
+        }
     }
     /// One tick with a perfect robot; `marker` in F (None: no sample), robot state optional.
-    fn tick(&mut self, marker: Option<Vector3<f64>>, robot_fresh: bool, enable: bool, nan: bool) -> robcap::control::Report {
+    fn tick(
+        &mut self,
+        marker: Option<Vector3<f64>>,
+        robot_fresh: bool,
+        enable: bool,
+        nan: bool,
+    ) -> robcap::control::Report {
         let cam = self.rig.camera_pose(&self.q);
         let mut samples = Vec::new();
         if let Some(p) = marker {
@@ -134,10 +224,23 @@ impl Bench {
             if nan {
                 pc.x = f64::NAN;
             }
-            samples.push(MarkerSample { exposure_s: self.t, position_c: pc, bar_pose: None });
+            samples.push(MarkerSample {
+                exposure_s: self.t,
+                position_c: pc,
+                bar_pose: None,
+            });
         }
-        let robot = RobotState { stamp_s: if robot_fresh { self.t } else { 0.0 }, q: self.q, qd: self.qd };
-        let r = self.ctl.step(&TickInputs { now: self.t, markers: &samples, robot: Some(robot), enable });
+        let robot = RobotState {
+            stamp_s: if robot_fresh { self.t } else { 0.0 },
+            q: self.q,
+            qd: self.qd,
+        };
+        let r = self.ctl.step(&TickInputs {
+            now: self.t,
+            markers: &samples,
+            robot: Some(robot),
+            enable,
+        });
         self.qd = r.setpoint.qd;
         self.q = r.setpoint.q;
         self.t += 0.004;
@@ -151,14 +254,23 @@ fn within_limits(rig: &Rig, prev: &robcap::control::SetPoint, next: &robcap::con
         assert!(next.qd[i].abs() <= l.vel_rad_s * (1.0 + 1e-9));
         assert!(next.qdd[i].abs() <= l.acc_rad_s2 * (1.0 + 1e-9));
         let jerk = ((next.qdd[i] - prev.qdd[i]) / 0.004).abs();
-        assert!(jerk <= l.jerk_rad_s3 * (1.0 + 1e-6), "joint {i}: jerk {jerk} > {} (qdd {} → {}, qd {} → {})", l.jerk_rad_s3, prev.qdd[i], next.qdd[i], prev.qd[i], next.qd[i]);
+        assert!(
+            jerk <= l.jerk_rad_s3 * (1.0 + 1e-6),
+            "joint {i}: jerk {jerk} > {} (qdd {} → {}, qd {} → {})",
+            l.jerk_rad_s3,
+            prev.qdd[i],
+            next.qdd[i],
+            prev.qd[i],
+            next.qd[i]
+        );
     }
 }
 
 #[test]
 fn supervisor_holds_resumes_and_stops_within_limits() {
     let mut b = Bench::new();
-    let centre = (b.rig.camera_pose(&b.rig.start_q) * Point3::from(b.rig.mocap.nominal.centre())).coords;
+    let centre =
+        (b.rig.camera_pose(&b.rig.start_q) * Point3::from(b.rig.mocap.nominal.centre())).coords;
     let target = centre + Vector3::new(0.0, 1.0, 0.3); // to the bar's side and up
     let mut prev = b.tick(Some(target), true, true, false).setpoint;
     for _ in 0..100 {
@@ -167,7 +279,10 @@ fn supervisor_holds_resumes_and_stops_within_limits() {
         within_limits(&b.rig, &prev, &r.setpoint);
         prev = r.setpoint;
     }
-    assert!(prev.qd.iter().any(|v| v.abs() > 1e-3), "the arm should be moving");
+    assert!(
+        prev.qd.iter().any(|v| v.abs() > 1e-3),
+        "the arm should be moving"
+    );
     // marker lost: hold, decelerating within limits to rest
     let mut states = Vec::new();
     for _ in 0..600 {
@@ -176,13 +291,19 @@ fn supervisor_holds_resumes_and_stops_within_limits() {
         prev = r.setpoint;
         states.push(r.state);
     }
-    assert!(states[..62].iter().all(|s| *s == State::Following), "the marker timeout is 0.25 s");
+    assert!(
+        states[..62].iter().all(|s| *s == State::Following),
+        "the marker timeout is 0.25 s"
+    );
     assert_eq!(*states.last().unwrap(), State::Holding);
     assert!(prev.qd.iter().all(|v| v.abs() < 1e-6));
     // marker back: resume without a jump
     let r = b.tick(Some(target), true, true, false);
     assert_eq!(r.state, State::Following);
-    assert!((0..6).all(|i| (r.setpoint.q[i] - prev.q[i]).abs() < 1e-4), "resumed with a jump");
+    assert!(
+        (0..6).all(|i| (r.setpoint.q[i] - prev.q[i]).abs() < 1e-4),
+        "resumed with a jump"
+    );
     within_limits(&b.rig, &prev, &r.setpoint);
     prev = r.setpoint;
     for _ in 0..100 {
@@ -208,7 +329,8 @@ fn supervisor_holds_resumes_and_stops_within_limits() {
 fn stale_robot_state_and_nan_input_stop_with_a_fault() {
     for kind in ["stale", "nan"] {
         let mut b = Bench::new();
-        let centre = (b.rig.camera_pose(&b.rig.start_q) * Point3::from(b.rig.mocap.nominal.centre())).coords;
+        let centre =
+            (b.rig.camera_pose(&b.rig.start_q) * Point3::from(b.rig.mocap.nominal.centre())).coords;
         let target = centre + Vector3::new(0.0, -1.0, 0.0);
         let mut prev = b.tick(Some(target), true, true, false).setpoint;
         for _ in 0..150 {
@@ -218,7 +340,11 @@ fn stale_robot_state_and_nan_input_stop_with_a_fault() {
         assert_eq!(last.state, State::Stopping, "{kind}");
         within_limits(&b.rig, &prev, &last.setpoint);
         prev = last.setpoint;
-        let reason = if kind == "stale" { StopReason::StaleRobotState } else { StopReason::NonFiniteInput };
+        let reason = if kind == "stale" {
+            StopReason::StaleRobotState
+        } else {
+            StopReason::NonFiniteInput
+        };
         assert_eq!(last.stop_reason, Some(reason));
         for _ in 0..1000 {
             last = b.tick(Some(target), kind != "stale", true, false);
@@ -229,6 +355,9 @@ fn stale_robot_state_and_nan_input_stop_with_a_fault() {
         assert!(prev.qd.iter().all(|v| v.abs() < 1e-6));
         // acknowledged by disabling, then it can follow again
         assert_eq!(b.tick(Some(target), true, false, false).state, State::Idle);
-        assert_eq!(b.tick(Some(target), true, true, false).state, State::Following);
+        assert_eq!(
+            b.tick(Some(target), true, true, false).state,
+            State::Following
+        );
     }
 }

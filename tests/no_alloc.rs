@@ -4,7 +4,6 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::Isometry3;
 use robcap::core::kinematics::{manipulability, translational_manipulability};
@@ -12,15 +11,16 @@ use robcap::io::robot::load_robot;
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 thread_local! {
+    // Both per thread: the test harness runs tests on parallel threads.
     static ARMED: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         if ARMED.with(|a| a.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+            ALLOCATIONS.with(|n| n.set(n.get() + 1));
         }
         unsafe { System.alloc(layout) }
     }
@@ -33,11 +33,11 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn counted<R>(f: impl FnOnce() -> R) -> (R, usize) {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = ALLOCATIONS.with(|n| n.get());
     ARMED.with(|a| a.set(true));
     let r = f();
     ARMED.with(|a| a.set(false));
-    (r, ALLOCATIONS.load(Ordering::Relaxed) - before)
+    (r, ALLOCATIONS.with(|n| n.get()) - before)
 }
 
 #[test]
@@ -77,4 +77,76 @@ fn kinematics_and_the_mocap_model_allocate_nothing() {
     // the counter works: a Vec allocates
     let (_, n) = counted(|| std::hint::black_box(vec![1u8; 16]));
     assert!(n >= 1);
+}
+
+#[test]
+fn a_control_tick_allocates_nothing() {
+    use nalgebra::{Point3, Vector3};
+    use robcap::control::{
+        Controller, FollowConfig, MarkerSample, RobotState, SolverReport, TickInputs,
+    };
+    let rig = robcap::io::rig::load_rig(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml"),
+    )
+    .unwrap();
+    let mut ctl = Controller::new(
+        FollowConfig::default(),
+        rig.chain.clone(),
+        rig.t_e_c,
+        rig.t_f_b,
+        rig.mocap.nominal.centre(),
+        rig.start_q,
+    );
+    let centre = (rig.camera_pose(&rig.start_q) * Point3::from(rig.mocap.nominal.centre())).coords;
+    let (mut q, mut qd) = (rig.start_q, [0.0; 6]);
+    let mut tick = |k: usize, q: &mut [f64; 6], qd: &mut [f64; 6]| {
+        let t = k as f64 * 0.004;
+        // a marker at rest (unconstrained optimum), then circling fast enough to make the
+        // QP's bounds bite, then the operator's stop
+        let p = if k < 800 {
+            centre
+        } else {
+            centre + Vector3::new(0.0, 1.5 * (t * 2.0).sin(), 0.6 * (t * 3.0).cos())
+        };
+        let cam = rig.camera_pose(q);
+        let m = [MarkerSample {
+            exposure_s: t,
+            position_c: (cam.inverse() * Point3::from(p)).coords,
+            bar_pose: None,
+        }];
+        let markers: &[MarkerSample] = if k % 3 == 0 { &m } else { &[] };
+        let r = ctl.step(&TickInputs {
+            now: t,
+            markers,
+            robot: Some(RobotState {
+                stamp_s: t,
+                q: *q,
+                qd: *qd,
+            }),
+            enable: k < 1800,
+        });
+        *q = r.setpoint.q;
+        *qd = r.setpoint.qd;
+        r.solver
+    };
+    // warm up: the first ticks initialise the track
+    for k in 0..10 {
+        tick(k, &mut q, &mut qd);
+    }
+    let (solvers, n) = counted(|| {
+        let mut s = [0usize; 3];
+        for k in 10..2500 {
+            match tick(k, &mut q, &mut qd) {
+                SolverReport::Unconstrained => s[0] += 1,
+                SolverReport::Solved { .. } => s[1] += 1,
+                _ => s[2] += 1,
+            }
+        }
+        s
+    });
+    assert_eq!(n, 0, "{n} allocations in 2490 control ticks ({solvers:?})");
+    assert!(
+        solvers[0] > 0 && solvers[1] > 0 && solvers[2] > 0,
+        "the ticks must cover the skipped, solved and stopped paths: {solvers:?}"
+    );
 }

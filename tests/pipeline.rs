@@ -234,7 +234,10 @@ fn outputs_are_written_and_transformed_files_cover_every_frame() {
     }
     assert_eq!(json["nc_sweep"].as_array().unwrap().len(), 6);
     let svg = std::fs::read_to_string(out.path().join("fig4_nc_sweep.svg")).unwrap();
-    assert!(svg.contains("Fig. 4") && svg.contains("<line"), "the NC plot lacks its caption or axes");
+    assert!(
+        svg.contains("Fig. 4") && svg.contains("<line"),
+        "the NC plot lacks its caption or axes"
+    );
     assert!(json["uncalibrated"]["3d"]["mean"].as_f64().unwrap() > 0.0);
     let (t, _) = robcap::io::c3d::read_c3d(&out.path().join("transformed/trial000.c3d")).unwrap();
     assert_eq!(t.n_frames(), 600);

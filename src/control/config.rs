@@ -58,6 +58,9 @@ pub struct FollowConfig {
     pub max_rejections: u32,
     /// The marker counts as lost (hold) if its estimated speed exceeds this (m/s).
     pub max_marker_speed: f64,
+    /// "active-set" (exact, allocation-free: the hot path) or "clarabel" (interior point;
+    /// allocates inside clarabel 0.11's timers once per solve).
+    pub qp_backend: crate::control::qp::QpBackend,
 }
 
 impl Default for FollowConfig {
@@ -89,6 +92,7 @@ impl Default for FollowConfig {
             gate_min_m: 0.05,
             max_rejections: 10,
             max_marker_speed: 10.0,
+            qp_backend: crate::control::qp::QpBackend::ActiveSet,
         }
     }
 }
@@ -97,21 +101,46 @@ impl Default for FollowConfig {
 #[non_exhaustive]
 pub enum FollowConfigError {
     #[error("{path}: cannot read: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {message}")]
     Syntax { path: PathBuf, message: String },
     #[error("{path}: {key}: {what}")]
-    Invalid { path: PathBuf, key: &'static str, what: String },
+    Invalid {
+        path: PathBuf,
+        key: &'static str,
+        what: String,
+    },
 }
 
 impl FollowConfig {
     /// Checks every value; returns the key at fault and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let pos = |k: &'static str, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err((k, format!("{v} must be a positive number"))) };
-        let nonneg = |k: &'static str, v: f64| if v.is_finite() && v >= 0.0 { Ok(()) } else { Err((k, format!("{v} must be ≥ 0"))) };
+        let pos = |k: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err((k, format!("{v} must be a positive number")))
+            }
+        };
+        let nonneg = |k: &'static str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err((k, format!("{v} must be ≥ 0")))
+            }
+        };
         pos("cycle_s", self.cycle_s)?;
         if self.cycle_s > 0.1 {
-            return Err(("cycle_s", format!("{} s is not a robot cycle (RSI runs at 0.004 or 0.012 s)", self.cycle_s)));
+            return Err((
+                "cycle_s",
+                format!(
+                    "{} s is not a robot cycle (RSI runs at 0.004 or 0.012 s)",
+                    self.cycle_s
+                ),
+            ));
         }
         nonneg("effect_latency_s", self.effect_latency_s)?;
         for g in self.gain {
@@ -128,7 +157,10 @@ impl FollowConfig {
         pos("damping", self.damping)?;
         nonneg("posture_weight", self.posture_weight)?;
         nonneg("posture_gain", self.posture_gain)?;
-        for (k, v) in [("velocity_scale", self.velocity_scale), ("acceleration_scale", self.acceleration_scale)] {
+        for (k, v) in [
+            ("velocity_scale", self.velocity_scale),
+            ("acceleration_scale", self.acceleration_scale),
+        ] {
             if !(v > 0.0 && v <= 1.0) {
                 return Err((k, format!("{v} must be in (0, 1]: the controller may not plan beyond the robot's limits")));
             }
@@ -148,9 +180,20 @@ impl FollowConfig {
     }
 
     pub fn load(path: &Path) -> Result<Self, FollowConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| FollowConfigError::Io { path: path.to_path_buf(), source })?;
-        let c: FollowConfig = toml::from_str(&text).map_err(|e| FollowConfigError::Syntax { path: path.to_path_buf(), message: e.to_string() })?;
-        c.validate().map_err(|(key, what)| FollowConfigError::Invalid { path: path.to_path_buf(), key, what })?;
+        let text = std::fs::read_to_string(path).map_err(|source| FollowConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let c: FollowConfig = toml::from_str(&text).map_err(|e| FollowConfigError::Syntax {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        c.validate()
+            .map_err(|(key, what)| FollowConfigError::Invalid {
+                path: path.to_path_buf(),
+                key,
+                what,
+            })?;
         Ok(c)
     }
 }

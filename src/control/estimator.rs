@@ -46,7 +46,14 @@ pub struct Estimator {
 
 impl Estimator {
     pub fn new(settings: EstimatorSettings) -> Self {
-        Self { settings, x: [Vector2::zeros(); 3], p: [Matrix2::zeros(); 3], t: None, last_measurement: None, rejections: 0 }
+        Self {
+            settings,
+            x: [Vector2::zeros(); 3],
+            p: [Matrix2::zeros(); 3],
+            t: None,
+            last_measurement: None,
+            rejections: 0,
+        }
     }
 
     pub fn reset(&mut self) {
@@ -125,7 +132,11 @@ impl Estimator {
     pub fn predict(&self, t: f64) -> Option<(Vector3<f64>, Vector3<f64>)> {
         let t0 = self.t?;
         let dt = (t - t0).max(0.0);
-        let p = Vector3::new(self.x[0][0] + dt * self.x[0][1], self.x[1][0] + dt * self.x[1][1], self.x[2][0] + dt * self.x[2][1]);
+        let p = Vector3::new(
+            self.x[0][0] + dt * self.x[0][1],
+            self.x[1][0] + dt * self.x[1][1],
+            self.x[2][0] + dt * self.x[2][1],
+        );
         let v = Vector3::new(self.x[0][1], self.x[1][1], self.x[2][1]);
         Some((p, v))
     }
@@ -142,7 +153,13 @@ mod tests {
     use crate::sim::dataset::Rng;
 
     fn settings() -> EstimatorSettings {
-        EstimatorSettings { process_noise: 5.0, measurement_noise_m: 0.0005, gate_sigma: 6.0, gate_min_m: 0.05, max_rejections: 5 }
+        EstimatorSettings {
+            process_noise: 5.0,
+            measurement_noise_m: 0.0005,
+            gate_sigma: 6.0,
+            gate_min_m: 0.05,
+            max_rejections: 5,
+        }
     }
 
     #[test]
@@ -168,15 +185,26 @@ mod tests {
         for k in 0..50 {
             e.update(k as f64 * 0.01, &Vector3::new(0.0, 0.0, 1.0));
         }
-        assert_eq!(e.update(0.50, &Vector3::new(0.5, 0.0, 1.0)), Update::Rejected);
-        assert_eq!(e.update(0.51, &Vector3::new(0.0, 0.0, 1.0)), Update::Accepted);
+        assert_eq!(
+            e.update(0.50, &Vector3::new(0.5, 0.0, 1.0)),
+            Update::Rejected
+        );
+        assert_eq!(
+            e.update(0.51, &Vector3::new(0.0, 0.0, 1.0)),
+            Update::Accepted
+        );
         assert_eq!(e.update(0.505, &Vector3::new(0.0, 0.0, 1.0)), Update::Stale);
-        let results: Vec<Update> = (0..7).map(|k| e.update(0.52 + k as f64 * 0.01, &Vector3::new(1.0, 0.0, 1.0))).collect();
+        let results: Vec<Update> = (0..7)
+            .map(|k| e.update(0.52 + k as f64 * 0.01, &Vector3::new(1.0, 0.0, 1.0)))
+            .collect();
         assert_eq!(&results[..5], &[Update::Rejected; 5]);
         assert_eq!(results[5], Update::Initialised);
         assert_eq!(results[6], Update::Accepted);
         assert!((e.predict(0.58).unwrap().0 - Vector3::new(1.0, 0.0, 1.0)).norm() < 1e-3);
-        assert_eq!(e.update(0.6, &Vector3::new(f64::NAN, 0.0, 0.0)), Update::Rejected);
+        assert_eq!(
+            e.update(0.6, &Vector3::new(f64::NAN, 0.0, 0.0)),
+            Update::Rejected
+        );
     }
 
     #[test]
@@ -186,6 +214,9 @@ mod tests {
             e.update(k as f64 * 0.01, &Vector3::new(0.0, 0.0, 1.0));
         }
         // after a second without samples, a hand 0.3 m away is plausible
-        assert_eq!(e.update(1.5, &Vector3::new(0.3, 0.0, 1.0)), Update::Accepted);
+        assert_eq!(
+            e.update(1.5, &Vector3::new(0.3, 0.0, 1.0)),
+            Update::Accepted
+        );
     }
 }

@@ -39,7 +39,13 @@ pub enum State {
 }
 
 impl State {
-    pub const ALL: [State; 5] = [State::Idle, State::Following, State::Holding, State::Stopping, State::Faulted];
+    pub const ALL: [State; 5] = [
+        State::Idle,
+        State::Following,
+        State::Holding,
+        State::Stopping,
+        State::Faulted,
+    ];
     pub fn name(self) -> &'static str {
         match self {
             State::Idle => "idle",
@@ -106,7 +112,9 @@ pub enum SolverReport {
     /// No QP this tick (not following).
     None,
     Unconstrained,
-    Solved { iterations: u32 },
+    Solved {
+        iterations: u32,
+    },
     /// The QP failed; the tick decelerated instead.
     Fallback,
 }
@@ -162,8 +170,21 @@ fn joints_of(v: &Vector6<f64>) -> Joints {
 
 impl Controller {
     /// `centre` is the nominal volume's centre in C; `posture` the start pose.
-    pub fn new(cfg: FollowConfig, chain: Chain, t_e_c: Isometry3<f64>, t_f_b: Isometry3<f64>, centre: Vector3<f64>, posture: Joints) -> Self {
-        let estimator = Estimator::new(EstimatorSettings { process_noise: cfg.process_noise, measurement_noise_m: cfg.measurement_noise_m, gate_sigma: cfg.gate_sigma, gate_min_m: cfg.gate_min_m, max_rejections: cfg.max_rejections });
+    pub fn new(
+        cfg: FollowConfig,
+        chain: Chain,
+        t_e_c: Isometry3<f64>,
+        t_f_b: Isometry3<f64>,
+        centre: Vector3<f64>,
+        posture: Joints,
+    ) -> Self {
+        let estimator = Estimator::new(EstimatorSettings {
+            process_noise: cfg.process_noise,
+            measurement_noise_m: cfg.measurement_noise_m,
+            gate_sigma: cfg.gate_sigma,
+            gate_min_m: cfg.gate_min_m,
+            max_rejections: cfg.max_rejections,
+        });
         let mut input = InputParameter::new(None);
         input.control_interface = ControlInterface::Velocity;
         input.synchronization = Synchronization::None;
@@ -183,7 +204,7 @@ impl Controller {
             stop_end: DataArrayOrVec::new(None, 0.0),
             input,
             estimator,
-            qp: QpSolver::new(),
+            qp: QpSolver::with_backend(cfg.qp_backend),
             cfg,
             chain,
             t_e_c,
@@ -229,7 +250,8 @@ impl Controller {
         if self.history_len == 0 {
             return None;
         }
-        let at = |k: usize| self.history[(self.history_head + HISTORY - self.history_len + k) % HISTORY];
+        let at =
+            |k: usize| self.history[(self.history_head + HISTORY - self.history_len + k) % HISTORY];
         let first = at(0);
         if t <= first.0 {
             return Some(first.1);
@@ -261,7 +283,9 @@ impl Controller {
         let now = inp.now;
         // Robot state: freshness and finiteness.
         let robot = match inp.robot {
-            Some(r) if !(r.stamp_s.is_finite() && r.q.iter().chain(&r.qd).all(|v| v.is_finite())) => {
+            Some(r)
+                if !(r.stamp_s.is_finite() && r.q.iter().chain(&r.qd).all(|v| v.is_finite())) =>
+            {
                 self.begin_stop(StopReason::NonFiniteInput);
                 None
             }
@@ -277,7 +301,11 @@ impl Controller {
             self.push_history(r.stamp_s, r.q);
             if self.setpoint.is_none() {
                 // Start from where the robot is, at rest: no jump.
-                self.setpoint = Some(SetPoint { q: r.q, qd: [0.0; N_JOINTS], qdd: [0.0; N_JOINTS] });
+                self.setpoint = Some(SetPoint {
+                    q: r.q,
+                    qd: [0.0; N_JOINTS],
+                    qdd: [0.0; N_JOINTS],
+                });
             }
         }
         if !now.is_finite() {
@@ -285,7 +313,16 @@ impl Controller {
         }
         let Some(sp) = self.setpoint else {
             // Never saw the robot: nothing to command.
-            return Report { state: self.state, stop_reason: self.stop_reason, centring_error: None, active_constraints: 0, solver: SolverReport::None, separation_m: None, rejected: 0, setpoint: SetPoint::default() };
+            return Report {
+                state: self.state,
+                stop_reason: self.stop_reason,
+                centring_error: None,
+                active_constraints: 0,
+                solver: SolverReport::None,
+                separation_m: None,
+                rejected: 0,
+                setpoint: SetPoint::default(),
+            };
         };
 
         // Markers into the estimator, each at the bar pose of its exposure.
@@ -306,16 +343,28 @@ impl Controller {
                 rejected += 1;
             }
         }
-        let fresh = self.estimator.last_measurement().is_some_and(|t| now - t <= self.cfg.marker_timeout_s);
+        let fresh = self
+            .estimator
+            .last_measurement()
+            .is_some_and(|t| now - t <= self.cfg.marker_timeout_s);
         let t_eff = now + self.cfg.effect_latency_s;
-        let prediction = self.estimator.predict(t_eff).filter(|(_, v)| v.norm() <= self.cfg.max_marker_speed);
+        let prediction = self
+            .estimator
+            .predict(t_eff)
+            .filter(|(_, v)| v.norm() <= self.cfg.max_marker_speed);
 
         // Supervisor transitions.
         match self.state {
-            State::Idle if inp.enable && fresh && robot.is_some() && prediction.is_some() => self.state = State::Following,
-            State::Following | State::Holding if !inp.enable => self.begin_stop(StopReason::Disabled),
+            State::Idle if inp.enable && fresh && robot.is_some() && prediction.is_some() => {
+                self.state = State::Following
+            }
+            State::Following | State::Holding if !inp.enable => {
+                self.begin_stop(StopReason::Disabled)
+            }
             State::Following if !fresh || prediction.is_none() => self.state = State::Holding,
-            State::Holding if fresh && prediction.is_some() && robot.is_some() => self.state = State::Following,
+            State::Holding if fresh && prediction.is_some() && robot.is_some() => {
+                self.state = State::Following
+            }
             State::Faulted if !inp.enable => {
                 self.state = State::Idle;
                 self.stop_reason = None;
@@ -330,7 +379,10 @@ impl Controller {
         let r_fc = cam.rotation.to_rotation_matrix().into_inner();
         let o_c = cam.translation.vector;
         let (centring_error, separation) = match prediction {
-            Some((p, _)) => (Some(r_fc.transpose() * (p - o_c) - self.centre), Some((p - o_c).norm())),
+            Some((p, _)) => (
+                Some(r_fc.transpose() * (p - o_c) - self.centre),
+                Some((p - o_c).norm()),
+            ),
             None => (None, None),
         };
 
@@ -373,11 +425,16 @@ impl Controller {
             None => {
                 // Ruckig refused the input: hold the position and stop with a fault.
                 self.begin_stop(StopReason::TrajectoryError);
-                SetPoint { q: sp.q, qd: [0.0; N_JOINTS], qdd: [0.0; N_JOINTS] }
+                SetPoint {
+                    q: sp.q,
+                    qd: [0.0; N_JOINTS],
+                    qdd: [0.0; N_JOINTS],
+                }
             }
         };
         self.setpoint = Some(next);
-        let at_rest = next.qd.iter().all(|v| v.abs() < 1e-6) && next.qdd.iter().all(|a| a.abs() < 1e-5);
+        let at_rest =
+            next.qd.iter().all(|v| v.abs() < 1e-6) && next.qdd.iter().all(|a| a.abs() < 1e-5);
         if self.state == State::Stopping && at_rest {
             self.state = match self.stop_reason {
                 Some(StopReason::Disabled) | None => State::Idle,
@@ -387,7 +444,16 @@ impl Controller {
                 self.stop_reason = None;
             }
         }
-        Report { state: self.state, stop_reason: self.stop_reason, centring_error, active_constraints: active, solver, separation_m: separation, rejected, setpoint: next }
+        Report {
+            state: self.state,
+            stop_reason: self.stop_reason,
+            centring_error,
+            active_constraints: active,
+            solver,
+            separation_m: separation,
+            rejected,
+            setpoint: next,
+        }
     }
 
     /// One Ruckig step from `sp` towards the joint velocities `target`.
@@ -402,8 +468,16 @@ impl Controller {
         match self.otg.update(&self.input, &mut self.output) {
             Ok(RuckigResult::Working) | Ok(RuckigResult::Finished) => {
                 let o = &self.output;
-                let n = SetPoint { q: std::array::from_fn(|i| o.new_position[i]), qd: std::array::from_fn(|i| o.new_velocity[i]), qdd: std::array::from_fn(|i| o.new_acceleration[i]) };
-                n.q.iter().chain(&n.qd).chain(&n.qdd).all(|v| v.is_finite()).then_some(n)
+                let n = SetPoint {
+                    q: std::array::from_fn(|i| o.new_position[i]),
+                    qd: std::array::from_fn(|i| o.new_velocity[i]),
+                    qdd: std::array::from_fn(|i| o.new_acceleration[i]),
+                };
+                n.q.iter()
+                    .chain(&n.qd)
+                    .chain(&n.qdd)
+                    .all(|v| v.is_finite())
+                    .then_some(n)
             }
             _ => None,
         }
@@ -418,7 +492,11 @@ impl Controller {
             self.stop_input.target_velocity[i] = 0.0;
             self.stop_input.target_acceleration[i] = 0.0;
         }
-        if self.stop_otg.calculate(&self.stop_input, &mut self.stop_traj).is_err() {
+        if self
+            .stop_otg
+            .calculate(&self.stop_input, &mut self.stop_traj)
+            .is_err()
+        {
             return false;
         }
         // The stop's extremes: at its end, or where a velocity overshoots through zero;
@@ -427,7 +505,14 @@ impl Controller {
         let t = self.stop_traj.get_duration();
         for k in 1..=16 {
             let tk = t * k as f64 / 16.0;
-            self.stop_traj.at_time(tk, &mut Some(&mut self.stop_end), &mut None, &mut None, &mut None, &mut None);
+            self.stop_traj.at_time(
+                tk,
+                &mut Some(&mut self.stop_end),
+                &mut None,
+                &mut None,
+                &mut None,
+                &mut None,
+            );
             let inside = (0..N_JOINTS).all(|i| {
                 let l = &self.chain.joints[i].limits;
                 // keep half the planning margin in reserve: a stop may not touch a limit
@@ -443,7 +528,15 @@ impl Controller {
     }
 
     /// Builds the tick's QP from the follow law.
-    fn problem(&self, sp: &SetPoint, jac: &Matrix6<f64>, r_fc: &Matrix3<f64>, o_c: &Vector3<f64>, p: &Vector3<f64>, v: &Vector3<f64>) -> QpProblem {
+    fn problem(
+        &self,
+        sp: &SetPoint,
+        jac: &Matrix6<f64>,
+        r_fc: &Matrix3<f64>,
+        o_c: &Vector3<f64>,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+    ) -> QpProblem {
         let c = &self.cfg;
         // Follow law in C: proportional on the dead-banded centring error, plus feed-forward.
         let e = r_fc.transpose() * (p - o_c) - self.centre;
@@ -463,7 +556,8 @@ impl Controller {
             let x = y.cross(&z);
             let r_des = Matrix3::from_columns(&[x, y, z]);
             let err = Rotation3::from_matrix_unchecked(r_des * r_fc.transpose()).scaled_axis();
-            let yaw_ff = h.cross(&Vector3::new(v.x, v.y, 0.0)).z / h.norm_squared() * c.feed_forward;
+            let yaw_ff =
+                h.cross(&Vector3::new(v.x, v.y, 0.0)).z / h.norm_squared() * c.feed_forward;
             err * c.orientation_gain + Vector3::new(0.0, 0.0, yaw_ff)
         } else {
             // too close overhead to define a heading: only keep level
@@ -471,17 +565,36 @@ impl Controller {
             y.cross(&Vector3::z()) * c.orientation_gain
         };
         // Task in the base frame (the Jacobian's).
-        let r_bf = self.t_f_b.rotation.inverse().to_rotation_matrix().into_inner();
+        let r_bf = self
+            .t_f_b
+            .rotation
+            .inverse()
+            .to_rotation_matrix()
+            .into_inner();
         let vb = r_bf * v_des;
         let wb = r_bf * w_des;
         let task = Vector6::new(vb.x, vb.y, vb.z, wb.x, wb.y, wb.z);
-        let wdiag = Vector6::new(c.weight_translation, c.weight_translation, c.weight_translation, c.weight_orientation, c.weight_orientation, c.weight_orientation);
+        let wdiag = Vector6::new(
+            c.weight_translation,
+            c.weight_translation,
+            c.weight_translation,
+            c.weight_orientation,
+            c.weight_orientation,
+            c.weight_orientation,
+        );
         let jw = jac.transpose() * Matrix6::from_diagonal(&wdiag);
         // Damping scaled by each joint's sluggishness: a joint that accelerates slowly (the
         // wrist) costs more, so yaw comes from A1 and height from A2/A3, and the wrist does
         // not wind up chasing the subject.
-        let a_ref = self.chain.joints.iter().map(|j| j.limits.acc_rad_s2).fold(0.0, f64::max);
-        let damp = Vector6::from_fn(|i, _| c.damping * (a_ref / self.chain.joints[i].limits.acc_rad_s2).powi(2) + c.posture_weight);
+        let a_ref = self
+            .chain
+            .joints
+            .iter()
+            .map(|j| j.limits.acc_rad_s2)
+            .fold(0.0, f64::max);
+        let damp = Vector6::from_fn(|i, _| {
+            c.damping * (a_ref / self.chain.joints[i].limits.acc_rad_s2).powi(2) + c.posture_weight
+        });
         let hessian = jw * jac + Matrix6::from_diagonal(&damp);
         let posture = Vector6::from_fn(|i, _| c.posture_gain * (self.posture[i] - sp.q[i]));
         let linear = -(jw * task) - posture * c.posture_weight;
@@ -497,7 +610,13 @@ impl Controller {
             let hi_a = sp.qd[i] + a * c.acceleration_horizon_s;
             // The fastest speed from which a jerk-limited stop still fits in distance d:
             // d = v²/(2a) + v·a/j (the deceleration ramp costs a/j seconds at speed v).
-            let brake = |d: f64| if d <= 0.0 { 0.0 } else { -a * a / j + (a.powi(4) / (j * j) + 2.0 * a * d).sqrt() };
+            let brake = |d: f64| {
+                if d <= 0.0 {
+                    0.0
+                } else {
+                    -a * a / j + (a.powi(4) / (j * j) + 2.0 * a * d).sqrt()
+                }
+            };
             let hi_p = brake(l.max_rad - c.limit_margin_rad - sp.q[i]);
             let lo_p = -brake(sp.q[i] - (l.min_rad + c.limit_margin_rad));
             let mut lo = (-vmax).max(lo_p).max(lo_a);
@@ -519,10 +638,20 @@ impl Controller {
             let n_b = r_bf * n_f;
             let jv = jac.fixed_view::<3, 6>(0, 0);
             let row = -(jv.transpose() * n_b);
-            (row, c.separation_gain * (d - c.min_separation_m) - n_f.dot(v))
+            (
+                row,
+                c.separation_gain * (d - c.min_separation_m) - n_f.dot(v),
+            )
         } else {
             (Vector6::zeros(), 1.0)
         };
-        QpProblem { hessian, linear, lower, upper, sep_row, sep_rhs }
+        QpProblem {
+            hessian,
+            linear,
+            lower,
+            upper,
+            sep_row,
+            sep_rhs,
+        }
     }
 }

@@ -61,14 +61,23 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 pub fn metrics(rig: &Rig, traj: &Trajectory, r: &LoopResult) -> Metrics {
     let with_truth: Vec<_> = r.records.iter().filter(|x| x.marker_c.is_some()).collect();
     let n = with_truth.len().max(1) as f64;
-    let mut errs: Vec<f64> = with_truth.iter().filter_map(|x| x.centring_error_m).map(|e| e * 1e3).collect();
+    let mut errs: Vec<f64> = with_truth
+        .iter()
+        .filter_map(|x| x.centring_error_m)
+        .map(|e| e * 1e3)
+        .collect();
     errs.sort_by(f64::total_cmp);
-    let (mut vmax, mut amax, mut jmax, mut margin, mut violations) = (0.0f64, 0.0f64, 0.0f64, f64::INFINITY, 0usize);
+    let (mut vmax, mut amax, mut jmax, mut margin, mut violations) =
+        (0.0f64, 0.0f64, 0.0f64, f64::INFINITY, 0usize);
     for rec in &r.records {
         let mut bad = !rig.chain.within_limits(&rec.setpoint.q);
         for i in 0..N_JOINTS {
             let l = &rig.chain.joints[i].limits;
-            let (sv, sa, sj) = (rec.setpoint.qd[i].abs() / l.vel_rad_s, rec.setpoint.qdd[i].abs() / l.acc_rad_s2, rec.jerk[i].abs() / l.jerk_rad_s3);
+            let (sv, sa, sj) = (
+                rec.setpoint.qd[i].abs() / l.vel_rad_s,
+                rec.setpoint.qdd[i].abs() / l.acc_rad_s2,
+                rec.jerk[i].abs() / l.jerk_rad_s3,
+            );
             vmax = vmax.max(sv);
             amax = amax.max(sa);
             jmax = jmax.max(sj);
@@ -77,7 +86,10 @@ pub fn metrics(rig: &Rig, traj: &Trajectory, r: &LoopResult) -> Metrics {
         margin = margin.min(rig.chain.limit_margin(&rec.setpoint.q).1);
         violations += bad as usize;
     }
-    let mut states: BTreeMap<String, f64> = State::ALL.iter().map(|s| (s.name().to_string(), 0.0)).collect();
+    let mut states: BTreeMap<String, f64> = State::ALL
+        .iter()
+        .map(|s| (s.name().to_string(), 0.0))
+        .collect();
     for rec in &r.records {
         *states.entry(rec.state.name().to_string()).or_insert(0.0) += r.cycle_s;
     }
@@ -88,14 +100,25 @@ pub fn metrics(rig: &Rig, traj: &Trajectory, r: &LoopResult) -> Metrics {
         duration_s: r.records.len() as f64 * r.cycle_s,
         in_nominal_fraction: with_truth.iter().filter(|x| x.in_nominal).count() as f64 / n,
         in_operational_fraction: with_truth.iter().filter(|x| x.in_operational).count() as f64 / n,
-        visible_fraction: if r.exposures > 0 { r.seen as f64 / r.exposures as f64 } else { 0.0 },
-        centring_error_mm: ErrorSummary { mean: errs.iter().sum::<f64>() / errs.len().max(1) as f64, p95: percentile(&errs, 0.95), max: errs.last().copied().unwrap_or(0.0) },
+        visible_fraction: if r.exposures > 0 {
+            r.seen as f64 / r.exposures as f64
+        } else {
+            0.0
+        },
+        centring_error_mm: ErrorSummary {
+            mean: errs.iter().sum::<f64>() / errs.len().max(1) as f64,
+            p95: percentile(&errs, 0.95),
+            max: errs.last().copied().unwrap_or(0.0),
+        },
         limit_violations: violations,
         max_joint_speed_ratio: vmax,
         max_joint_accel_ratio: amax,
         max_joint_jerk_ratio: jmax,
         min_joint_limit_margin_deg: margin.to_degrees(),
-        min_separation_m: with_truth.iter().filter_map(|x| x.separation_m).fold(f64::INFINITY, f64::min),
+        min_separation_m: with_truth
+            .iter()
+            .filter_map(|x| x.separation_m)
+            .fold(f64::INFINITY, f64::min),
         states,
         qp_unconstrained: count(|s| matches!(s, SolverReport::Unconstrained)),
         qp_solved: count(|s| matches!(s, SolverReport::Solved { .. })),
@@ -104,16 +127,34 @@ pub fn metrics(rig: &Rig, traj: &Trajectory, r: &LoopResult) -> Metrics {
 }
 
 /// Runs the follow loop and the standing-still comparison.
-pub fn replay(rig: &Rig, cfg: &FollowConfig, traj: &Trajectory, opts: &LoopOptions) -> (Summary, LoopResult, LoopResult) {
+pub fn replay(
+    rig: &Rig,
+    cfg: &FollowConfig,
+    traj: &Trajectory,
+    opts: &LoopOptions,
+) -> (Summary, LoopResult, LoopResult) {
     let follow = run(rig, cfg, traj, opts);
-    let still = run(rig, cfg, traj, &LoopOptions { follow: false, ..opts.clone() });
-    let summary = Summary { follow: metrics(rig, traj, &follow), standing_still: metrics(rig, traj, &still) };
+    let still = run(
+        rig,
+        cfg,
+        traj,
+        &LoopOptions {
+            follow: false,
+            ..opts.clone()
+        },
+    );
+    let summary = Summary {
+        follow: metrics(rig, traj, &follow),
+        standing_still: metrics(rig, traj, &still),
+    };
     (summary, follow, still)
 }
 
 /// The per-tick CSV: time, state, true marker in C (mm), centring error (mm), set-point (deg).
 pub fn ticks_csv(r: &LoopResult) -> String {
-    let mut s = String::from("t_s,state,solver,marker_x_mm,marker_y_mm,marker_z_mm,in_nominal,centring_error_mm");
+    let mut s = String::from(
+        "t_s,state,solver,marker_x_mm,marker_y_mm,marker_z_mm,in_nominal,centring_error_mm",
+    );
     for i in 1..=N_JOINTS {
         let _ = write!(s, ",a{i}_deg");
     }
@@ -131,7 +172,15 @@ pub fn ticks_csv(r: &LoopResult) -> String {
         let _ = write!(s, "{:.4},{},{solver}", rec.t, rec.state.name());
         match rec.marker_c {
             Some(p) => {
-                let _ = write!(s, ",{:.2},{:.2},{:.2},{},{:.2}", p.x * 1e3, p.y * 1e3, p.z * 1e3, rec.in_nominal as u8, rec.centring_error_m.unwrap_or(0.0) * 1e3);
+                let _ = write!(
+                    s,
+                    ",{:.2},{:.2},{:.2},{},{:.2}",
+                    p.x * 1e3,
+                    p.y * 1e3,
+                    p.z * 1e3,
+                    rec.in_nominal as u8,
+                    rec.centring_error_m.unwrap_or(0.0) * 1e3
+                );
             }
             None => s.push_str(",,,,,"),
         }
@@ -148,7 +197,12 @@ pub fn ticks_csv(r: &LoopResult) -> String {
 
 /// The three plots a person looks at: the marker's path in C against the nominal box, the
 /// centring error over time (following vs standing still), the joints against their limits.
-pub fn plots(dir: &Path, rig: &Rig, follow: &LoopResult, still: &LoopResult) -> Result<Vec<PathBuf>, String> {
+pub fn plots(
+    dir: &Path,
+    rig: &Rig,
+    follow: &LoopResult,
+    still: &LoopResult,
+) -> Result<Vec<PathBuf>, String> {
     use plotters::prelude::*;
     super::plots::register_font();
     let e = |e: DrawingAreaErrorKind<_>| e.to_string();
@@ -158,19 +212,66 @@ pub fn plots(dir: &Path, rig: &Rig, follow: &LoopResult, still: &LoopResult) -> 
     {
         let root = BitMapBackend::new(&path, (900, 900)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
-        let mut chart = ChartBuilder::on(&root).caption("Marker in the camera frame (top view)", ("sans-serif", 22)).margin(15).x_label_area_size(40).y_label_area_size(50).build_cartesian_2d(-4.0f64..4.0, 0.0f64..10.0).map_err(e)?;
-        chart.configure_mesh().x_desc("x along the bar (m)").y_desc("depth z (m)").draw().map_err(e)?;
-        for (vol, colour, label) in [(&rig.mocap.operational, RGBColor(170, 195, 240), "operational"), (&rig.mocap.nominal, RGBColor(40, 70, 160), "nominal")] {
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Marker in the camera frame (top view)", ("sans-serif", 22))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(-4.0f64..4.0, 0.0f64..10.0)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("x along the bar (m)")
+            .y_desc("depth z (m)")
+            .draw()
+            .map_err(e)?;
+        for (vol, colour, label) in [
+            (
+                &rig.mocap.operational,
+                RGBColor(170, 195, 240),
+                "operational",
+            ),
+            (&rig.mocap.nominal, RGBColor(40, 70, 160), "nominal"),
+        ] {
             let c = vol.corners();
-            let (x0, x1) = (c.iter().map(|p| p.x).fold(f64::INFINITY, f64::min), c.iter().map(|p| p.x).fold(f64::NEG_INFINITY, f64::max));
-            let (z0, z1) = (c.iter().map(|p| p.z).fold(f64::INFINITY, f64::min), c.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max));
-            chart.draw_series(std::iter::once(Rectangle::new([(x0, z0), (x1, z1)], colour.stroke_width(2)))).map_err(e)?.label(label).legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
+            let (x0, x1) = (
+                c.iter().map(|p| p.x).fold(f64::INFINITY, f64::min),
+                c.iter().map(|p| p.x).fold(f64::NEG_INFINITY, f64::max),
+            );
+            let (z0, z1) = (
+                c.iter().map(|p| p.z).fold(f64::INFINITY, f64::min),
+                c.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max),
+            );
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x0, z0), (x1, z1)],
+                    colour.stroke_width(2),
+                )))
+                .map_err(e)?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
         }
-        for (r, colour, label) in [(still, RGBColor(200, 60, 60), "bar standing still"), (follow, RGBColor(0, 140, 0), "bar following")] {
-            let pts: Vec<(f64, f64)> = r.records.iter().filter_map(|x| x.marker_c.map(|p| (p.x, p.z))).collect();
-            chart.draw_series(LineSeries::new(pts, colour)).map_err(e)?.label(label).legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
+        for (r, colour, label) in [
+            (still, RGBColor(200, 60, 60), "bar standing still"),
+            (follow, RGBColor(0, 140, 0), "bar following"),
+        ] {
+            let pts: Vec<(f64, f64)> = r
+                .records
+                .iter()
+                .filter_map(|x| x.marker_c.map(|p| (p.x, p.z)))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(pts, colour))
+                .map_err(e)?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(e)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
         root.present().map_err(e)?;
     }
     out.push(path);
@@ -180,14 +281,51 @@ pub fn plots(dir: &Path, rig: &Rig, follow: &LoopResult, still: &LoopResult) -> 
         let root = BitMapBackend::new(&path, (1100, 500)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
         let t_max = follow.records.last().map_or(1.0, |r| r.t).max(0.01);
-        let y_max = follow.records.iter().chain(&still.records).filter_map(|r| r.centring_error_m).fold(0.1f64, f64::max) * 1e3 * 1.05;
-        let mut chart = ChartBuilder::on(&root).caption("Distance of the marker from the nominal volume's centre", ("sans-serif", 22)).margin(15).x_label_area_size(40).y_label_area_size(60).build_cartesian_2d(0.0..t_max, 0.0..y_max).map_err(e)?;
-        chart.configure_mesh().x_desc("time (s)").y_desc("centring error (mm)").draw().map_err(e)?;
-        for (r, colour, label) in [(still, RGBColor(200, 60, 60), "bar standing still"), (follow, RGBColor(0, 140, 0), "bar following")] {
-            let pts: Vec<(f64, f64)> = r.records.iter().filter_map(|x| x.centring_error_m.map(|v| (x.t, v * 1e3))).collect();
-            chart.draw_series(LineSeries::new(pts, colour)).map_err(e)?.label(label).legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
+        let y_max = follow
+            .records
+            .iter()
+            .chain(&still.records)
+            .filter_map(|r| r.centring_error_m)
+            .fold(0.1f64, f64::max)
+            * 1e3
+            * 1.05;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Distance of the marker from the nominal volume's centre",
+                ("sans-serif", 22),
+            )
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_max, 0.0..y_max)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc("centring error (mm)")
+            .draw()
+            .map_err(e)?;
+        for (r, colour, label) in [
+            (still, RGBColor(200, 60, 60), "bar standing still"),
+            (follow, RGBColor(0, 140, 0), "bar following"),
+        ] {
+            let pts: Vec<(f64, f64)> = r
+                .records
+                .iter()
+                .filter_map(|x| x.centring_error_m.map(|v| (x.t, v * 1e3)))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(pts, colour))
+                .map_err(e)?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(e)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
         root.present().map_err(e)?;
     }
     out.push(path);
@@ -201,12 +339,38 @@ pub fn plots(dir: &Path, rig: &Rig, follow: &LoopResult, still: &LoopResult) -> 
             let l = &rig.chain.joints[i].limits;
             let (lo, hi) = (l.min_rad.to_degrees(), l.max_rad.to_degrees());
             let pad = (hi - lo) * 0.05;
-            let mut chart = ChartBuilder::on(panel).caption(format!("{} set-point (deg) and limits", rig.chain.joints[i].name), ("sans-serif", 16)).margin(8).x_label_area_size(30).y_label_area_size(50).build_cartesian_2d(0.0..t_max, lo - pad..hi + pad).map_err(e)?;
-            chart.configure_mesh().x_desc("time (s)").draw().map_err(e)?;
+            let mut chart = ChartBuilder::on(panel)
+                .caption(
+                    format!("{} set-point (deg) and limits", rig.chain.joints[i].name),
+                    ("sans-serif", 16),
+                )
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(50)
+                .build_cartesian_2d(0.0..t_max, lo - pad..hi + pad)
+                .map_err(e)?;
+            chart
+                .configure_mesh()
+                .x_desc("time (s)")
+                .draw()
+                .map_err(e)?;
             for lim in [lo, hi] {
-                chart.draw_series(LineSeries::new([(0.0, lim), (t_max, lim)], RED.stroke_width(2))).map_err(e)?;
+                chart
+                    .draw_series(LineSeries::new(
+                        [(0.0, lim), (t_max, lim)],
+                        RED.stroke_width(2),
+                    ))
+                    .map_err(e)?;
             }
-            chart.draw_series(LineSeries::new(follow.records.iter().map(|r| (r.t, r.setpoint.q[i].to_degrees())), BLUE)).map_err(e)?;
+            chart
+                .draw_series(LineSeries::new(
+                    follow
+                        .records
+                        .iter()
+                        .map(|r| (r.t, r.setpoint.q[i].to_degrees())),
+                    BLUE,
+                ))
+                .map_err(e)?;
         }
         root.present().map_err(e)?;
     }

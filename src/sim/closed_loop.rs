@@ -6,7 +6,10 @@ use std::collections::VecDeque;
 
 use nalgebra::{Point3, Vector3};
 
-use crate::control::{Controller, FollowConfig, MarkerSample, Report, RobotState, SetPoint, SolverReport, State, TickInputs};
+use crate::control::{
+    Controller, FollowConfig, MarkerSample, Report, RobotState, SetPoint, SolverReport, State,
+    TickInputs,
+};
 use crate::core::kinematics::{Joints, N_JOINTS};
 use crate::io::rig::Rig;
 use crate::sim::mocap::MocapSim;
@@ -23,7 +26,11 @@ pub struct LoopOptions {
 
 impl Default for LoopOptions {
     fn default() -> Self {
-        Self { servo_lag_s: 0.03, mocap_seed: 1, follow: true }
+        Self {
+            servo_lag_s: 0.03,
+            mocap_seed: 1,
+            follow: true,
+        }
     }
 }
 
@@ -57,7 +64,7 @@ pub struct LoopResult {
 /// The true marker position at time `t`, linearly interpolated; `None` in a gap.
 pub fn truth_at(traj: &Trajectory, t: f64) -> Option<Vector3<f64>> {
     let x = t * traj.rate_hz;
-    if !(x >= 0.0) {
+    if x.is_nan() || x < 0.0 {
         return None;
     }
     let i = x.floor() as usize;
@@ -73,7 +80,14 @@ pub fn truth_at(traj: &Trajectory, t: f64) -> Option<Vector3<f64>> {
 pub fn run(rig: &Rig, cfg: &FollowConfig, traj: &Trajectory, opts: &LoopOptions) -> LoopResult {
     let dt = cfg.cycle_s;
     let centre = rig.mocap.nominal.centre();
-    let mut ctl = Controller::new(cfg.clone(), rig.chain.clone(), rig.t_e_c, rig.t_f_b, centre, rig.start_q);
+    let mut ctl = Controller::new(
+        cfg.clone(),
+        rig.chain.clone(),
+        rig.t_e_c,
+        rig.t_f_b,
+        centre,
+        rig.start_q,
+    );
     let mut mocap = MocapSim::new(rig.mocap.clone(), 1, opts.mocap_seed);
     let n_ticks = (traj.duration_s() / dt).floor() as usize;
     let mut q_act = rig.start_q;
@@ -97,26 +111,58 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, traj: &Trajectory, opts: &LoopOptions)
                 exposures += 1;
                 if let Some(p) = obs.position {
                     seen += 1;
-                    pending.push_back((obs.arrival_s, MarkerSample { exposure_s: obs.exposure_s, position_c: p, bar_pose: None }));
+                    pending.push_back((
+                        obs.arrival_s,
+                        MarkerSample {
+                            exposure_s: obs.exposure_s,
+                            position_c: p,
+                            bar_pose: None,
+                        },
+                    ));
                 }
             }
             next_exposure += mocap_dt;
         }
         delivered.clear();
-        while pending.front().is_some_and(|(arrival, _)| *arrival <= now + 1e-12) {
+        while pending
+            .front()
+            .is_some_and(|(arrival, _)| *arrival <= now + 1e-12)
+        {
             if let Some((_, m)) = pending.pop_front() {
                 delivered.push(m);
             }
         }
         let (report, setpoint) = if opts.follow {
-            let r: Report = ctl.step(&TickInputs { now, markers: &delivered, robot: Some(RobotState { stamp_s: now, q: q_act, qd: qd_act }), enable: true });
+            let r: Report = ctl.step(&TickInputs {
+                now,
+                markers: &delivered,
+                robot: Some(RobotState {
+                    stamp_s: now,
+                    q: q_act,
+                    qd: qd_act,
+                }),
+                enable: true,
+            });
             (Some(r), r.setpoint)
         } else {
-            (None, SetPoint { q: rig.start_q, qd: [0.0; N_JOINTS], qdd: [0.0; N_JOINTS] })
+            (
+                None,
+                SetPoint {
+                    q: rig.start_q,
+                    qd: [0.0; N_JOINTS],
+                    qdd: [0.0; N_JOINTS],
+                },
+            )
         };
         let cam = rig.camera_pose(&q_act);
         let marker_c = truth_at(traj, now).map(|p| (cam.inverse() * Point3::from(p)).coords);
-        let jerk: Joints = std::array::from_fn(|i| if k == 0 { 0.0 } else { (setpoint.qdd[i] - last_qdd[i]) / dt });
+        let jerk: Joints = std::array::from_fn(|i| {
+            if k == 0 {
+                0.0
+            } else {
+                (setpoint.qdd[i] - last_qdd[i]) / dt
+            }
+        });
         last_qdd = setpoint.qdd;
         records.push(TickRecord {
             t: now,
@@ -139,5 +185,10 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, traj: &Trajectory, opts: &LoopOptions)
             q_act[i] = q_new;
         }
     }
-    LoopResult { records, exposures, seen, cycle_s: dt }
+    LoopResult {
+        records,
+        exposures,
+        seen,
+        cycle_s: dt,
+    }
 }

@@ -67,7 +67,9 @@ impl MocapSim {
         // depend on where the subject is.
         let occluded = match self.occluded_until.get_mut(marker) {
             Some(until) if t < *until => true,
-            Some(until) if m.occlusion.rate_hz > 0.0 && self.rng.uniform() < m.occlusion.rate_hz * dt => {
+            Some(until)
+                if m.occlusion.rate_hz > 0.0 && self.rng.uniform() < m.occlusion.rate_hz * dt =>
+            {
                 let u = self.rng.uniform().max(1e-300);
                 *until = t - m.occlusion.mean_duration_s * u.ln();
                 true
