@@ -134,3 +134,83 @@ fn convert_round_trips_c3d_through_csv() {
         text(&o)
     );
 }
+
+#[test]
+fn replay_writes_its_summary_and_is_byte_identical_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/data/Vicon.c3d");
+    let rig = concat!(env!("CARGO_MANIFEST_DIR"), "/config/rig.toml");
+    let mut outs = Vec::new();
+    for run in ["a", "b"] {
+        let out = dir.path().join(run);
+        let o = robcap(&[
+            "replay",
+            "--trajectory",
+            src,
+            "--marker",
+            "Daphnee:WRIST",
+            "--config",
+            rig,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        assert!(text(&o).contains("inside nominal volume"), "{}", text(&o));
+        outs.push(out);
+    }
+    for f in [
+        "summary.json",
+        "ticks.csv",
+        "marker_path.png",
+        "centring_error.png",
+        "joints.png",
+    ] {
+        assert_eq!(
+            std::fs::read(outs[0].join(f)).unwrap(),
+            std::fs::read(outs[1].join(f)).unwrap(),
+            "{f} differs between identical runs"
+        );
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(outs[0].join("summary.json")).unwrap())
+            .unwrap();
+    for k in [
+        "frames",
+        "duration_s",
+        "in_nominal_fraction",
+        "in_operational_fraction",
+        "visible_fraction",
+        "centring_error_mm",
+        "limit_violations",
+        "max_joint_speed_ratio",
+        "max_joint_accel_ratio",
+        "max_joint_jerk_ratio",
+        "min_joint_limit_margin_deg",
+        "min_separation_m",
+        "states",
+        "standing_still",
+    ] {
+        assert!(!json[k].is_null(), "summary.json lacks {k}");
+    }
+    assert_eq!(json["limit_violations"], 0);
+    assert_eq!(json["frames"], 580);
+    for k in ["mean", "p95", "max"] {
+        assert!(json["centring_error_mm"][k].as_f64().is_some());
+    }
+    let o = robcap(&[
+        "replay",
+        "--trajectory",
+        src,
+        "--marker",
+        "NOPE",
+        "--config",
+        rig,
+        "--out",
+        dir.path().join("c").to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && text(&o).contains("NOPE"),
+        "{}",
+        text(&o)
+    );
+}

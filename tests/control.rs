@@ -361,3 +361,20 @@ fn stale_robot_state_and_nan_input_stop_with_a_fault() {
         );
     }
 }
+
+#[test]
+fn a_marker_resting_at_the_centre_needs_no_solver() {
+    // The orientation error of an exactly aligned bar once came out NaN (acos of 1 + ε):
+    // every tick then fell back. At rest the unconstrained optimum must be taken.
+    let mut b = Bench::new();
+    let centre =
+        (b.rig.camera_pose(&b.rig.start_q) * Point3::from(b.rig.mocap.nominal.centre())).coords;
+    for _ in 0..300 {
+        let r = b.tick(Some(centre), true, true, false);
+        assert_eq!(r.state, State::Following);
+        assert!(!matches!(r.solver, robcap::control::SolverReport::Fallback));
+    }
+    let r = b.tick(Some(centre), true, true, false);
+    assert_eq!(r.solver, robcap::control::SolverReport::Unconstrained);
+    assert!(r.setpoint.qd.iter().all(|v| v.abs() < 1e-9));
+}

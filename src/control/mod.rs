@@ -14,7 +14,7 @@ pub mod config;
 pub mod estimator;
 pub mod qp;
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Rotation3, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Rotation3, UnitQuaternion, Vector3, Vector6};
 use rsruckig::prelude::*;
 use serde::Serialize;
 
@@ -555,7 +555,12 @@ impl Controller {
             let y = Vector3::z();
             let x = y.cross(&z);
             let r_des = Matrix3::from_columns(&[x, y, z]);
-            let err = Rotation3::from_matrix_unchecked(r_des * r_fc.transpose()).scaled_axis();
+            // via the quaternion (Shepperd's method, then atan2): robust where the angle
+            // formula of a rotation matrix would take acos of 1 + rounding and give NaN
+            let err = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                r_des * r_fc.transpose(),
+            ))
+            .scaled_axis();
             let yaw_ff =
                 h.cross(&Vector3::new(v.x, v.y, 0.0)).z / h.norm_squared() * c.feed_forward;
             err * c.orientation_gain + Vector3::new(0.0, 0.0, yaw_ff)
