@@ -20,6 +20,9 @@ pub struct Cli {
     /// More log output (-v debug, -vv trace); logs go to stderr. RUST_LOG overrides.
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
     pub verbose: u8,
+    /// Log format on stderr.
+    #[arg(long, value_enum, default_value = "human", global = true)]
+    pub log_format: LogFormat,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -50,6 +53,56 @@ pub enum Command {
     /// simulated clock. Writes OUT/summary.json (with the bar standing still for
     /// comparison), OUT/ticks.csv and plots.
     Replay(ReplayArgs),
+    /// The real-time follow daemon: one controller tick per robot cycle over iceoryx2
+    /// shared memory (markers and joint state in, set-points, status and global markers
+    /// out). SIGINT/SIGTERM bring the arm to rest before it exits.
+    Daemon(DaemonArgs),
+    /// A simulated robot driver: follows set-points with a servo lag within its limits and
+    /// publishes its joint state each cycle.
+    SimDriver {
+        #[arg(long, default_value = "config/rig.toml")]
+        config: PathBuf,
+        /// Service-name prefix (processes that talk share it).
+        #[arg(long, default_value = "robcap")]
+        services: String,
+        /// Servo lag (ms).
+        #[arg(long, default_value_t = 30.0)]
+        servo_lag_ms: f64,
+    },
+    /// A simulated mobile Mocap: plays a recording as the subject and publishes what the
+    /// moving bar sees, from the robot state it reads; exits at the end of the recording.
+    SimMocap {
+        #[arg(long, default_value = "config/rig.toml")]
+        config: PathBuf,
+        #[arg(long, default_value = "robcap")]
+        services: String,
+        #[arg(long)]
+        trajectory: PathBuf,
+        #[arg(long, value_delimiter = ',')]
+        marker: Vec<String>,
+        #[arg(long, value_enum, default_value = "z")]
+        up: UpArg,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Write the truth-based summary here at the end.
+        #[arg(long)]
+        summary: Option<PathBuf>,
+    },
+    /// Start the processes of a launch file (TOML), stream their logs, stop them all on
+    /// Ctrl-C or when one exits.
+    Launch {
+        file: PathBuf,
+        /// NAME=VALUE for ${NAME} in the file.
+        #[arg(long = "var", value_name = "NAME=VALUE")]
+        vars: Vec<String>,
+    },
+    /// Send an operator command to a running daemon.
+    Command {
+        #[arg(value_enum)]
+        command: CommandArg,
+        #[arg(long, default_value = "robcap")]
+        services: String,
+    },
     /// Calibrations that need the robot.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
@@ -124,6 +177,12 @@ pub struct EvaluateArgs {
     /// Detection filter: minimum fraction of frames a needed marker must be present in.
     #[arg(long)]
     pub min_presence: Option<f64>,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq)]
+pub enum LogFormat {
+    Human,
+    Json,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -211,6 +270,43 @@ pub struct ReplayArgs {
     /// Seed of the Mocap simulation (and of a synthetic subject).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum CommandArg {
+    Enable,
+    Disable,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct DaemonArgs {
+    /// Rig file.
+    #[arg(long, default_value = "config/rig.toml")]
+    pub config: PathBuf,
+    /// Follow-controller settings.
+    #[arg(long, value_name = "FILE")]
+    pub follow: Option<PathBuf>,
+    /// Service-name prefix.
+    #[arg(long, default_value = "robcap")]
+    pub services: String,
+    /// Follow from the start instead of waiting for `robcap command enable`.
+    #[arg(long)]
+    pub enable: bool,
+    /// Busy-poll instead of sleeping on a WaitSet (for a dedicated core).
+    #[arg(long)]
+    pub busy_poll: bool,
+    /// Pin the daemon to this CPU.
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
+    /// Run SCHED_FIFO at this priority (1–99).
+    #[arg(long, value_name = "PRIO")]
+    pub fifo: Option<i32>,
+    /// Lock all memory (mlockall).
+    #[arg(long)]
+    pub lock_memory: bool,
+    /// Write the session summary (JSON) here at exit.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -366,7 +462,7 @@ impl EvaluateArgs {
     }
 }
 
-fn init_logging(verbose: u8) {
+fn init_logging(verbose: u8, format: LogFormat) {
     let level = match verbose {
         0 => "info",
         1 => "debug",
@@ -374,17 +470,22 @@ fn init_logging(verbose: u8) {
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
-    let _ = tracing_subscriber::fmt()
+    let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_target(false)
-        .try_init();
+        .with_ansi(
+            format == LogFormat::Human && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        )
+        .with_target(false);
+    let _ = match format {
+        LogFormat::Human => builder.try_init(),
+        LogFormat::Json => builder.json().try_init(),
+    };
 }
 
 /// Runs a parsed command line; errors are messages for the user.
 pub fn run(cli: Cli) -> Result<(), String> {
-    init_logging(cli.verbose);
+    init_logging(cli.verbose, cli.log_format);
     match cli.command {
         Command::Evaluate(args) => {
             let opts = args.options()?;
@@ -412,6 +513,75 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Demo { out } => demo(&out),
         Command::Volume(args) => volume(&args),
         Command::Replay(args) => replay(&args),
+        Command::Daemon(a) => {
+            let rig = crate::io::rig::load_rig(&a.config).map_err(|e| e.to_string())?;
+            let cfg = match &a.follow {
+                Some(p) => crate::control::FollowConfig::load(p).map_err(|e| e.to_string())?,
+                None => crate::control::FollowConfig::default(),
+            };
+            if let Some(p) = a.fifo {
+                if !(1..=99).contains(&p) {
+                    return Err(format!("--fifo {p}: SCHED_FIFO priorities are 1 to 99"));
+                }
+            }
+            tracing::info!(rig = %rig.path.display(), follow = ?a.follow, "configuration loaded: {:?}", cfg);
+            let opts = crate::ipc::daemon::DaemonOptions {
+                prefix: a.services.clone(),
+                busy_poll: a.busy_poll,
+                enable: a.enable,
+                cpu: a.cpu,
+                fifo_priority: a.fifo,
+                lock_memory: a.lock_memory,
+                summary: a.summary.clone(),
+            };
+            let s = crate::ipc::daemon::run(&rig, &cfg, &opts)?;
+            tracing::info!(
+                ticks = s.ticks,
+                late = s.late_ticks,
+                markers = s.markers_received,
+                "session ended"
+            );
+            Ok(())
+        }
+        Command::SimDriver {
+            config,
+            services,
+            servo_lag_ms,
+        } => {
+            let rig = crate::io::rig::load_rig(&config).map_err(|e| e.to_string())?;
+            crate::ipc::sim::run_driver(
+                &rig,
+                &services,
+                crate::control::FollowConfig::default().cycle_s,
+                servo_lag_ms * 1e-3,
+            )
+        }
+        Command::SimMocap {
+            config,
+            services,
+            trajectory,
+            marker,
+            up,
+            seed,
+            summary,
+        } => {
+            let rig = crate::io::rig::load_rig(&config).map_err(|e| e.to_string())?;
+            let traj = subject(&rig, &trajectory, &marker, up, None, 0.0)?;
+            let s = crate::ipc::sim::run_mocap(&rig, &traj, &services, seed, summary)?;
+            tracing::info!(
+                frames = s.frames,
+                in_nominal = s.in_nominal_fraction,
+                "recording played"
+            );
+            Ok(())
+        }
+        Command::Launch { file, vars } => {
+            let f = crate::launch::load(&file)?;
+            let vars = parse_vars(&vars)?;
+            let o = crate::launch::run(&f, &vars, std::time::Duration::from_secs(30))?;
+            report_launch(&o)
+        }
+        Command::Command { command, services } => send_command(command, &services),
         Command::Calibrate(CalibrateCommand::HandEye {
             samples,
             config,
@@ -510,6 +680,104 @@ fn evaluate_and_print(dataset: &Path, out: &Path, opts: &EvaluateOptions) -> Res
         return Err("no acquisition was usable; see the rejections above".into());
     }
     Ok(())
+}
+
+fn parse_vars(vars: &[String]) -> Result<std::collections::BTreeMap<String, String>, String> {
+    vars.iter()
+        .map(|v| {
+            v.split_once('=')
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .ok_or(format!("--var {v:?}: write NAME=VALUE"))
+        })
+        .collect()
+}
+
+fn report_launch(o: &crate::launch::LaunchOutcome) -> Result<(), String> {
+    for (name, code) in &o.codes {
+        println!(
+            "{name}: {}",
+            code.map_or("stopped by a signal".to_string(), |c| format!(
+                "exit code {c}"
+            ))
+        );
+    }
+    match &o.first_exit {
+        Some((name, Some(c))) if *c != 0 => Err(format!("{name} failed with exit code {c}")),
+        _ => Ok(()),
+    }
+}
+
+fn send_command(command: CommandArg, services: &str) -> Result<(), String> {
+    use crate::ipc::messages::*;
+    let names = ServiceNames::new(services);
+    let node = crate::ipc::node("robcap-command")?;
+    let p = crate::ipc::publisher::<crate::ipc::messages::Command>(&node, &names.command, 4)?;
+    let code = match command {
+        CommandArg::Enable => COMMAND_ENABLE,
+        CommandArg::Disable => COMMAND_DISABLE,
+    };
+    // A sequence from the clock: later commands always compare greater.
+    p.send_copy(crate::ipc::messages::Command {
+        schema: SCHEMA_VERSION,
+        command: code,
+        sequence: monotonic_ns(),
+    })
+    .map_err(|e| format!("{}: {e:?}", names.command))?;
+    // give the subscriber a moment to connect before the publisher goes away
+    std::thread::sleep(std::time::Duration::from_millis(50));
+    println!("sent {command:?} to {}", names.command);
+    Ok(())
+}
+
+/// A subject from a recording, placed as `replay` does.
+fn subject(
+    rig: &crate::io::rig::Rig,
+    path: &Path,
+    markers: &[String],
+    up: UpArg,
+    place_at: Option<&[f64]>,
+    yaw_deg: f64,
+) -> Result<crate::sim::subject::Trajectory, String> {
+    use crate::sim::subject::{from_recording, UpAxis};
+    let rec = crate::io::read_recording(path).map_err(|e| e.to_string())?;
+    if markers.is_empty() {
+        return Err("--marker names no marker".into());
+    }
+    let labels: Vec<&str> = markers.iter().map(String::as_str).collect();
+    let up = match up {
+        UpArg::Z => UpAxis::Z,
+        UpArg::Y => UpAxis::Y,
+    };
+    let yaw = nalgebra::Isometry3::rotation(nalgebra::Vector3::z() * yaw_deg.to_radians());
+    let raw =
+        from_recording(&rec, &labels, up, &yaw).map_err(|e| format!("{}: {e}", path.display()))?;
+    place(rig, raw, place_at)
+}
+
+fn place(
+    rig: &crate::io::rig::Rig,
+    raw: crate::sim::subject::Trajectory,
+    place_at: Option<&[f64]>,
+) -> Result<crate::sim::subject::Trajectory, String> {
+    let first = raw
+        .first_present()
+        .ok_or("the marker is never present in the recording")?;
+    let target = match place_at {
+        Some(v) => nalgebra::Vector3::new(v[0], v[1], v[2]),
+        None => {
+            (rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(rig.mocap.nominal.centre()))
+                .coords
+        }
+    };
+    let p = crate::sim::subject::place_first_at(&first, &target);
+    Ok(crate::sim::subject::Trajectory {
+        rate_hz: raw.rate_hz,
+        positions: raw
+            .positions
+            .iter()
+            .map(|q| q.map(|q| (p * nalgebra::Point3::from(q)).coords))
+            .collect(),
+    })
 }
 
 fn replay(args: &ReplayArgs) -> Result<(), String> {

@@ -13,6 +13,8 @@ pub mod config;
 pub mod control;
 pub mod core;
 pub mod io;
+pub mod ipc;
+pub mod launch;
 pub mod pipeline;
 pub mod recording;
 pub mod sim;

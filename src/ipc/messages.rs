@@ -1,0 +1,171 @@
+//! The messages robcap's processes exchange over iceoryx2 (see `docs/ipc.md`).
+//!
+//! Every payload is `#[repr(C)]`, fixed-size, `ZeroCopySend`, with an explicit type name that
+//! carries the schema version: a peer built against another schema fails to open the
+//! service ("incompatible type") instead of reading garbage. Each payload also starts with
+//! its `schema` number, checked on receipt. SI units; times are nanoseconds of the host's
+//! `CLOCK_MONOTONIC`, which every process on the machine shares.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// The schema of every message below; bump it (and the type names) on any layout change.
+pub const SCHEMA_VERSION: u32 = 1;
+/// The most markers one frame carries (the CX1 tracks 56 at 100 Hz; the follow loop needs few).
+pub const MAX_MARKERS: usize = 16;
+/// Joints of the arm.
+pub const JOINTS: usize = 6;
+
+/// Marker positions from the mobile Mocap, in its camera frame C.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robcap::MarkerFrame::v1")]
+pub struct MarkerFrame {
+    pub schema: u32,
+    /// Markers used in `positions_m` / `valid`.
+    pub count: u32,
+    pub sequence: u64,
+    /// When the frame was exposed (ns, CLOCK_MONOTONIC).
+    pub exposure_ns: u64,
+    /// Positions in C (m); index 0 is the followed marker.
+    pub positions_m: [[f64; 3]; MAX_MARKERS],
+    /// 1 where the marker was seen, 0 where missing.
+    pub valid: [u8; MAX_MARKERS],
+}
+
+/// The robot's measured joint state, from the driver.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robcap::JointState::v1")]
+pub struct JointState {
+    pub schema: u32,
+    pub reserved: u32,
+    pub sequence: u64,
+    pub stamp_ns: u64,
+    pub positions_rad: [f64; JOINTS],
+    pub velocities_rad_s: [f64; JOINTS],
+}
+
+/// The set-point to the robot driver.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robcap::SetPoint::v1")]
+pub struct SetPointMsg {
+    pub schema: u32,
+    /// The supervisor's state: 0 idle, 1 following, 2 holding, 3 stopping, 4 faulted.
+    pub state: u32,
+    pub sequence: u64,
+    pub stamp_ns: u64,
+    pub positions_rad: [f64; JOINTS],
+    pub velocities_rad_s: [f64; JOINTS],
+    pub accelerations_rad_s2: [f64; JOINTS],
+}
+
+/// The daemon's status, once per tick.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robcap::Status::v1")]
+pub struct Status {
+    pub schema: u32,
+    pub state: u32,
+    pub sequence: u64,
+    pub stamp_ns: u64,
+    /// Estimated marker minus the volume centre, in C (m); valid if `centring_valid` = 1.
+    pub centring_error_m: [f64; 3],
+    pub centring_valid: u32,
+    /// 0 none, 1 unconstrained, 2 solved, 3 fallback.
+    pub solver: u32,
+    /// The tick's computation time (ns).
+    pub tick_ns: u64,
+    /// Age of the newest marker sample at publication (ns): the end-to-end latency.
+    pub marker_age_ns: u64,
+    pub markers_received: u64,
+    pub markers_rejected: u64,
+}
+
+/// Operator commands to the daemon.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robcap::Command::v1")]
+pub struct Command {
+    pub schema: u32,
+    /// 1 enable, 2 disable.
+    pub command: u32,
+    pub sequence: u64,
+}
+
+pub const COMMAND_ENABLE: u32 = 1;
+pub const COMMAND_DISABLE: u32 = 2;
+
+/// The tracked markers in the global frame F — the paper's output, live.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robcap::GlobalMarkers::v1")]
+pub struct GlobalMarkers {
+    pub schema: u32,
+    pub count: u32,
+    pub sequence: u64,
+    pub exposure_ns: u64,
+    pub positions_m: [[f64; 3]; MAX_MARKERS],
+    pub valid: [u8; MAX_MARKERS],
+}
+
+/// Service names under a prefix (default `robcap`; tests use unique ones).
+pub struct ServiceNames {
+    pub markers: String,
+    pub joint_state: String,
+    pub setpoint: String,
+    pub status: String,
+    pub command: String,
+    pub global_markers: String,
+}
+
+impl ServiceNames {
+    pub fn new(prefix: &str) -> Self {
+        let n = |s: &str| format!("{prefix}/v{SCHEMA_VERSION}/{s}");
+        Self {
+            markers: n("markers"),
+            joint_state: n("joint_state"),
+            setpoint: n("setpoint"),
+            status: n("status"),
+            command: n("command"),
+            global_markers: n("global_markers"),
+        }
+    }
+}
+
+/// The host's monotonic clock in nanoseconds, shared by every process on the machine.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the timespec we pass; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+impl MarkerFrame {
+    pub fn empty() -> Self {
+        Self {
+            schema: SCHEMA_VERSION,
+            count: 0,
+            sequence: 0,
+            exposure_ns: 0,
+            positions_m: [[0.0; 3]; MAX_MARKERS],
+            valid: [0; MAX_MARKERS],
+        }
+    }
+}
+
+impl JointState {
+    pub fn new(sequence: u64, stamp_ns: u64, q: [f64; JOINTS], qd: [f64; JOINTS]) -> Self {
+        Self {
+            schema: SCHEMA_VERSION,
+            reserved: 0,
+            sequence,
+            stamp_ns,
+            positions_rad: q,
+            velocities_rad_s: qd,
+        }
+    }
+}

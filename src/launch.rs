@@ -1,0 +1,203 @@
+//! `robcap launch FILE`: starts the processes a launch file names, in order, streams their
+//! logs with a prefix each, and stops them all (SIGINT, then SIGKILL after a grace period)
+//! on Ctrl-C or as soon as one of them exits.
+//!
+//! ```toml
+//! [[process]]
+//! name = "driver"
+//! args = ["sim-driver", "--services", "${PREFIX}"]   # robcap subcommand and arguments
+//! delay_ms = 200                                      # wait before the next one starts
+//! ```
+//! `${NAME}` is replaced by `--var NAME=VALUE` (or the environment).
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use serde::Deserialize;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    #[serde(rename = "process")]
+    pub processes: Vec<LaunchProcess>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchProcess {
+    pub name: String,
+    /// The program; default: this robcap binary.
+    pub program: Option<String>,
+    pub args: Vec<String>,
+    #[serde(default)]
+    pub delay_ms: u64,
+}
+
+/// How the launch ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LaunchOutcome {
+    /// The process whose exit ended the launch (None: Ctrl-C).
+    pub first_exit: Option<(String, Option<i32>)>,
+    /// Every process's exit code (None: killed by a signal).
+    pub codes: Vec<(String, Option<i32>)>,
+}
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    INTERRUPTED.store(true, Ordering::SeqCst);
+}
+
+fn substitute(s: &str, vars: &BTreeMap<String, String>) -> Result<String, String> {
+    let mut out = String::new();
+    let mut rest = s;
+    while let Some(i) = rest.find("${") {
+        out.push_str(&rest[..i]);
+        let after = &rest[i + 2..];
+        let j = after
+            .find('}')
+            .ok_or_else(|| format!("unclosed ${{ in {s:?}"))?;
+        let name = &after[..j];
+        let value = vars
+            .get(name)
+            .cloned()
+            .or_else(|| std::env::var(name).ok())
+            .ok_or_else(|| format!("${{{name}}} is not set (pass --var {name}=VALUE)"))?;
+        out.push_str(&value);
+        rest = &after[j + 1..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+pub fn parse(text: &str, origin: &str) -> Result<LaunchFile, String> {
+    let f: LaunchFile = toml::from_str(text).map_err(|e| format!("{origin}: {e}"))?;
+    if f.processes.is_empty() {
+        return Err(format!("{origin}: no [[process]]"));
+    }
+    Ok(f)
+}
+
+pub fn load(path: &Path) -> Result<LaunchFile, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    parse(&text, &path.display().to_string())
+}
+
+fn signal_all(children: &mut [(String, Child)], sig: libc::c_int) {
+    for (_, c) in children.iter_mut() {
+        if matches!(c.try_wait(), Ok(None)) {
+            // SAFETY: sending a signal to our own child process.
+            unsafe { libc::kill(c.id() as libc::pid_t, sig) };
+        }
+    }
+}
+
+/// Runs a launch file; returns when every process has ended.
+pub fn run(
+    file: &LaunchFile,
+    vars: &BTreeMap<String, String>,
+    grace: Duration,
+) -> Result<LaunchOutcome, String> {
+    // SAFETY: installing a handler that only stores to an atomic.
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+    let exe = std::env::current_exe().map_err(|e| format!("cannot find the robcap binary: {e}"))?;
+    let mut children: Vec<(String, Child)> = Vec::new();
+    let width = file
+        .processes
+        .iter()
+        .map(|p| p.name.len())
+        .max()
+        .unwrap_or(0);
+    for p in &file.processes {
+        let args = p
+            .args
+            .iter()
+            .map(|a| substitute(a, vars))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| format!("process {}: {e}", p.name))?;
+        let program = match &p.program {
+            Some(prog) => substitute(prog, vars)?,
+            None => exe.display().to_string(),
+        };
+        let mut child = Command::new(&program)
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .stdin(Stdio::null())
+            .spawn()
+            .map_err(|e| {
+                signal_all(&mut children, libc::SIGKILL);
+                format!("process {}: cannot start {program}: {e}", p.name)
+            })?;
+        for stream in [
+            child
+                .stdout
+                .take()
+                .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+            child
+                .stderr
+                .take()
+                .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            let prefix = format!("[{:<width$}] ", p.name);
+            std::thread::spawn(move || {
+                for line in BufReader::new(stream).lines().map_while(Result::ok) {
+                    println!("{prefix}{line}");
+                }
+            });
+        }
+        tracing::info!(process = %p.name, pid = child.id(), "started {} {}", program, args.join(" "));
+        children.push((p.name.clone(), child));
+        if p.delay_ms > 0 {
+            std::thread::sleep(Duration::from_millis(p.delay_ms));
+        }
+    }
+    let mut first_exit = None;
+    loop {
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            tracing::info!("interrupted: stopping every process");
+            break;
+        }
+        if let Some((name, code)) = children
+            .iter_mut()
+            .find_map(|(n, c)| c.try_wait().ok().flatten().map(|s| (n.clone(), s.code())))
+        {
+            tracing::info!(process = %name, code = ?code, "exited: stopping the others");
+            first_exit = Some((name, code));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Stop in reverse start order, each before the next, so that the daemon brings the arm
+    // to rest while the driver still runs.
+    for k in (0..children.len()).rev() {
+        let (name, c) = &mut children[k];
+        if matches!(c.try_wait(), Ok(None)) {
+            // SAFETY: sending a signal to our own child process.
+            unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGINT) };
+            let deadline = Instant::now() + grace;
+            while Instant::now() < deadline && matches!(c.try_wait(), Ok(None)) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            if matches!(c.try_wait(), Ok(None)) {
+                tracing::warn!(process = %name, "did not stop within {:?}: killed", grace);
+                let _ = c.kill();
+            }
+        }
+    }
+    let codes = children
+        .iter_mut()
+        .map(|(n, c)| (n.clone(), c.wait().ok().and_then(|s| s.code())))
+        .collect();
+    Ok(LaunchOutcome { first_exit, codes })
+}
