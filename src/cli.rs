@@ -87,6 +87,9 @@ pub enum Command {
         /// Write the truth-based summary here at the end.
         #[arg(long)]
         summary: Option<PathBuf>,
+        /// Write the true marker in C, frame by frame, here (CSV).
+        #[arg(long)]
+        truth_csv: Option<PathBuf>,
     },
     /// Start the processes of a launch file (TOML), stream their logs, stop them all on
     /// Ctrl-C or when one exits.
@@ -125,9 +128,18 @@ pub enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
-    /// The embedded example: simulate a rig around the bundled real recording, evaluate it,
-    /// print Table I and write plots to `--out`.
+    /// The embedded example: the simulated rig as three processes over shared memory
+    /// (launch/sim.toml) following the bundled real recording's wrist; prints frames
+    /// followed, time inside the nominal volume, centring error and end-to-end latency, and
+    /// writes plots to `--out`.
     Demo {
+        /// Output folder.
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+    },
+    /// The offline example: simulate a dataset around the bundled real recording, evaluate
+    /// it with the paper's pipeline and robcap's, print Table I and write plots to `--out`.
+    DemoEvaluate {
         /// Output folder.
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
@@ -510,7 +522,8 @@ pub fn run(cli: Cli) -> Result<(), String> {
             );
             Ok(())
         }
-        Command::Demo { out } => demo(&out),
+        Command::Demo { out } => demo_live(&out),
+        Command::DemoEvaluate { out } => demo(&out),
         Command::Volume(args) => volume(&args),
         Command::Replay(args) => replay(&args),
         Command::Daemon(a) => {
@@ -564,10 +577,11 @@ pub fn run(cli: Cli) -> Result<(), String> {
             up,
             seed,
             summary,
+            truth_csv,
         } => {
             let rig = crate::io::rig::load_rig(&config).map_err(|e| e.to_string())?;
             let traj = subject(&rig, &trajectory, &marker, up, None, 0.0)?;
-            let s = crate::ipc::sim::run_mocap(&rig, &traj, &services, seed, summary)?;
+            let s = crate::ipc::sim::run_mocap(&rig, &traj, &services, seed, summary, truth_csv)?;
             tracing::info!(
                 frames = s.frames,
                 in_nominal = s.in_nominal_fraction,
@@ -1007,6 +1021,194 @@ fn volume(args: &VolumeArgs) -> Result<(), String> {
             .join(", ")
     );
     Ok(())
+}
+
+fn demo_live(out: &Path) -> Result<(), String> {
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let recording = out.join("Vicon.c3d");
+    crate::io::write_atomically(&recording, BUNDLED)
+        .map_err(|e| format!("{}: {e}", recording.display()))?;
+    let config = if Path::new("config/rig.toml").exists() {
+        PathBuf::from("config")
+    } else {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config")
+    };
+    let rig = crate::io::rig::load_rig(&config.join("rig.toml")).map_err(|e| e.to_string())?;
+    for f in [
+        "daemon_summary.json",
+        "mocap_summary.json",
+        "mocap_truth.csv",
+    ] {
+        let _ = std::fs::remove_file(out.join(f));
+    }
+    let launch = crate::launch::parse(
+        include_str!("../launch/sim.toml"),
+        "launch/sim.toml (embedded)",
+    )?;
+    let mut vars = std::collections::BTreeMap::new();
+    vars.insert("CONFIG".to_string(), config.display().to_string());
+    vars.insert(
+        "PREFIX".to_string(),
+        format!("robcap-demo-{}", std::process::id()),
+    );
+    vars.insert("RECORDING".to_string(), recording.display().to_string());
+    vars.insert("MARKER".to_string(), "Daphnee:WRIST".to_string());
+    vars.insert("OUT".to_string(), out.display().to_string());
+    println!("demo: {} following the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — driver, daemon and Mocap as three processes over shared memory", rig.chain.name);
+    let outcome = crate::launch::run(&launch, &vars, std::time::Duration::from_secs(30))?;
+    report_launch(&outcome)?;
+    let read = |name: &str| -> Result<serde_json::Value, String> {
+        let p = out.join(name);
+        let t = std::fs::read_to_string(&p).map_err(|e| {
+            format!(
+                "{}: {e} (did a process fail? see its log above)",
+                p.display()
+            )
+        })?;
+        serde_json::from_str(&t).map_err(|e| format!("{}: {e}", p.display()))
+    };
+    let (d, m) = (read("daemon_summary.json")?, read("mocap_summary.json")?);
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    println!("\n== robcap demo: the closed loop over shared memory ==");
+    println!("frames played by the Mocap        {}", m["frames"]);
+    println!(
+        "frames received by the daemon     {}",
+        d["markers_received"]
+    );
+    println!(
+        "following                         {:.2} s of {:.2} s",
+        f(&d["states_s"]["following"]),
+        f(&d["duration_s"])
+    );
+    println!(
+        "marker inside the nominal volume  {:.1} % of frames (true position)",
+        100.0 * f(&m["in_nominal_fraction"])
+    );
+    println!(
+        "marker visible to the bar         {:.1} %",
+        100.0 * f(&m["visible_fraction"])
+    );
+    println!(
+        "centring error (true)             p50 {:.0} mm, p99 {:.0} mm, max {:.0} mm",
+        f(&m["centring_error_mm"]["p50"]),
+        f(&m["centring_error_mm"]["p99"]),
+        f(&m["centring_error_mm"]["max"])
+    );
+    println!("end-to-end latency                p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (exposure → set-point published; 10 ms of it is the simulated Mocap's)", f(&d["end_to_end_latency_ms"]["p50"]), f(&d["end_to_end_latency_ms"]["p99"]), f(&d["end_to_end_latency_ms"]["max"]));
+    println!(
+        "tick computation                  p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} late ticks",
+        f(&d["tick_compute_us"]["p50"]),
+        f(&d["tick_compute_us"]["p99"]),
+        f(&d["tick_compute_us"]["max"]),
+        d["late_ticks"]
+    );
+    let plot = demo_plot(out, &rig)?;
+    println!(
+        "wrote {}, {}, {} and {}",
+        out.join("daemon_summary.json").display(),
+        out.join("mocap_summary.json").display(),
+        out.join("mocap_truth.csv").display(),
+        plot.display()
+    );
+    Ok(())
+}
+
+/// The marker's true path in the camera frame against the nominal volume, from the Mocap's CSV.
+fn demo_plot(out: &Path, rig: &crate::io::rig::Rig) -> Result<PathBuf, String> {
+    use plotters::prelude::*;
+    crate::pipeline::plots::register_font();
+    let csv = std::fs::read_to_string(out.join("mocap_truth.csv")).map_err(|e| e.to_string())?;
+    let pts: Vec<(f64, f64, f64)> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let c: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
+            (c.len() >= 4).then(|| (c[0], c[1], c[3]))
+        })
+        .collect();
+    let path = out.join("demo_marker_path.png");
+    let e = |e: DrawingAreaErrorKind<_>| e.to_string();
+    let root = BitMapBackend::new(&path, (1200, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(e)?;
+    let (left, right) = root.split_horizontally(600);
+    let mut top = ChartBuilder::on(&left)
+        .caption(
+            "Marker in the moving camera frame (top view)",
+            ("sans-serif", 18),
+        )
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(-4.0f64..4.0, 0.0f64..9.0)
+        .map_err(e)?;
+    top.configure_mesh()
+        .x_desc("x along the bar (m)")
+        .y_desc("depth (m)")
+        .draw()
+        .map_err(e)?;
+    let c = rig.mocap.nominal.corners();
+    let lo = c.iter().fold((f64::INFINITY, f64::INFINITY), |a, p| {
+        (a.0.min(p.x), a.1.min(p.z))
+    });
+    let hi = c
+        .iter()
+        .fold((f64::NEG_INFINITY, f64::NEG_INFINITY), |a, p| {
+            (a.0.max(p.x), a.1.max(p.z))
+        });
+    top.draw_series(std::iter::once(Rectangle::new(
+        [lo, hi],
+        RGBColor(40, 70, 160).stroke_width(2),
+    )))
+    .map_err(e)?;
+    top.draw_series(LineSeries::new(
+        pts.iter().map(|p| (p.1, p.2)),
+        RGBColor(0, 140, 0),
+    ))
+    .map_err(e)?;
+    let centre = rig.mocap.nominal.centre();
+    let t_max = pts.last().map_or(1.0, |p| p.0).max(0.1);
+    let csv_rows: Vec<(f64, f64)> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let c: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
+            (c.len() >= 4).then(|| {
+                (
+                    c[0],
+                    ((c[1] - centre.x).powi(2)
+                        + (c[2] - centre.y).powi(2)
+                        + (c[3] - centre.z).powi(2))
+                    .sqrt()
+                        * 1e3,
+                )
+            })
+        })
+        .collect();
+    let y_max = csv_rows.iter().map(|p| p.1).fold(100.0, f64::max) * 1.1;
+    let mut err = ChartBuilder::on(&right)
+        .caption(
+            "Distance from the nominal volume's centre",
+            ("sans-serif", 18),
+        )
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..t_max, 0.0..y_max)
+        .map_err(e)?;
+    err.configure_mesh()
+        .x_desc("time (s)")
+        .y_desc("mm")
+        .draw()
+        .map_err(e)?;
+    err.draw_series(LineSeries::new(csv_rows, RGBColor(0, 140, 0)))
+        .map_err(e)?;
+    root.present().map_err(e)?;
+    drop(err);
+    drop(top);
+    drop(left);
+    drop(right);
+    drop(root);
+    Ok(path)
 }
 
 /// The bundled real recording (Vicon.c3d, Apache-2.0, see data/README.md).

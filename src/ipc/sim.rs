@@ -88,6 +88,7 @@ pub fn run_mocap(
     prefix: &str,
     seed: u64,
     summary: Option<PathBuf>,
+    truth_csv: Option<PathBuf>,
 ) -> IpcResult<MocapSummary> {
     clean_dead_nodes();
     let names = ServiceNames::new(prefix);
@@ -103,6 +104,7 @@ pub fn run_mocap(
         (0usize, 0usize, 0usize, 0usize, 0usize, 0usize);
     let mut robot_seen = false;
     let mut errs: Vec<f64> = Vec::new();
+    let mut rows = String::from("t_s,marker_x_m,marker_y_m,marker_z_m,in_nominal,seen\n");
     let mut seq = 0u64;
     let centre = rig.mocap.nominal.centre();
     tracing::info!(
@@ -153,6 +155,15 @@ pub fn run_mocap(
                     f.positions_m[0] = [p.x, p.y, p.z];
                     f.valid[0] = 1;
                 }
+                rows.push_str(&format!(
+                    "{:.4},{:.5},{:.5},{:.5},{},{}\n",
+                    next_exposure,
+                    p_c.x,
+                    p_c.y,
+                    p_c.z,
+                    rig.mocap.nominal.contains(&p_c) as u8,
+                    obs.position.is_some() as u8
+                ));
             }
             seq += 1;
             f.sequence = seq;
@@ -177,6 +188,10 @@ pub fn run_mocap(
         centring_error_mm: super::daemon::percentiles(&mut errs),
         frames_without_robot: no_robot,
     };
+    if let Some(path) = truth_csv {
+        crate::io::write_atomically(&path, rows.as_bytes())
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+    }
     if let Some(path) = summary {
         let json = serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?;
         crate::io::write_atomically(&path, json.as_bytes())
