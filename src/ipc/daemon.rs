@@ -173,7 +173,8 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let (mut tracked, mut inside) = (0u64, 0u64);
     let mut enable = opts.enable;
     let mut last_joint: Option<RobotState> = None;
-    let (mut last_joint_seq, mut last_marker_seq, mut last_cmd_seq) = (0u64, 0u64, 0u64);
+    // The newest joint-state stamp and marker exposure seen (ns), and the last command.
+    let (mut last_joint_stamp, mut last_marker_exposure, mut last_cmd_seq) = (0u64, 0u64, 0u64);
     let mut newest_exposure: Option<u64> = None;
     let (mut markers_rx, mut rejected, mut joints_rx, mut ignored, mut late) =
         (0u64, 0u64, 0u64, 0u64, 0u64);
@@ -200,11 +201,13 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
                 .iter()
                 .chain(&m.velocities_rad_s)
                 .all(|v| v.is_finite());
-            if m.schema != SCHEMA_VERSION || (m.sequence <= last_joint_seq && last_joint_seq != 0) {
+            // Ordered by time, not by sequence: a restarted driver starts its sequence
+            // again, but its stamps move on; a duplicate or an older state is ignored.
+            if m.schema != SCHEMA_VERSION || m.stamp_ns <= last_joint_stamp {
                 ignored += 1;
                 continue;
             }
-            last_joint_seq = m.sequence;
+            last_joint_stamp = m.stamp_ns;
             joints_rx += 1;
             // a non-finite state is passed on: the controller stops on it
             let _ = finite;
@@ -218,12 +221,11 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         let mut n = 0;
         while let Ok(Some(s)) = marker_sub.receive() {
             let f = *s;
-            if f.schema != SCHEMA_VERSION || (f.sequence <= last_marker_seq && last_marker_seq != 0)
-            {
+            if f.schema != SCHEMA_VERSION || f.exposure_ns <= last_marker_exposure {
                 ignored += 1;
                 continue;
             }
-            last_marker_seq = f.sequence;
+            last_marker_exposure = f.exposure_ns;
             markers_rx += 1;
             if f.count >= 1 && f.valid[0] == 1 && n < MAX_MARKERS {
                 let p = f.positions_m[0];
