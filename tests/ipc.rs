@@ -381,3 +381,86 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
     let s = read_summary(&p.dir.path().join("daemon.json"));
     assert!(s["ignored_messages"].as_u64().unwrap() >= 2, "{s}");
 }
+
+#[test]
+fn message_layouts_match_docs_ipc_md() {
+    // docs/ipc.md states every payload's size; a layout change must update the document
+    // (and SCHEMA_VERSION with the type names).
+    let doc = std::fs::read_to_string(root().join("docs/ipc.md")).unwrap();
+    for (name, size) in [
+        (
+            "robcap::MarkerFrame::v1",
+            std::mem::size_of::<MarkerFrame>(),
+        ),
+        ("robcap::JointState::v1", std::mem::size_of::<JointState>()),
+        ("robcap::SetPoint::v1", std::mem::size_of::<SetPointMsg>()),
+        ("robcap::Status::v1", std::mem::size_of::<Status>()),
+        (
+            "robcap::Command::v1",
+            std::mem::size_of::<robcap::ipc::messages::Command>(),
+        ),
+        (
+            "robcap::GlobalMarkers::v1",
+            std::mem::size_of::<GlobalMarkers>(),
+        ),
+    ] {
+        let line = doc
+            .lines()
+            .find(|l| l.starts_with("### ") && l.contains(&format!("`{name}`")))
+            .unwrap_or_else(|| panic!("docs/ipc.md does not name {name}"));
+        assert!(
+            line.contains(&format!("{size} bytes")),
+            "docs/ipc.md: {name} is {size} bytes, the document says: {line}"
+        );
+    }
+    assert!(doc.contains(&format!("SCHEMA_VERSION = {SCHEMA_VERSION}")));
+}
+
+/// docs/examples/python_driver.py (iceoryx2 0.10 from PyPI) drives the daemon: it receives
+/// set-points and its joint states let the daemon follow. Without the package the test says
+/// so and passes locally; under CI (`CI` set) its absence fails, as `.ci/run` installs it.
+#[test]
+fn the_python_example_drives_the_daemon() {
+    let have = Command::new("python3")
+        .args(["-c", "import iceoryx2"])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if !have {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must provide python3 with iceoryx2 0.10 (see .ci/run)"
+        );
+        eprintln!("skipping: python3 with iceoryx2 not available");
+        return;
+    }
+    let mut p = Procs::new("python");
+    p.daemon(true);
+    std::thread::sleep(Duration::from_millis(500));
+    p.mocap();
+    let out = Command::new("python3")
+        .arg(root().join("docs/examples/python_driver.py"))
+        .args([&p.prefix, "3"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{text}\n{}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        p.logs()
+    );
+    let n: usize = text
+        .split_whitespace()
+        .nth(1)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    assert!(n > 500, "the Python driver received {n} set-points: {text}");
+    assert!(
+        text.contains("last state following"),
+        "{text}\n{}",
+        p.logs()
+    );
+    p.signal("daemon", libc::SIGINT);
+    p.wait("daemon", Duration::from_secs(30));
+}
