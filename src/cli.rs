@@ -99,6 +99,12 @@ pub enum Command {
         #[arg(long = "var", value_name = "NAME=VALUE")]
         vars: Vec<String>,
     },
+    /// Turn a daemon's session log into the global trajectories (C3D or CSV, by extension).
+    Export {
+        log: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Send an operator command to a running daemon.
     Command {
         #[arg(value_enum)]
@@ -241,16 +247,15 @@ pub enum SyntheticArg {
 #[derive(clap::Args, Debug)]
 pub struct ReplayArgs {
     /// The subject's recording (C3D or CSV).
-    #[arg(
-        long,
-        value_name = "FILE",
-        required_unless_present = "synthetic",
-        conflicts_with = "synthetic"
-    )]
+    #[arg(long, value_name = "FILE", required_unless_present_any = ["synthetic", "log"], conflicts_with_all = ["synthetic", "log"])]
     pub trajectory: Option<PathBuf>,
     /// The marker to follow; several (comma-separated) follow their centroid.
-    #[arg(long, value_delimiter = ',', required_unless_present = "synthetic")]
+    #[arg(long, value_delimiter = ',', required_unless_present_any = ["synthetic", "log"])]
     pub marker: Vec<String>,
+    /// Instead: run a daemon's session log back through the controller and check that it
+    /// reproduces the daemon's set-points bit for bit.
+    #[arg(long, value_name = "LOG", conflicts_with = "synthetic")]
+    pub log: Option<PathBuf>,
     /// A synthetic subject instead of a recording.
     #[arg(long, value_enum)]
     pub synthetic: Option<SyntheticArg>,
@@ -264,8 +269,8 @@ pub struct ReplayArgs {
     #[arg(long, value_name = "FILE")]
     pub follow: Option<PathBuf>,
     /// Output folder.
-    #[arg(long)]
-    pub out: PathBuf,
+    #[arg(long, required_unless_present = "log")]
+    pub out: Option<PathBuf>,
     /// The recording's up axis.
     #[arg(long, value_enum, default_value = "z")]
     pub up: UpArg,
@@ -319,6 +324,10 @@ pub struct DaemonArgs {
     /// Write the session summary (JSON) here at exit.
     #[arg(long)]
     pub summary: Option<PathBuf>,
+    /// Record the session (every tick's inputs and set-point, the markers in F) to this
+    /// file, for `robcap replay --log` and `robcap export`.
+    #[arg(long, value_name = "FILE")]
+    pub log: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -546,6 +555,8 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 fifo_priority: a.fifo,
                 lock_memory: a.lock_memory,
                 summary: a.summary.clone(),
+                log: a.log.clone(),
+                rig_path: a.config.clone(),
             };
             let s = crate::ipc::daemon::run(&rig, &cfg, &opts)?;
             tracing::info!(
@@ -596,6 +607,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             report_launch(&o)
         }
         Command::Command { command, services } => send_command(command, &services),
+        Command::Export { log, out } => export_log(&log, &out),
         Command::Calibrate(CalibrateCommand::HandEye {
             samples,
             config,
@@ -794,8 +806,99 @@ fn place(
     })
 }
 
+fn replay_log(log: &Path, rig_path: &Path) -> Result<(), String> {
+    use crate::ipc::session::{read, Record};
+    let (header, records) = read(log)?;
+    let rig = crate::io::rig::load_rig(rig_path).map_err(|e| e.to_string())?;
+    let mut ctl = crate::control::Controller::new(
+        header.follow.clone(),
+        rig.chain.clone(),
+        rig.t_e_c,
+        rig.t_f_b,
+        rig.mocap.nominal.centre(),
+        rig.start_q,
+    );
+    let (mut ticks, mut markers) = (0usize, 0usize);
+    let mut samples = Vec::with_capacity(crate::ipc::messages::MAX_MARKERS);
+    for r in &records {
+        match r {
+            Record::Tick(t) => {
+                samples.clear();
+                samples.extend(t.markers());
+                let rep = ctl.step(&crate::control::TickInputs {
+                    now: t.now_s,
+                    markers: &samples,
+                    robot: t.robot,
+                    enable: t.enable,
+                });
+                if rep.setpoint != t.setpoint {
+                    return Err(format!(
+                        "{}: tick {} (t = {:.6} s) differs: logged {:?}, replayed {:?}",
+                        log.display(),
+                        ticks + 1,
+                        t.now_s,
+                        t.setpoint,
+                        rep.setpoint
+                    ));
+                }
+                ticks += 1;
+            }
+            Record::Markers(_) => markers += 1,
+        }
+    }
+    println!("{}: {ticks} ticks replayed through the controller, every set-point identical bit for bit ({markers} marker frames)", log.display());
+    Ok(())
+}
+
+fn export_log(log: &Path, out: &Path) -> Result<(), String> {
+    use crate::ipc::session::{read, Record};
+    let (header, records) = read(log)?;
+    let count = records
+        .iter()
+        .filter_map(|r| {
+            if let Record::Markers(m) = r {
+                Some(m.count)
+            } else {
+                None
+            }
+        })
+        .max()
+        .unwrap_or(0);
+    if count == 0 {
+        return Err(format!("{}: the log holds no marker frame", log.display()));
+    }
+    let labels: Vec<String> = (0..count).map(|k| format!("M{k}")).collect();
+    let mut rec = crate::recording::Recording::new(header.rate_hz, labels);
+    let mut frame = vec![None; count];
+    for r in &records {
+        if let Record::Markers(m) = r {
+            for (k, slot) in frame.iter_mut().enumerate() {
+                *slot = (k < m.count && m.valid[k] == 1).then(|| crate::recording::Sample {
+                    position: nalgebra::Vector3::from(m.positions_m[k]),
+                    residual: 0.0,
+                });
+            }
+            rec.push_frame(&frame);
+        }
+    }
+    crate::io::write_recording(out, &rec).map_err(|e| e.to_string())?;
+    println!(
+        "{} → {}: {} frames × {} markers in the global frame F at {} Hz",
+        log.display(),
+        out.display(),
+        rec.n_frames(),
+        count,
+        header.rate_hz
+    );
+    Ok(())
+}
+
 fn replay(args: &ReplayArgs) -> Result<(), String> {
     use crate::sim::subject::{from_recording, long_walk, place_first_at, reaching, run, UpAxis};
+    if let Some(log) = &args.log {
+        return replay_log(log, &args.config);
+    }
+    let out_dir = args.out.clone().ok_or("--out is required")?;
     let rig = crate::io::rig::load_rig(&args.config).map_err(|e| e.to_string())?;
     let cfg = match &args.follow {
         Some(p) => crate::control::FollowConfig::load(p).map_err(|e| e.to_string())?,
@@ -873,7 +976,7 @@ fn replay(args: &ReplayArgs) -> Result<(), String> {
     let elapsed = wall.elapsed().as_secs_f64();
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     let wr = |name: &str, bytes: &[u8]| -> Result<PathBuf, String> {
-        let p = args.out.join(name);
+        let p = out_dir.join(name);
         crate::io::write_atomically(&p, bytes).map_err(|e| format!("{}: {e}", p.display()))?;
         Ok(p)
     };
@@ -882,7 +985,7 @@ fn replay(args: &ReplayArgs) -> Result<(), String> {
         "ticks.csv",
         crate::pipeline::replay::ticks_csv(&follow).as_bytes(),
     )?;
-    let plots = crate::pipeline::replay::plots(&args.out, &rig, &follow, &still)?;
+    let plots = crate::pipeline::replay::plots(&out_dir, &rig, &follow, &still)?;
     let f = &summary.follow;
     let s = &summary.standing_still;
     println!("                         following   standing still");
@@ -934,7 +1037,7 @@ fn replay(args: &ReplayArgs) -> Result<(), String> {
     );
     println!(
         "wrote {}/summary.json, ticks.csv, {}",
-        args.out.display(),
+        out_dir.display(),
         plots
             .iter()
             .filter_map(|p| p.file_name())

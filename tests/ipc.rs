@@ -49,6 +49,13 @@ impl Procs {
     fn daemon(&mut self, enable: bool) {
         let summary = self.dir.path().join("daemon.json");
         let s = summary.to_str().unwrap().to_string();
+        let log = self
+            .dir
+            .path()
+            .join("session.log")
+            .to_str()
+            .unwrap()
+            .to_string();
         let mut args = vec![
             "daemon",
             "--config",
@@ -57,6 +64,8 @@ impl Procs {
             "config/follow.toml",
             "--summary",
             &s,
+            "--log",
+            &log,
         ];
         if enable {
             args.push("--enable");
@@ -229,6 +238,55 @@ fn the_three_processes_follow_within_limits_and_a_second_daemon_is_refused() {
     assert!(s["markers_received"].as_u64().unwrap() > 500, "{s}");
     assert!(s["states_s"]["following"].as_f64().unwrap() > 4.0, "{s}");
     assert_eq!(s["ignored_messages"], 0);
+    assert_eq!(s["log_records_dropped"], 0, "{s}");
+    // The session log replays through the controller bit for bit, and exports to C3D.
+    let log = p.dir.path().join("session.log");
+    let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args([
+            "replay",
+            "--log",
+            log.to_str().unwrap(),
+            "--config",
+            "config/rig.toml",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success() && text.contains("identical bit for bit"),
+        "{text}"
+    );
+    let ticks: u64 = text
+        .split(": ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert_eq!(ticks, s["ticks"].as_u64().unwrap(), "{text}");
+    let c3d = p.dir.path().join("global.c3d");
+    let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args([
+            "export",
+            log.to_str().unwrap(),
+            "--out",
+            c3d.to_str().unwrap(),
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (rec, _) = robcap::io::c3d::read_c3d(&c3d).unwrap();
+    assert!(rec.n_frames() > 500, "{} frames", rec.n_frames());
+    assert_eq!(rec.rate_hz, 100.0);
+    // the exported marker is the subject's wrist in F: near where the recording was placed
+    let rig = load_rig(&root().join("config/rig.toml")).unwrap();
+    let target =
+        (rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(rig.mocap.nominal.centre())).coords;
+    let first = (0..rec.n_frames())
+        .find_map(|f| rec.position(f, 0))
+        .unwrap();
+    assert!((first - target).norm() < 0.05, "{first} vs {target}");
 }
 
 #[test]

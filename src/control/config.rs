@@ -6,7 +6,7 @@ use serde::Deserialize;
 use thiserror::Error;
 
 /// Every tunable of the follow loop. Defaults are the shipped `config/follow.toml`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FollowConfig {
     /// The robot's interpolation cycle (s): one controller tick per cycle.

@@ -29,6 +29,10 @@ pub struct DaemonOptions {
     pub lock_memory: bool,
     /// Where to write the session summary at exit.
     pub summary: Option<PathBuf>,
+    /// The session log (every tick's inputs and set-point, every marker frame in F).
+    pub log: Option<PathBuf>,
+    /// The rig file, recorded in the log's header.
+    pub rig_path: PathBuf,
 }
 
 fn state_code(s: State) -> u32 {
@@ -130,6 +134,9 @@ pub struct DaemonSummary {
     pub joint_states_received: u64,
     pub ignored_messages: u64,
     pub realtime_refusals: Vec<String>,
+    pub log_records_written: u64,
+    /// Records the writer could not keep up with (or could not write): reported, never waited for.
+    pub log_records_dropped: u64,
 }
 
 /// Runs the daemon until SIGINT/SIGTERM, then stops the arm and returns the summary.
@@ -152,6 +159,20 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let command_sub = subscriber::<Command>(&node, &names.command, 4)?;
     tracing::info!(prefix = %opts.prefix, cycle_ms = cfg.cycle_s * 1e3, robot = %rig.chain.name, mocap = %rig.mocap.name, busy_poll = opts.busy_poll, enabled = opts.enable, "daemon ready; services {}, {}, {}", names.markers, names.joint_state, names.setpoint);
 
+    let log = match &opts.log {
+        Some(p) => {
+            let header = super::session::Header {
+                schema: SCHEMA_VERSION,
+                follow: cfg.clone(),
+                rig: opts.rig_path.clone(),
+                rate_hz: rig.mocap.rate_hz,
+            };
+            let l = super::session::SessionLog::create(p, &header, 1 << 16)?;
+            tracing::info!(path = %p.display(), "recording the session");
+            Some(l)
+        }
+        None => None,
+    };
     let centre = rig.mocap.nominal.centre();
     let mut ctl = Controller::new(
         cfg.clone(),
@@ -251,16 +272,45 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
                         g.positions_m[k] = [q.x, q.y, q.z];
                     }
                     let _ = global_pub.send_copy(g);
+                    if let Some(l) = &log {
+                        l.record(super::session::Record::Markers(
+                            super::session::MarkersLog {
+                                exposure_s: secs(f.exposure_ns),
+                                count: f.count as usize,
+                                positions_m: g.positions_m,
+                                valid: g.valid,
+                            },
+                        ));
+                    }
                 }
             }
         }
         let now_ns = monotonic_ns();
+        let now = secs(now_ns);
         let r = ctl.step(&TickInputs {
-            now: secs(now_ns),
+            now,
             markers: &batch[..n],
             robot: last_joint,
             enable,
         });
+        if let Some(l) = &log {
+            let mut markers = [(0.0, [0.0; 3]); MAX_MARKERS];
+            for (m, b) in markers.iter_mut().zip(&batch[..n]) {
+                *m = (
+                    b.exposure_s,
+                    [b.position_c.x, b.position_c.y, b.position_c.z],
+                );
+            }
+            l.record(super::session::Record::Tick(super::session::TickLog {
+                now_s: now,
+                enable,
+                robot: last_joint,
+                n_markers: n,
+                markers,
+                setpoint: r.setpoint,
+                state: state_code(r.state),
+            }));
+        }
         rejected += r.rejected as u64;
         seq += 1;
         let sp = r.setpoint;
@@ -381,6 +431,28 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     }
     tracing::info!("arm at rest; daemon exits");
 
+    let (written, dropped) = match log {
+        Some(l) => {
+            let path = l.path.clone();
+            match l.finish() {
+                Ok((w, d)) => {
+                    if d > 0 {
+                        tracing::warn!(
+                            dropped = d,
+                            "the session log fell behind: {d} records were dropped"
+                        );
+                    }
+                    tracing::info!(path = %path.display(), records = w, "session log closed");
+                    (w, d)
+                }
+                Err(e) => {
+                    tracing::error!("{e}");
+                    (0, 0)
+                }
+            }
+        }
+        None => (0, 0),
+    };
     let ticks: u64 = states.iter().sum();
     let summary = DaemonSummary {
         ticks,
@@ -408,6 +480,8 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         joint_states_received: joints_rx,
         ignored_messages: ignored,
         realtime_refusals: refusals,
+        log_records_written: written,
+        log_records_dropped: dropped,
     };
     if let Some(path) = &opts.summary {
         let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;

@@ -3,6 +3,7 @@
 
 pub mod daemon;
 pub mod messages;
+pub mod session;
 pub mod sim;
 
 use std::fmt::Debug;

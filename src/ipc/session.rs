@@ -1,0 +1,306 @@
+//! The daemon's session log: every tick's inputs and set-point, and every marker frame in the
+//! global frame, written by a separate thread fed through a bounded crossbeam channel so the
+//! tick never blocks on the disk. If the writer falls behind (channel full) or the disk
+//! fails, records are counted as dropped and reported — never waited for.
+//!
+//! File: the magic `ROBCAPLOG1\n`, one JSON line (schema, follow configuration, rig path),
+//! then fixed-size little-endian records, each a tag byte followed by its fields.
+//! `robcap replay --log` feeds the tick records back through the controller and reproduces
+//! the set-points bit for bit; `robcap export` turns the marker records into C3D or CSV.
+
+use std::io::{BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+use crossbeam_channel::{bounded, Sender, TrySendError};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use super::messages::MAX_MARKERS;
+use crate::control::{MarkerSample, RobotState, SetPoint};
+
+const MAGIC: &[u8] = b"ROBCAPLOG1\n";
+const TAG_TICK: u8 = 1;
+const TAG_MARKERS: u8 = 2;
+
+/// One tick: exactly what `Controller::step` received, and what it returned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickLog {
+    pub now_s: f64,
+    pub enable: bool,
+    pub robot: Option<RobotState>,
+    pub n_markers: usize,
+    pub markers: [(f64, [f64; 3]); MAX_MARKERS],
+    pub setpoint: SetPoint,
+    pub state: u32,
+}
+
+/// One marker frame in the global frame F.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarkersLog {
+    pub exposure_s: f64,
+    pub count: usize,
+    pub positions_m: [[f64; 3]; MAX_MARKERS],
+    pub valid: [u8; MAX_MARKERS],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Record {
+    Tick(TickLog),
+    Markers(MarkersLog),
+}
+
+/// The header line.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Header {
+    pub schema: u32,
+    pub follow: crate::control::FollowConfig,
+    pub rig: PathBuf,
+    pub rate_hz: f64,
+}
+
+impl TickLog {
+    pub fn markers(&self) -> impl Iterator<Item = MarkerSample> + '_ {
+        self.markers[..self.n_markers.min(MAX_MARKERS)]
+            .iter()
+            .map(|(t, p)| MarkerSample {
+                exposure_s: *t,
+                position_c: Vector3::new(p[0], p[1], p[2]),
+                bar_pose: None,
+            })
+    }
+}
+
+fn put_f64s(out: &mut Vec<u8>, v: &[f64]) {
+    for x in v {
+        out.extend_from_slice(&x.to_le_bytes());
+    }
+}
+
+fn encode(r: &Record, out: &mut Vec<u8>) {
+    match r {
+        Record::Tick(t) => {
+            out.push(TAG_TICK);
+            put_f64s(out, &[t.now_s]);
+            out.push(t.enable as u8);
+            out.push(t.robot.is_some() as u8);
+            let rs = t.robot.unwrap_or(RobotState {
+                stamp_s: 0.0,
+                q: [0.0; 6],
+                qd: [0.0; 6],
+            });
+            put_f64s(out, &[rs.stamp_s]);
+            put_f64s(out, &rs.q);
+            put_f64s(out, &rs.qd);
+            out.extend_from_slice(&(t.n_markers as u32).to_le_bytes());
+            for (e, p) in &t.markers {
+                put_f64s(out, &[*e, p[0], p[1], p[2]]);
+            }
+            put_f64s(out, &t.setpoint.q);
+            put_f64s(out, &t.setpoint.qd);
+            put_f64s(out, &t.setpoint.qdd);
+            out.extend_from_slice(&t.state.to_le_bytes());
+        }
+        Record::Markers(m) => {
+            out.push(TAG_MARKERS);
+            put_f64s(out, &[m.exposure_s]);
+            out.extend_from_slice(&(m.count as u32).to_le_bytes());
+            for p in &m.positions_m {
+                put_f64s(out, p);
+            }
+            out.extend_from_slice(&m.valid);
+        }
+    }
+}
+
+struct Cursor<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+
+impl Cursor<'_> {
+    fn take(&mut self, n: usize) -> Option<&[u8]> {
+        let s = self.b.get(self.at..self.at + n)?;
+        self.at += n;
+        Some(s)
+    }
+    fn f64(&mut self) -> Option<f64> {
+        Some(f64::from_le_bytes(self.take(8)?.try_into().ok()?))
+    }
+    fn u32(&mut self) -> Option<u32> {
+        Some(u32::from_le_bytes(self.take(4)?.try_into().ok()?))
+    }
+    fn u8(&mut self) -> Option<u8> {
+        Some(self.take(1)?[0])
+    }
+    fn joints(&mut self) -> Option<[f64; 6]> {
+        let mut j = [0.0; 6];
+        for v in j.iter_mut() {
+            *v = self.f64()?;
+        }
+        Some(j)
+    }
+}
+
+fn decode(c: &mut Cursor) -> Option<Record> {
+    match c.u8()? {
+        TAG_TICK => {
+            let now_s = c.f64()?;
+            let enable = c.u8()? == 1;
+            let has_robot = c.u8()? == 1;
+            let stamp_s = c.f64()?;
+            let q = c.joints()?;
+            let qd = c.joints()?;
+            let n_markers = c.u32()? as usize;
+            let mut markers = [(0.0, [0.0; 3]); MAX_MARKERS];
+            for m in markers.iter_mut() {
+                *m = (c.f64()?, [c.f64()?, c.f64()?, c.f64()?]);
+            }
+            let setpoint = SetPoint {
+                q: c.joints()?,
+                qd: c.joints()?,
+                qdd: c.joints()?,
+            };
+            let state = c.u32()?;
+            Some(Record::Tick(TickLog {
+                now_s,
+                enable,
+                robot: has_robot.then_some(RobotState { stamp_s, q, qd }),
+                n_markers,
+                markers,
+                setpoint,
+                state,
+            }))
+        }
+        TAG_MARKERS => {
+            let exposure_s = c.f64()?;
+            let count = c.u32()? as usize;
+            let mut positions_m = [[0.0; 3]; MAX_MARKERS];
+            for p in positions_m.iter_mut() {
+                *p = [c.f64()?, c.f64()?, c.f64()?];
+            }
+            let valid: [u8; MAX_MARKERS] = c.take(MAX_MARKERS)?.try_into().ok()?;
+            Some(Record::Markers(MarkersLog {
+                exposure_s,
+                count,
+                positions_m,
+                valid,
+            }))
+        }
+        _ => None,
+    }
+}
+
+/// The sending side, held by the daemon.
+pub struct SessionLog {
+    tx: Option<Sender<Record>>,
+    dropped: Arc<AtomicU64>,
+    writer: Option<std::thread::JoinHandle<Result<u64, String>>>,
+    pub path: PathBuf,
+}
+
+impl SessionLog {
+    /// Creates the file and starts the writer thread; `capacity` records may wait.
+    pub fn create(path: &Path, header: &Header, capacity: usize) -> Result<Self, String> {
+        if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
+        }
+        let file = std::fs::File::create(path)
+            .map_err(|e| format!("{}: cannot create the session log: {e}", path.display()))?;
+        let mut w = BufWriter::with_capacity(1 << 20, file);
+        let head = serde_json::to_string(header).map_err(|e| e.to_string())?;
+        w.write_all(MAGIC)
+            .and_then(|_| w.write_all(head.as_bytes()))
+            .and_then(|_| w.write_all(b"\n"))
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        let (tx, rx) = bounded::<Record>(capacity);
+        let dropped = Arc::new(AtomicU64::new(0));
+        let shown = path.display().to_string();
+        let writer = std::thread::Builder::new()
+            .name("session-log".into())
+            .spawn(move || {
+                let mut buf = Vec::with_capacity(1024);
+                let mut written = 0u64;
+                for r in rx {
+                    buf.clear();
+                    encode(&r, &mut buf);
+                    if let Err(e) = w.write_all(&buf) {
+                        return Err(format!("{shown}: writing the session log failed after {written} records: {e} (disk full?)"));
+                    }
+                    written += 1;
+                }
+                w.flush().map_err(|e| format!("{shown}: {e}"))?;
+                Ok(written)
+            })
+            .map_err(|e| format!("cannot start the session-log writer: {e}"))?;
+        Ok(Self {
+            tx: Some(tx),
+            dropped,
+            writer: Some(writer),
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Queues a record without blocking; a full queue (or a failed writer) drops it.
+    pub fn record(&self, r: Record) {
+        if let Some(tx) = &self.tx {
+            if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = tx.try_send(r) {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Flushes and closes; returns (records written, records dropped).
+    pub fn finish(mut self) -> Result<(u64, u64), String> {
+        self.tx = None;
+        let written = match self.writer.take().map(|h| h.join()) {
+            Some(Ok(r)) => r?,
+            _ => return Err("the session-log writer panicked".into()),
+        };
+        Ok((written, self.dropped()))
+    }
+}
+
+/// Reads a whole session log.
+pub fn read(path: &Path) -> Result<(Header, Vec<Record>), String> {
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_to_end(&mut bytes))
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    if !bytes.starts_with(MAGIC) {
+        return Err(format!("{}: not a robcap session log", path.display()));
+    }
+    let rest = &bytes[MAGIC.len()..];
+    let nl = rest
+        .iter()
+        .position(|&b| b == b'\n')
+        .ok_or_else(|| format!("{}: truncated header", path.display()))?;
+    let header: Header = serde_json::from_slice(&rest[..nl])
+        .map_err(|e| format!("{}: header: {e}", path.display()))?;
+    let mut c = Cursor {
+        b: &rest[nl + 1..],
+        at: 0,
+    };
+    let mut records = Vec::new();
+    while c.at < c.b.len() {
+        let start = c.at;
+        match decode(&mut c) {
+            Some(r) => records.push(r),
+            None => {
+                return Err(format!(
+                    "{}: record {} at byte {} is truncated or unknown ({} records read before it)",
+                    path.display(),
+                    records.len() + 1,
+                    MAGIC.len() + nl + 1 + start,
+                    records.len()
+                ))
+            }
+        }
+    }
+    Ok((header, records))
+}
