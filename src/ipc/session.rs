@@ -45,6 +45,9 @@ pub struct MarkersLog {
     pub valid: [u8; MAX_MARKERS],
 }
 
+// Records travel by value through the preallocated channel; boxing the large variant would
+// allocate once per tick.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Record {
     Tick(TickLog),
