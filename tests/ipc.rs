@@ -522,3 +522,24 @@ fn the_python_example_drives_the_daemon() {
     p.signal("daemon", libc::SIGINT);
     p.wait("daemon", Duration::from_secs(30));
 }
+
+/// The README's main command: the three processes from launch/sim.toml on the bundled
+/// recording, and the figures a user wants.
+#[test]
+fn the_demo_runs_the_launch_file_and_reports() {
+    let out = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_robcap")).args(["demo", "--out", out.path().to_str().unwrap()]).current_dir(root()).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{text}\n{}", String::from_utf8_lossy(&o.stderr));
+    for line in ["frames played by the Mocap        580", "marker inside the nominal volume", "end-to-end latency", "centring error (true)"] {
+        assert!(text.contains(line), "the demo's report lacks {line:?}:\n{text}");
+    }
+    for name in ["[driver]", "[daemon]", "[mocap ]"] {
+        assert!(text.contains(name), "no log lines prefixed {name}:\n{text}");
+    }
+    for f in ["daemon_summary.json", "mocap_summary.json", "mocap_truth.csv", "demo_marker_path.png"] {
+        assert!(out.path().join(f).exists(), "{f} missing");
+    }
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("mocap_summary.json")).unwrap()).unwrap();
+    assert!(m["in_nominal_fraction"].as_f64().unwrap() > 0.95, "{m}");
+}
