@@ -528,18 +528,101 @@ fn the_python_example_drives_the_daemon() {
 #[test]
 fn the_demo_runs_the_launch_file_and_reports() {
     let out = tempfile::tempdir().unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_robcap")).args(["demo", "--out", out.path().to_str().unwrap()]).current_dir(root()).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(["demo", "--out", out.path().to_str().unwrap()])
+        .current_dir(root())
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&o.stdout).to_string();
-    assert!(o.status.success(), "{text}\n{}", String::from_utf8_lossy(&o.stderr));
-    for line in ["frames played by the Mocap        580", "marker inside the nominal volume", "end-to-end latency", "centring error (true)"] {
-        assert!(text.contains(line), "the demo's report lacks {line:?}:\n{text}");
+    assert!(
+        o.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for line in [
+        "frames played by the Mocap        580",
+        "marker inside the nominal volume",
+        "end-to-end latency",
+        "centring error (true)",
+    ] {
+        assert!(
+            text.contains(line),
+            "the demo's report lacks {line:?}:\n{text}"
+        );
     }
     for name in ["[driver]", "[daemon]", "[mocap ]"] {
         assert!(text.contains(name), "no log lines prefixed {name}:\n{text}");
     }
-    for f in ["daemon_summary.json", "mocap_summary.json", "mocap_truth.csv", "demo_marker_path.png"] {
+    for f in [
+        "daemon_summary.json",
+        "mocap_summary.json",
+        "mocap_truth.csv",
+        "demo_marker_path.png",
+    ] {
         assert!(out.path().join(f).exists(), "{f} missing");
     }
-    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("mocap_summary.json")).unwrap()).unwrap();
+    let m: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.path().join("mocap_summary.json")).unwrap(),
+    )
+    .unwrap();
     assert!(m["in_nominal_fraction"].as_f64().unwrap() > 0.95, "{m}");
+}
+
+#[test]
+fn sigterm_json_logs_and_realtime_options_are_reported() {
+    let mut p = Procs::new("rt");
+    p.driver();
+    let log = std::fs::File::create(p.log("daemon")).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args([
+            "--log-format",
+            "json",
+            "daemon",
+            "--config",
+            "config/rig.toml",
+            "--enable",
+            "--cpu",
+            "0",
+            "--fifo",
+            "10",
+            "--lock-memory",
+            "--services",
+            &p.prefix,
+        ])
+        .current_dir(root())
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .spawn()
+        .unwrap();
+    p.children.push(("daemon".into(), child));
+    std::thread::sleep(Duration::from_millis(1200));
+    p.signal("daemon", libc::SIGTERM);
+    assert_eq!(
+        p.wait("daemon", Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        p.logs()
+    );
+    let text = std::fs::read_to_string(p.log("daemon")).unwrap();
+    let json: Vec<serde_json::Value> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    assert!(json.len() >= 3, "expected JSON log lines:\n{text}");
+    let all = json.iter().map(|v| v.to_string()).collect::<String>();
+    // each option either took effect or its refusal was reported with the OS's reason
+    for (ok, refused) in [
+        ("pinned to CPU", "pinning to CPU 0 refused"),
+        ("running SCHED_FIFO", "SCHED_FIFO priority 10 refused"),
+        ("memory locked", "locking memory refused"),
+    ] {
+        assert!(
+            all.contains(ok) || all.contains(refused),
+            "neither {ok:?} nor {refused:?} in:\n{text}"
+        );
+    }
+    assert!(all.contains("arm at rest"), "{text}");
+    p.signal("driver", libc::SIGINT);
+    p.wait("driver", Duration::from_secs(10));
 }
