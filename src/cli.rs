@@ -541,6 +541,12 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 Some(p) => crate::control::FollowConfig::load(p).map_err(|e| e.to_string())?,
                 None => crate::control::FollowConfig::default(),
             };
+            if let Some(c) = a.cpu {
+                let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+                if c >= libc::CPU_SETSIZE as usize || c >= n {
+                    return Err(format!("--cpu {c}: this machine has CPUs 0 to {}", n - 1));
+                }
+            }
             if let Some(p) = a.fifo {
                 if !(1..=99).contains(&p) {
                     return Err(format!("--fifo {p}: SCHED_FIFO priorities are 1 to 99"));
