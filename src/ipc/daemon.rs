@@ -217,11 +217,6 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         // Joint state: the newest, in order.
         while let Ok(Some(s)) = joint_sub.receive() {
             let m = *s;
-            let finite = m
-                .positions_rad
-                .iter()
-                .chain(&m.velocities_rad_s)
-                .all(|v| v.is_finite());
             // Ordered by time, not by sequence: a restarted driver starts its sequence
             // again, but its stamps move on; a duplicate or an older state is ignored.
             if m.schema != SCHEMA_VERSION || m.stamp_ns <= last_joint_stamp {
@@ -230,8 +225,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
             }
             last_joint_stamp = m.stamp_ns;
             joints_rx += 1;
-            // a non-finite state is passed on: the controller stops on it
-            let _ = finite;
+            // a non-finite state is passed on as it is: the controller stops on it
             last_joint = Some(RobotState {
                 stamp_s: secs(m.stamp_ns),
                 q: m.positions_rad,
