@@ -15,7 +15,12 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The tests here start real processes on a 2-core machine; they run one at a time so that
+/// none starves another's robot driver past the daemon's 50 ms stale-state timeout.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 struct Procs {
+    _serial: std::sync::MutexGuard<'static, ()>,
     prefix: String,
     dir: tempfile::TempDir,
     children: Vec<(String, Child)>,
@@ -24,6 +29,7 @@ struct Procs {
 impl Procs {
     fn new(test: &str) -> Self {
         Self {
+            _serial: SERIAL.lock().unwrap_or_else(|e| e.into_inner()),
             prefix: format!("robcap-test-{}-{test}", std::process::id()),
             dir: tempfile::tempdir().unwrap(),
             children: Vec::new(),
@@ -527,6 +533,7 @@ fn the_python_example_drives_the_daemon() {
 /// recording, and the figures a user wants.
 #[test]
 fn the_demo_runs_the_launch_file_and_reports() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let out = tempfile::tempdir().unwrap();
     let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
         .args(["demo", "--out", out.path().to_str().unwrap()])
