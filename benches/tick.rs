@@ -36,16 +36,8 @@ impl Loop {
             qp_backend: backend,
             ..FollowConfig::default()
         };
-        let ctl = Controller::new(
-            cfg,
-            rig.chain.clone(),
-            rig.t_e_c,
-            rig.t_f_b,
-            rig.mocap.nominal.centre(),
-            rig.start_q,
-        );
-        let centre =
-            (rig.camera_pose(&rig.start_q) * Point3::from(rig.mocap.nominal.centre())).coords;
+        let ctl = rig.controller(cfg);
+        let centre = rig.start_centre();
         let mut l = Self {
             q: rig.start_q,
             rig,
@@ -132,7 +124,7 @@ fn percentiles() {
                 robot: Some(robot),
                 enable: true,
             });
-            ns.push(start.elapsed().as_nanos() as u64);
+            ns.push(start.elapsed().as_nanos() as f64);
             l.q = r.setpoint.q;
             l.qd = r.setpoint.qd;
             l.k += 1;
@@ -142,14 +134,10 @@ fn percentiles() {
                 _ => {}
             }
         }
-        ns.sort_unstable();
-        let p = |q: f64| ns[((ns.len() - 1) as f64 * q).round() as usize];
+        let p = robcap::core::stats::percentiles(&mut ns);
         println!(
             "{name:<34} {:>8} {:>8} {:>8} {:>8}   {skipped} skipped, {solved} solved",
-            p(0.5),
-            p(0.99),
-            p(0.999),
-            ns[ns.len() - 1]
+            p.p50, p.p99, p.p999, p.max
         );
     }
 }

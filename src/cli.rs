@@ -791,39 +791,19 @@ fn place(
     raw: crate::sim::subject::Trajectory,
     place_at: Option<&[f64]>,
 ) -> Result<crate::sim::subject::Trajectory, String> {
-    let first = raw
-        .first_present()
-        .ok_or("the marker is never present in the recording")?;
     let target = match place_at {
         Some(v) => nalgebra::Vector3::new(v[0], v[1], v[2]),
-        None => {
-            (rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(rig.mocap.nominal.centre()))
-                .coords
-        }
+        None => rig.start_centre(),
     };
-    let p = crate::sim::subject::place_first_at(&first, &target);
-    Ok(crate::sim::subject::Trajectory {
-        rate_hz: raw.rate_hz,
-        positions: raw
-            .positions
-            .iter()
-            .map(|q| q.map(|q| (p * nalgebra::Point3::from(q)).coords))
-            .collect(),
-    })
+    raw.placed_first_at(&target)
+        .ok_or_else(|| "the marker is never present in the recording".to_string())
 }
 
 fn replay_log(log: &Path, rig_path: &Path) -> Result<(), String> {
     use crate::ipc::session::{read, Record};
     let (header, records) = read(log)?;
     let rig = crate::io::rig::load_rig(rig_path).map_err(|e| e.to_string())?;
-    let mut ctl = crate::control::Controller::new(
-        header.follow.clone(),
-        rig.chain.clone(),
-        rig.t_e_c,
-        rig.t_f_b,
-        rig.mocap.nominal.centre(),
-        rig.start_q,
-    );
+    let mut ctl = rig.controller(header.follow.clone());
     let (mut ticks, mut markers) = (0usize, 0usize);
     let mut samples = Vec::with_capacity(crate::ipc::messages::MAX_MARKERS);
     for r in &records {
@@ -900,7 +880,7 @@ fn export_log(log: &Path, out: &Path) -> Result<(), String> {
 }
 
 fn replay(args: &ReplayArgs) -> Result<(), String> {
-    use crate::sim::subject::{from_recording, long_walk, place_first_at, reaching, run, UpAxis};
+    use crate::sim::subject::{long_walk, reaching, run};
     if let Some(log) = &args.log {
         return replay_log(log, &args.config);
     }
@@ -913,8 +893,8 @@ fn replay(args: &ReplayArgs) -> Result<(), String> {
     if !(args.servo_lag_ms.is_finite() && args.servo_lag_ms >= 0.0) {
         return Err(format!("--servo-lag-ms {}: must be ≥ 0", args.servo_lag_ms));
     }
-    let yaw = nalgebra::Isometry3::rotation(nalgebra::Vector3::z() * args.yaw_deg.to_radians());
-    let (raw, source) = match (&args.trajectory, args.synthetic) {
+    let place_at = args.place_at.as_deref();
+    let (traj, source) = match (&args.trajectory, args.synthetic) {
         (_, Some(kind)) => {
             if !(args.duration.is_finite() && args.duration > 0.0) {
                 return Err(format!("--duration {}: must be positive", args.duration));
@@ -924,53 +904,28 @@ fn replay(args: &ReplayArgs) -> Result<(), String> {
                 SyntheticArg::Run => run(250.0, args.duration, args.seed),
                 SyntheticArg::Reaching => reaching(250.0, args.duration, args.seed),
             };
+            let yaw =
+                nalgebra::Isometry3::rotation(nalgebra::Vector3::z() * args.yaw_deg.to_radians());
+            let turned = crate::sim::subject::Trajectory {
+                rate_hz: t.rate_hz,
+                positions: t.positions.iter().map(|p| p.map(|p| yaw * p)).collect(),
+            };
             (
-                crate::sim::subject::Trajectory {
-                    rate_hz: t.rate_hz,
-                    positions: t.positions.iter().map(|p| p.map(|p| yaw * p)).collect(),
-                },
+                place(&rig, turned, place_at)?,
                 format!("synthetic {kind:?}"),
             )
         }
-        (Some(path), None) => {
-            let rec = crate::io::read_recording(path).map_err(|e| e.to_string())?;
-            let labels: Vec<&str> = args.marker.iter().map(String::as_str).collect();
-            let up = match args.up {
-                UpArg::Z => UpAxis::Z,
-                UpArg::Y => UpAxis::Y,
-            };
-            let t = from_recording(&rec, &labels, up, &yaw)
-                .map_err(|e| format!("{}: {e}", path.display()))?;
-            (
-                t,
-                format!("{} marker {}", path.display(), args.marker.join("+")),
-            )
-        }
+        (Some(path), None) => (
+            subject(&rig, path, &args.marker, args.up, place_at, args.yaw_deg)?,
+            format!("{} marker {}", path.display(), args.marker.join("+")),
+        ),
         (None, None) => {
             return Err(
                 "give --trajectory FILE --marker LABEL, or --synthetic walk|run|reaching".into(),
             )
         }
     };
-    let first = raw
-        .first_present()
-        .ok_or("the marker is never present in the recording")?;
-    let target = match &args.place_at {
-        Some(v) => nalgebra::Vector3::new(v[0], v[1], v[2]),
-        None => {
-            (rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(rig.mocap.nominal.centre()))
-                .coords
-        }
-    };
-    let place = place_first_at(&first, &target);
-    let traj = crate::sim::subject::Trajectory {
-        rate_hz: raw.rate_hz,
-        positions: raw
-            .positions
-            .iter()
-            .map(|p| p.map(|p| (place * nalgebra::Point3::from(p)).coords))
-            .collect(),
-    };
+    let target = traj.first_present().unwrap_or_default();
     println!("replaying {source}: {} frames at {} Hz ({:.1} s), first sample placed at ({:.2}, {:.2}, {:.2}) m", traj.positions.len(), traj.rate_hz, traj.duration_s(), target.x, target.y, target.z);
     let opts = crate::sim::closed_loop::LoopOptions {
         servo_lag_s: args.servo_lag_ms * 1e-3,

@@ -11,9 +11,7 @@ use robcap::io::c3d::read_c3d;
 use robcap::io::rig::{load_rig, Rig};
 use robcap::pipeline::replay::replay;
 use robcap::sim::closed_loop::{run, LoopOptions};
-use robcap::sim::subject::{
-    from_recording, long_walk, place_first_at, run as running, Trajectory, UpAxis,
-};
+use robcap::sim::subject::{from_recording, long_walk, run as running, Trajectory, UpAxis};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -25,16 +23,7 @@ fn rig() -> Rig {
 
 /// The default placement: the first sample at the nominal volume's centre, bar at start.
 fn placed(rig: &Rig, t: Trajectory) -> Trajectory {
-    let target = (rig.camera_pose(&rig.start_q) * Point3::from(rig.mocap.nominal.centre())).coords;
-    let place = place_first_at(&t.first_present().unwrap(), &target);
-    Trajectory {
-        rate_hz: t.rate_hz,
-        positions: t
-            .positions
-            .iter()
-            .map(|p| p.map(|p| (place * Point3::from(p)).coords))
-            .collect(),
-    }
+    t.placed_first_at(&rig.start_centre()).unwrap()
 }
 
 fn recording(path: PathBuf, marker: &str) -> Option<Trajectory> {
@@ -193,14 +182,7 @@ struct Bench {
 impl Bench {
     fn new() -> Self {
         let rig = rig();
-        let ctl = Controller::new(
-            FollowConfig::default(),
-            rig.chain.clone(),
-            rig.t_e_c,
-            rig.t_f_b,
-            rig.mocap.nominal.centre(),
-            rig.start_q,
-        );
+        let ctl = rig.controller(FollowConfig::default());
         Self {
             q: rig.start_q,
             ctl,
@@ -269,8 +251,7 @@ fn within_limits(rig: &Rig, prev: &robcap::control::SetPoint, next: &robcap::con
 #[test]
 fn supervisor_holds_resumes_and_stops_within_limits() {
     let mut b = Bench::new();
-    let centre =
-        (b.rig.camera_pose(&b.rig.start_q) * Point3::from(b.rig.mocap.nominal.centre())).coords;
+    let centre = b.rig.start_centre();
     let target = centre + Vector3::new(0.0, 1.0, 0.3); // to the bar's side and up
     let mut prev = b.tick(Some(target), true, true, false).setpoint;
     for _ in 0..100 {
@@ -329,8 +310,7 @@ fn supervisor_holds_resumes_and_stops_within_limits() {
 fn stale_robot_state_and_nan_input_stop_with_a_fault() {
     for kind in ["stale", "nan"] {
         let mut b = Bench::new();
-        let centre =
-            (b.rig.camera_pose(&b.rig.start_q) * Point3::from(b.rig.mocap.nominal.centre())).coords;
+        let centre = b.rig.start_centre();
         let target = centre + Vector3::new(0.0, -1.0, 0.0);
         let mut prev = b.tick(Some(target), true, true, false).setpoint;
         for _ in 0..150 {
@@ -367,8 +347,7 @@ fn a_marker_resting_at_the_centre_needs_no_solver() {
     // The orientation error of an exactly aligned bar once came out NaN (acos of 1 + ε):
     // every tick then fell back. At rest the unconstrained optimum must be taken.
     let mut b = Bench::new();
-    let centre =
-        (b.rig.camera_pose(&b.rig.start_q) * Point3::from(b.rig.mocap.nominal.centre())).coords;
+    let centre = b.rig.start_centre();
     for _ in 0..300 {
         let r = b.tick(Some(centre), true, true, false);
         assert_eq!(r.state, State::Following);

@@ -287,8 +287,7 @@ fn the_three_processes_follow_within_limits_and_a_second_daemon_is_refused() {
     assert_eq!(rec.rate_hz, 100.0);
     // the exported marker is the subject's wrist in F: near where the recording was placed
     let rig = load_rig(&root().join("config/rig.toml")).unwrap();
-    let target =
-        (rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(rig.mocap.nominal.centre())).coords;
+    let target = rig.start_centre();
     let first = (0..rec.n_frames())
         .find_map(|f| rec.position(f, 0))
         .unwrap();

@@ -82,22 +82,13 @@ fn kinematics_and_the_mocap_model_allocate_nothing() {
 #[test]
 fn a_control_tick_allocates_nothing() {
     use nalgebra::{Point3, Vector3};
-    use robcap::control::{
-        Controller, FollowConfig, MarkerSample, RobotState, SolverReport, TickInputs,
-    };
+    use robcap::control::{FollowConfig, MarkerSample, RobotState, SolverReport, TickInputs};
     let rig = robcap::io::rig::load_rig(
         &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml"),
     )
     .unwrap();
-    let mut ctl = Controller::new(
-        FollowConfig::default(),
-        rig.chain.clone(),
-        rig.t_e_c,
-        rig.t_f_b,
-        rig.mocap.nominal.centre(),
-        rig.start_q,
-    );
-    let centre = (rig.camera_pose(&rig.start_q) * Point3::from(rig.mocap.nominal.centre())).coords;
+    let mut ctl = rig.controller(FollowConfig::default());
+    let centre = rig.start_centre();
     let (mut q, mut qd) = (rig.start_q, [0.0; 6]);
     let mut tick = |k: usize, q: &mut [f64; 6], qd: &mut [f64; 6]| {
         let t = k as f64 * 0.004;

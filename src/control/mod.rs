@@ -245,6 +245,12 @@ impl Controller {
         self.history_len = (self.history_len + 1).min(HISTORY);
     }
 
+    /// `T_F_C` at time `t` from the joint history the ticks have seen (interpolated, clamped
+    /// to its ends): the bar pose at a marker's exposure. `None` before any robot state.
+    pub fn bar_pose_at(&self, t: f64) -> Option<Isometry3<f64>> {
+        self.joints_at(t).map(|q| self.camera_pose(&q))
+    }
+
     /// Joint angles at time `t`, interpolated in the history (clamped to its ends).
     fn joints_at(&self, t: f64) -> Option<Joints> {
         if self.history_len == 0 {
@@ -333,8 +339,8 @@ impl Controller {
             }
             let pose = match m.bar_pose {
                 Some(p) => p,
-                None => match self.joints_at(m.exposure_s) {
-                    Some(q) => self.camera_pose(&q),
+                None => match self.bar_pose_at(m.exposure_s) {
+                    Some(p) => p,
                     None => continue,
                 },
             };

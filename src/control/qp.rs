@@ -172,9 +172,12 @@ impl QpSolver {
     /// Solves one tick's problem. Never allocates once built.
     pub fn solve(&mut self, pb: &QpProblem) -> QpSolution {
         let tol = 1e-9;
-        // The unconstrained optimum of the joint part (s = 0).
+        // The unconstrained optimum of the joint part (s = 0); the active-set solver starts
+        // from it rather than factorising the same matrix again.
+        let mut unconstrained = None;
         if let Some(chol) = pb.hessian.cholesky() {
             let x = chol.solve(&(-pb.linear));
+            unconstrained = Some(x);
             let inside = (0..N_JOINTS)
                 .all(|i| x[i] >= pb.lower[i] - tol && x[i] <= pb.upper[i] + tol)
                 && pb.sep_row.dot(&x) <= pb.sep_rhs + tol;
@@ -187,7 +190,7 @@ impl QpSolver {
             }
         }
         match self.backend {
-            QpBackend::ActiveSet => active_set(pb),
+            QpBackend::ActiveSet => active_set(pb, unconstrained),
             QpBackend::Clarabel => self.solve_clarabel(pb),
         }
     }
@@ -301,8 +304,9 @@ fn active_rows(pb: &QpProblem, qd: &Vector6<f64>) -> u8 {
 /// same problem. The soft row is either slack at the optimum (then the box problem without it
 /// is the answer) or active (then the box problem with its penalty always on is); at most
 /// two box problems are solved.
-fn active_set(pb: &QpProblem) -> QpSolution {
-    let Some((x, it)) = box_qp(&pb.hessian, &pb.linear, &pb.lower, &pb.upper) else {
+/// `unconstrained`: the minimiser of the cost without bounds or row, if already known.
+fn active_set(pb: &QpProblem, unconstrained: Option<Vector6<f64>>) -> QpSolution {
+    let Some((x, it)) = box_qp(&pb.hessian, &pb.linear, &pb.lower, &pb.upper, unconstrained) else {
         return QpSolution {
             qd: Vector6::zeros(),
             path: QpPath::Failed {
@@ -321,7 +325,7 @@ fn active_set(pb: &QpProblem) -> QpSolution {
     }
     let h = pb.hessian + a * a.transpose() * SLACK_WEIGHT;
     let g = pb.linear - a * (SLACK_WEIGHT * pb.sep_rhs);
-    match box_qp(&h, &g, &pb.lower, &pb.upper) {
+    match box_qp(&h, &g, &pb.lower, &pb.upper, None) {
         Some((x, it2)) => QpSolution {
             qd: x,
             path: QpPath::Solved {
@@ -349,10 +353,14 @@ fn box_qp(
     g: &Vector6<f64>,
     lo: &Vector6<f64>,
     hi: &Vector6<f64>,
+    unconstrained: Option<Vector6<f64>>,
 ) -> Option<(Vector6<f64>, u32)> {
     // 0: free, -1: at lower, +1: at upper
     let mut pinned = [0i8; N_JOINTS];
-    let x_u = h.cholesky()?.solve(&(-g));
+    let x_u = match unconstrained {
+        Some(x) => x,
+        None => h.cholesky()?.solve(&(-g)),
+    };
     let mut x = Vector6::zeros();
     for i in 0..N_JOINTS {
         x[i] = x_u[i].clamp(lo[i], hi[i]);
@@ -515,7 +523,7 @@ mod tests {
                 pb.sep_row = Vector6::from_fn(|_, _| rng.range(-1.0, 1.0));
                 pb.sep_rhs = rng.range(-0.2, 0.2);
             }
-            let a = active_set(&pb);
+            let a = active_set(&pb, None);
             let c = s.solve_clarabel(&pb);
             assert!(matches!(a.path, QpPath::Solved { .. }), "{:?}", a.path);
             assert!(matches!(c.path, QpPath::Solved { .. }), "{:?}", c.path);

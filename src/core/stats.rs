@@ -119,6 +119,36 @@ pub struct AxisErrors {
     pub samples: u64,
 }
 
+/// The `q`-quantile of sorted values by nearest rank (0 for none).
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    match sorted.len() {
+        0 => 0.0,
+        n => sorted[(((n - 1) as f64 * q).round() as usize).min(n - 1)],
+    }
+}
+
+/// The tail of a latency or error sample: what a real-time report states, never a mean.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+    pub count: usize,
+}
+
+/// Sorts `v` and reads its percentiles.
+pub fn percentiles(v: &mut [f64]) -> Percentiles {
+    v.sort_by(f64::total_cmp);
+    Percentiles {
+        p50: quantile(v, 0.5),
+        p99: quantile(v, 0.99),
+        p999: quantile(v, 0.999),
+        max: v.last().copied().unwrap_or(0.0),
+        count: v.len(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -135,6 +165,17 @@ mod tests {
         assert!((s.std - (32.0f64 / 7.0).sqrt()).abs() < 1e-12);
         assert_eq!(s.max, 9.0);
         assert!(Running::default().summary(1.0).is_none());
+    }
+
+    #[test]
+    fn percentiles_by_nearest_rank() {
+        let mut v: Vec<f64> = (1..=1000).rev().map(f64::from).collect();
+        let p = percentiles(&mut v);
+        assert_eq!(
+            (p.p50, p.p99, p.p999, p.max, p.count),
+            (501.0, 990.0, 999.0, 1000.0, 1000)
+        );
+        assert_eq!(percentiles(&mut []), Percentiles::default());
     }
 
     proptest! {

@@ -93,6 +93,25 @@ impl Rig {
     pub fn camera_pose(&self, q: &Joints) -> Isometry3<f64> {
         self.t_f_b * self.chain.flange_pose(q) * self.t_e_c
     }
+
+    /// The nominal volume's centre in F with the bar at its start pose: where replays and
+    /// simulations put the subject's first sample by default.
+    pub fn start_centre(&self) -> Vector3<f64> {
+        (self.camera_pose(&self.start_q) * nalgebra::Point3::from(self.mocap.nominal.centre()))
+            .coords
+    }
+
+    /// The follow controller for this rig (its kinematics, mount, base, volume and start pose).
+    pub fn controller(&self, cfg: crate::control::FollowConfig) -> crate::control::Controller {
+        crate::control::Controller::new(
+            cfg,
+            self.chain.clone(),
+            self.t_e_c,
+            self.t_f_b,
+            self.mocap.nominal.centre(),
+            self.start_q,
+        )
+    }
 }
 
 fn read(path: &Path) -> Result<String, RigFileError> {

@@ -16,6 +16,7 @@ use super::{clean_dead_nodes, node, publisher, subscriber, IpcResult};
 use crate::control::{
     Controller, FollowConfig, MarkerSample, Report, RobotState, SolverReport, State, TickInputs,
 };
+use crate::core::stats::{percentiles, Percentiles};
 use crate::io::rig::Rig;
 
 #[derive(Debug, Clone)]
@@ -90,31 +91,6 @@ pub fn realtime(cpu: Option<usize>, fifo: Option<i32>, lock: bool) -> Vec<String
     refusals
 }
 
-/// Percentiles of a latency sample.
-#[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
-pub struct Percentiles {
-    pub p50: f64,
-    pub p99: f64,
-    pub p999: f64,
-    pub max: f64,
-    pub count: usize,
-}
-
-pub fn percentiles(v: &mut [f64]) -> Percentiles {
-    if v.is_empty() {
-        return Percentiles::default();
-    }
-    v.sort_by(f64::total_cmp);
-    let p = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
-    Percentiles {
-        p50: p(0.5),
-        p99: p(0.99),
-        p999: p(0.999),
-        max: v[v.len() - 1],
-        count: v.len(),
-    }
-}
-
 /// What the daemon writes at exit.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct DaemonSummary {
@@ -174,14 +150,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         None => None,
     };
     let centre = rig.mocap.nominal.centre();
-    let mut ctl = Controller::new(
-        cfg.clone(),
-        rig.chain.clone(),
-        rig.t_e_c,
-        rig.t_f_b,
-        centre,
-        rig.start_q,
-    );
+    let mut ctl = rig.controller(cfg.clone());
     let t0 = monotonic_ns();
     let secs = |ns: u64| (ns as i128 - t0 as i128) as f64 * 1e-9;
     let cycle_ns = (cfg.cycle_s * 1e9) as u64;
@@ -202,6 +171,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let mut seq = 0u64;
     let mut last_state = State::Idle;
     let mut next_deadline = monotonic_ns();
+    let mut frames = [MarkerFrame::empty(); MAX_MARKERS];
     let mut batch = [MarkerSample {
         exposure_s: 0.0,
         position_c: Vector3::zeros(),
@@ -234,6 +204,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         }
         // Markers: every new frame, oldest first.
         let mut n = 0;
+        let mut nf = 0;
         while let Ok(Some(s)) = marker_sub.receive() {
             let f = *s;
             if f.schema != SCHEMA_VERSION || f.exposure_ns <= last_marker_exposure {
@@ -251,32 +222,10 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
                 };
                 n += 1;
                 newest_exposure = Some(f.exposure_ns);
-                if let Some(r) = last_joint {
-                    let cam = rig.camera_pose(&r.q);
-                    let mut g = GlobalMarkers {
-                        schema: SCHEMA_VERSION,
-                        count: f.count,
-                        sequence: f.sequence,
-                        exposure_ns: f.exposure_ns,
-                        positions_m: [[0.0; 3]; MAX_MARKERS],
-                        valid: f.valid,
-                    };
-                    for k in 0..(f.count as usize).min(MAX_MARKERS) {
-                        let q = cam * Point3::from(Vector3::from(f.positions_m[k]));
-                        g.positions_m[k] = [q.x, q.y, q.z];
-                    }
-                    let _ = global_pub.send_copy(g);
-                    if let Some(l) = &log {
-                        l.record(super::session::Record::Markers(
-                            super::session::MarkersLog {
-                                exposure_s: secs(f.exposure_ns),
-                                count: f.count as usize,
-                                positions_m: g.positions_m,
-                                valid: g.valid,
-                            },
-                        ));
-                    }
-                }
+            }
+            if nf < MAX_MARKERS {
+                frames[nf] = f;
+                nf += 1;
             }
         }
         let now_ns = monotonic_ns();
@@ -287,6 +236,36 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
             robot: last_joint,
             enable,
         });
+        // The frames in F, each with the bar pose at its exposure (after the step, whose joint
+        // history now covers this tick).
+        for f in &frames[..nf] {
+            let Some(cam) = ctl.bar_pose_at(secs(f.exposure_ns)) else {
+                continue;
+            };
+            let mut g = GlobalMarkers {
+                schema: SCHEMA_VERSION,
+                count: f.count,
+                sequence: f.sequence,
+                exposure_ns: f.exposure_ns,
+                positions_m: [[0.0; 3]; MAX_MARKERS],
+                valid: f.valid,
+            };
+            for k in 0..(f.count as usize).min(MAX_MARKERS) {
+                let q = cam * Point3::from(Vector3::from(f.positions_m[k]));
+                g.positions_m[k] = [q.x, q.y, q.z];
+            }
+            let _ = global_pub.send_copy(g);
+            if let Some(l) = &log {
+                l.record(super::session::Record::Markers(
+                    super::session::MarkersLog {
+                        exposure_s: secs(f.exposure_ns),
+                        count: f.count as usize,
+                        positions_m: g.positions_m,
+                        valid: g.valid,
+                    },
+                ));
+            }
+        }
         if let Some(l) = &log {
             let mut markers = [(0.0, [0.0; 3]); MAX_MARKERS];
             for (m, b) in markers.iter_mut().zip(&batch[..n]) {

@@ -76,7 +76,7 @@ pub struct MocapSummary {
     pub in_nominal_fraction: f64,
     pub in_operational_fraction: f64,
     pub visible_fraction: f64,
-    pub centring_error_mm: super::daemon::Percentiles,
+    pub centring_error_mm: crate::core::stats::Percentiles,
     /// Frames where the driver's joint state had not yet arrived (the bar assumed at start).
     pub frames_without_robot: usize,
 }
@@ -185,7 +185,7 @@ pub fn run_mocap(
         in_nominal_fraction: inside as f64 / n,
         in_operational_fraction: inside_op as f64 / n,
         visible_fraction: seen as f64 / n,
-        centring_error_mm: super::daemon::percentiles(&mut errs),
+        centring_error_mm: crate::core::stats::percentiles(&mut errs),
         frames_without_robot: no_robot,
     };
     if let Some(path) = truth_csv {

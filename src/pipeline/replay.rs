@@ -49,14 +49,6 @@ pub struct Summary {
     pub standing_still: Metrics,
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let k = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[k.min(sorted.len() - 1)]
-}
-
 /// Reduces a run to its figures.
 pub fn metrics(rig: &Rig, traj: &Trajectory, r: &LoopResult) -> Metrics {
     let with_truth: Vec<_> = r.records.iter().filter(|x| x.marker_c.is_some()).collect();
@@ -107,7 +99,7 @@ pub fn metrics(rig: &Rig, traj: &Trajectory, r: &LoopResult) -> Metrics {
         },
         centring_error_mm: ErrorSummary {
             mean: errs.iter().sum::<f64>() / errs.len().max(1) as f64,
-            p95: percentile(&errs, 0.95),
+            p95: crate::core::stats::quantile(&errs, 0.95),
             max: errs.last().copied().unwrap_or(0.0),
         },
         limit_violations: violations,

@@ -7,8 +7,7 @@ use std::collections::VecDeque;
 use nalgebra::{Point3, Vector3};
 
 use crate::control::{
-    Controller, FollowConfig, MarkerSample, Report, RobotState, SetPoint, SolverReport, State,
-    TickInputs,
+    FollowConfig, MarkerSample, Report, RobotState, SetPoint, SolverReport, State, TickInputs,
 };
 use crate::core::kinematics::{Joints, N_JOINTS};
 use crate::io::rig::Rig;
@@ -80,14 +79,7 @@ pub fn truth_at(traj: &Trajectory, t: f64) -> Option<Vector3<f64>> {
 pub fn run(rig: &Rig, cfg: &FollowConfig, traj: &Trajectory, opts: &LoopOptions) -> LoopResult {
     let dt = cfg.cycle_s;
     let centre = rig.mocap.nominal.centre();
-    let mut ctl = Controller::new(
-        cfg.clone(),
-        rig.chain.clone(),
-        rig.t_e_c,
-        rig.t_f_b,
-        centre,
-        rig.start_q,
-    );
+    let mut ctl = rig.controller(cfg.clone());
     let mut mocap = MocapSim::new(rig.mocap.clone(), 1, opts.mocap_seed);
     let n_ticks = (traj.duration_s() / dt).floor() as usize;
     let mut q_act = rig.start_q;

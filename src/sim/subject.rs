@@ -37,6 +37,20 @@ impl Trajectory {
     pub fn first_present(&self) -> Option<Vector3<f64>> {
         self.positions.iter().flatten().next().copied()
     }
+
+    /// The trajectory moved so that its first present sample lands on `target`; `None` if
+    /// no sample is present.
+    pub fn placed_first_at(&self, target: &Vector3<f64>) -> Option<Trajectory> {
+        let place = place_first_at(&self.first_present()?, target);
+        Some(Trajectory {
+            rate_hz: self.rate_hz,
+            positions: self
+                .positions
+                .iter()
+                .map(|p| p.map(|p| (place * nalgebra::Point3::from(p)).coords))
+                .collect(),
+        })
+    }
 }
 
 /// Which axis of a recording's lab frame points up.
