@@ -8,22 +8,27 @@ use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 use robcap::io::c3d::parse_c3d;
 
-fn seeds() -> Vec<Vec<u8>> {
+fn bundled_seed() -> Vec<Vec<u8>> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let mut files = vec![root.join("data/Vicon.c3d")];
-    let shared = root.join("../shared/data/c3d");
-    for name in [
+    vec![std::fs::read(root.join("data/Vicon.c3d")).unwrap()]
+}
+
+/// The shared recordings cover the DEC, MIPS and int16 decoders.
+fn shared_seeds() -> Vec<Vec<u8>> {
+    let shared = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d");
+    [
         "Gait.c3d",
         "Eb015si.c3d",
         "format_variants/dec_int.c3d",
         "format_variants/sgi_real.c3d",
         "shd01.c3d",
-    ] {
-        if shared.join(name).exists() {
-            files.push(shared.join(name));
-        }
-    }
-    files.iter().map(|f| std::fs::read(f).unwrap()).collect()
+    ]
+    .iter()
+    .map(|name| {
+        let p = shared.join(name);
+        std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e} (needs ../shared)", p.display()))
+    })
+    .collect()
 }
 
 #[derive(Debug, Clone)]
@@ -65,12 +70,21 @@ fn apply(bytes: &[u8], muts: &[Mutation]) -> Vec<u8> {
 }
 
 #[test]
-fn mutated_real_files_never_panic() {
+fn mutated_bundled_file_never_panics() {
+    fuzz(&bundled_seed(), 1000);
+}
+
+#[test]
+#[ignore = "needs ../shared/data/c3d"]
+fn mutated_shared_files_never_panic() {
+    fuzz(&shared_seeds(), 2000);
+}
+
+fn fuzz(seeds: &[Vec<u8>], default_cases: u32) {
     let cases: u32 = std::env::var("ROBCAP_FUZZ_CASES")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(3000);
-    let seeds = seeds();
+        .unwrap_or(default_cases);
     let mut runner = TestRunner::new(Config {
         cases,
         failure_persistence: None,

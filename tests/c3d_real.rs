@@ -12,14 +12,16 @@ fn data(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// The shared data lives beside the checkout; the bundled Vicon copy is always there.
-fn read(name: &str) -> Option<(Recording, robcap::io::c3d::ReadNotes)> {
+/// The shared data lives beside the checkout (the bundled Vicon copy is in `data/`); the
+/// tests that read it are `#[ignore = "needs ../shared/data/c3d"]` and `.ci/run` runs them.
+fn read(name: &str) -> (Recording, robcap::io::c3d::ReadNotes) {
     let p = data(name);
-    if !p.exists() {
-        eprintln!("skipping {name}: {} not present", p.display());
-        return None;
-    }
-    Some(read_c3d(&p).unwrap_or_else(|e| panic!("{e}")))
+    assert!(
+        p.exists(),
+        "{} is not present: this test needs the shared recordings beside the checkout",
+        p.display()
+    );
+    read_c3d(&p).unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn span(r: &Recording, label: &str) -> [f64; 3] {
@@ -80,10 +82,9 @@ fn bundled_vicon_file_matches_its_description() {
 }
 
 #[test]
+#[ignore = "needs ../shared/data/c3d"]
 fn shd01_fast_arm() {
-    let Some((r, _)) = read("shd01.c3d") else {
-        return;
-    };
+    let (r, _) = read("shd01.c3d");
     assert_eq!((r.rate_hz, r.n_frames(), r.n_points()), (250.0, 237, 27));
     assert!(r.labels[0].starts_with("AbcdeFghijk:"));
     assert!(missing_runs(&r, "RWRA").is_empty());
@@ -95,10 +96,9 @@ fn shd01_fast_arm() {
 }
 
 #[test]
+#[ignore = "needs ../shared/data/c3d"]
 fn gait_dec_int16_with_nul_padded_units_and_duplicate_labels() {
-    let Some((r, notes)) = read("Gait.c3d") else {
-        return;
-    };
+    let (r, notes) = read("Gait.c3d");
     assert_eq!(notes.processor, Some(Processor::Dec));
     assert!(!notes.float_storage);
     assert_eq!(notes.units, "mm");
@@ -125,10 +125,9 @@ fn gait_dec_int16_with_nul_padded_units_and_duplicate_labels() {
 }
 
 #[test]
+#[ignore = "needs ../shared/data/c3d"]
 fn codamotion_file() {
-    let Some((r, _)) = read("codamotion_gaitwands_19970212.c3d") else {
-        return;
-    };
+    let (r, _) = read("codamotion_gaitwands_19970212.c3d");
     assert_eq!((r.rate_hz, r.n_frames(), r.n_points()), (200.0, 512, 24));
     // "every marker misses frame 1" (numbered from 0): coordinates stored, residual -1
     for i in 0..r.n_points() {
@@ -149,10 +148,9 @@ fn codamotion_file() {
 }
 
 #[test]
+#[ignore = "needs ../shared/data/c3d"]
 fn eb015si_mips_int16() {
-    let Some((r, notes)) = read("Eb015si.c3d") else {
-        return;
-    };
+    let (r, notes) = read("Eb015si.c3d");
     assert_eq!(notes.processor, Some(Processor::Mips));
     assert_eq!((r.rate_hz, r.n_frames(), r.n_points()), (50.0, 450, 26));
     let p = r.position(10, 0).unwrap() * 1e3;
@@ -163,15 +161,14 @@ fn eb015si_mips_int16() {
 }
 
 #[test]
+#[ignore = "needs ../shared/data/c3d"]
 fn six_format_variants_decode_to_the_same_positions() {
     let names = [
         "pc_real", "pc_int", "dec_real", "dec_int", "sgi_real", "sgi_int",
     ];
     let mut recs = Vec::new();
     for n in names {
-        let Some((r, _)) = read(&format!("format_variants/{n}.c3d")) else {
-            return;
-        };
+        let (r, _) = read(&format!("format_variants/{n}.c3d"));
         assert_eq!(
             (r.rate_hz, r.n_frames(), r.n_points()),
             (50.0, 89, 36),

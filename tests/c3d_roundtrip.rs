@@ -110,24 +110,18 @@ fn real_file_survives_a_round_trip() {
     }
 }
 
-/// Writes a file with robcap and reads it with py-c3d and ezc3d. Without those packages the
-/// test says so and passes locally; under CI (`CI` set) their absence is a failure, since
-/// `.ci/run` installs them.
+/// Writes a file with robcap and reads it with py-c3d and ezc3d.
 #[test]
+#[ignore = "needs python3 with c3d, ezc3d and numpy (.ci/run installs them)"]
 fn independent_readers_accept_our_files() {
     let have = Command::new("python3")
         .args(["-c", "import c3d, ezc3d, numpy"])
         .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !have {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must provide python3 with c3d, ezc3d and numpy (see .ci/run)"
-        );
-        eprintln!("skipping: python3 with c3d and ezc3d not available");
-        return;
-    }
+        .is_ok_and(|s| s.success());
+    assert!(
+        have,
+        "python3 with c3d, ezc3d and numpy is needed (`.ci/run` installs them)"
+    );
     let frames: Vec<Vec<Option<[f64; 3]>>> = (0..25)
         .map(|f| {
             let t = f as f64 * 0.01;

@@ -26,13 +26,10 @@ fn placed(rig: &Rig, t: Trajectory) -> Trajectory {
     t.placed_first_at(&rig.start_centre()).unwrap()
 }
 
-fn recording(path: PathBuf, marker: &str) -> Option<Trajectory> {
-    if !path.exists() {
-        eprintln!("skipping {}: not present", path.display());
-        return None;
-    }
-    let (rec, _) = read_c3d(&path).unwrap();
-    Some(from_recording(&rec, &[marker], UpAxis::Z, &Isometry3::identity()).unwrap())
+fn recording(path: PathBuf, marker: &str) -> Trajectory {
+    let (rec, _) = read_c3d(&path)
+        .unwrap_or_else(|e| panic!("{e} (the shared recordings must sit beside the checkout)"));
+    from_recording(&rec, &[marker], UpAxis::Z, &Isometry3::identity()).unwrap()
 }
 
 #[test]
@@ -57,20 +54,25 @@ fn shipped_follow_config_is_the_default() {
 }
 
 #[test]
-fn real_recordings_are_followed_within_every_limit() {
-    let r = rig();
-    let cfg = FollowConfig::default();
+fn the_bundled_recording_is_followed_within_every_limit() {
+    followed_within_every_limit(&[(root().join("data/Vicon.c3d"), "Daphnee:WRIST")]);
+}
+
+#[test]
+#[ignore = "needs ../shared/data/c3d"]
+fn shared_recordings_are_followed_within_every_limit() {
     let shared = root().join("../shared/data/c3d");
-    let cases = [
-        (root().join("data/Vicon.c3d"), "Daphnee:WRIST"),
+    followed_within_every_limit(&[
         (shared.join("shd01.c3d"), "RWRA"),
         (shared.join("Gait.c3d"), "RWRI"),
-    ];
+    ]);
+}
+
+fn followed_within_every_limit(cases: &[(PathBuf, &str)]) {
+    let r = rig();
+    let cfg = FollowConfig::default();
     for (path, marker) in cases {
-        let Some(t) = recording(path.clone(), marker) else {
-            continue;
-        };
-        let t = placed(&r, t);
+        let t = placed(&r, recording(path.clone(), marker));
         let (s, follow, _) = replay(&r, &cfg, &t, &LoopOptions::default());
         let f = &s.follow;
         eprintln!("{} {marker}: in nominal {:.3} (standing still {:.3}), centring error mean {:.0} mm (still {:.0}), speed {:.2} accel {:.2} jerk {:.2}", path.file_name().unwrap().to_string_lossy(), f.in_nominal_fraction, s.standing_still.in_nominal_fraction, f.centring_error_mm.mean, s.standing_still.centring_error_mm.mean, f.max_joint_speed_ratio, f.max_joint_accel_ratio, f.max_joint_jerk_ratio);
@@ -95,12 +97,11 @@ fn real_recordings_are_followed_within_every_limit() {
 }
 
 #[test]
+#[ignore = "needs ../shared/data/c3d"]
 fn a_lost_marker_brings_the_arm_to_rest_smoothly() {
     // Gait.c3d: RWRI is valid in frames 133–326 of 487; after that it is lost for good.
     let r = rig();
-    let Some(t) = recording(root().join("../shared/data/c3d/Gait.c3d"), "RWRI") else {
-        return;
-    };
+    let t = recording(root().join("../shared/data/c3d/Gait.c3d"), "RWRI");
     let res = run(
         &r,
         &FollowConfig::default(),
@@ -156,7 +157,7 @@ fn the_same_replay_twice_is_bit_identical() {
     let r = rig();
     let t = placed(
         &r,
-        recording(root().join("data/Vicon.c3d"), "Daphnee:WRIST").unwrap(),
+        recording(root().join("data/Vicon.c3d"), "Daphnee:WRIST"),
     );
     let a = run(&r, &FollowConfig::default(), &t, &LoopOptions::default());
     let b = run(&r, &FollowConfig::default(), &t, &LoopOptions::default());

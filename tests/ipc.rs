@@ -480,23 +480,18 @@ fn message_layouts_match_docs_ipc_md() {
 }
 
 /// docs/examples/python_driver.py (iceoryx2 0.10 from PyPI) drives the daemon: it receives
-/// set-points and its joint states let the daemon follow. Without the package the test says
-/// so and passes locally; under CI (`CI` set) its absence fails, as `.ci/run` installs it.
+/// set-points and its joint states let the daemon follow.
 #[test]
+#[ignore = "needs python3 with iceoryx2 0.10 (.ci/run installs it)"]
 fn the_python_example_drives_the_daemon() {
     let have = Command::new("python3")
         .args(["-c", "import iceoryx2"])
         .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if !have {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must provide python3 with iceoryx2 0.10 (see .ci/run)"
-        );
-        eprintln!("skipping: python3 with iceoryx2 not available");
-        return;
-    }
+        .is_ok_and(|s| s.success());
+    assert!(
+        have,
+        "python3 with iceoryx2 0.10 is needed (`.ci/run` installs them)"
+    );
     let mut p = Procs::new("python");
     p.daemon(true);
     std::thread::sleep(Duration::from_millis(500));

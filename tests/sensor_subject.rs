@@ -146,16 +146,19 @@ fn recordings_become_placed_trajectories_with_their_gaps() {
     .unwrap();
     let (a, b) = (single.positions[0].unwrap(), yup.positions[0].unwrap());
     assert!((b.z - a.y).abs() < 1e-12 && (b.y + a.z).abs() < 1e-12);
-    let gait = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/Gait.c3d");
-    if gait.exists() {
-        let (g, _) = read_c3d(&gait).unwrap();
-        let t = from_recording(&g, &["RWRI"], UpAxis::Z, &Isometry3::identity()).unwrap();
-        assert_eq!(
-            t.positions.iter().filter(|p| p.is_some()).count(),
-            326 - 133 + 1
-        );
-    }
     assert!(from_recording(&vicon, &["ELBOW"], UpAxis::Z, &Isometry3::identity()).is_err());
+}
+
+#[test]
+#[ignore = "needs ../shared/data/c3d"]
+fn a_recording_keeps_its_gaps() {
+    let gait = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/c3d/Gait.c3d");
+    let (g, _) = read_c3d(&gait).unwrap_or_else(|e| panic!("{e}"));
+    let t = from_recording(&g, &["RWRI"], UpAxis::Z, &Isometry3::identity()).unwrap();
+    assert_eq!(
+        t.positions.iter().filter(|p| p.is_some()).count(),
+        326 - 133 + 1
+    );
 }
 
 #[test]
