@@ -7,11 +7,11 @@ use std::time::Instant;
 
 use criterion::{criterion_group, Criterion};
 use nalgebra::{Point3, Vector3};
+use robcap::config::rig::{load_rig, Rig};
 use robcap::control::qp::QpBackend;
 use robcap::control::{
-    Controller, FollowConfig, MarkerSample, RobotState, SolverReport, TickInputs,
+    Controller, FollowSettings, MarkerSample, RobotState, SolverReport, TickInputs,
 };
-use robcap::io::rig::{load_rig, Rig};
 
 fn rig() -> Rig {
     load_rig(&std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml")).unwrap()
@@ -32,10 +32,12 @@ struct Loop {
 impl Loop {
     fn new(moving: bool, backend: QpBackend) -> Self {
         let rig = rig();
-        let cfg = FollowConfig {
+        let cfg = FollowSettings {
             qp_backend: backend,
-            ..FollowConfig::default()
-        };
+            ..FollowSettings::default()
+        }
+        .validate()
+        .expect("valid settings");
         let ctl = rig.controller(cfg);
         let centre = rig.start_centre();
         let mut l = Self {

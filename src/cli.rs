@@ -419,7 +419,7 @@ impl EvaluateArgs {
             EvaluateOptions::default()
         };
         if let Some(path) = &self.config {
-            o = crate::config::load_evaluate(path, o).map_err(|e| e.to_string())?;
+            o = crate::config::evaluate::load_evaluate(path, o).map_err(|e| e.to_string())?;
         }
         if let Some(b) = self.basis {
             o.basis = match b {
@@ -536,9 +536,9 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Volume(args) => volume(&args),
         Command::Replay(args) => replay(&args),
         Command::Daemon(a) => {
-            let rig = crate::io::rig::load_rig(&a.config).map_err(|e| e.to_string())?;
+            let rig = crate::config::rig::load_rig(&a.config).map_err(|e| e.to_string())?;
             let cfg = match &a.follow {
-                Some(p) => crate::control::FollowConfig::load(p).map_err(|e| e.to_string())?,
+                Some(p) => crate::config::follow::load_follow(p).map_err(|e| e.to_string())?,
                 None => crate::control::FollowConfig::default(),
             };
             if let Some(c) = a.cpu {
@@ -578,13 +578,8 @@ pub fn run(cli: Cli) -> Result<(), String> {
             services,
             servo_lag_ms,
         } => {
-            let rig = crate::io::rig::load_rig(&config).map_err(|e| e.to_string())?;
-            crate::ipc::sim::run_driver(
-                &rig,
-                &services,
-                crate::control::FollowConfig::default().cycle_s,
-                servo_lag_ms * 1e-3,
-            )
+            let rig = crate::config::rig::load_rig(&config).map_err(|e| e.to_string())?;
+            crate::ipc::sim::run_driver(&rig, &services, rig.cycle_s, servo_lag_ms * 1e-3)
         }
         Command::SimMocap {
             config,
@@ -596,7 +591,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             summary,
             truth_csv,
         } => {
-            let rig = crate::io::rig::load_rig(&config).map_err(|e| e.to_string())?;
+            let rig = crate::config::rig::load_rig(&config).map_err(|e| e.to_string())?;
             let traj = subject(&rig, &trajectory, &marker, up, None, 0.0)?;
             let s = crate::ipc::sim::run_mocap(&rig, &traj, &services, seed, summary, truth_csv)?;
             tracing::info!(
@@ -607,9 +602,9 @@ pub fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Launch { file, vars } => {
-            let f = crate::launch::load(&file)?;
+            let f = crate::config::launch::load_launch(&file).map_err(|e| e.to_string())?;
             let vars = parse_vars(&vars)?;
-            let o = crate::launch::run(&f, &vars, std::time::Duration::from_secs(30))?;
+            let o = crate::ipc::launch::run(&f, &vars, std::time::Duration::from_secs(30))?;
             report_launch(&o)
         }
         Command::Command { command, services } => send_command(command, &services),
@@ -620,7 +615,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             out,
             min_rotation_deg,
         }) => {
-            let rig = crate::io::rig::load_rig(&config).map_err(|e| e.to_string())?;
+            let rig = crate::config::rig::load_rig(&config).map_err(|e| e.to_string())?;
             let rows = crate::io::handeye::read_samples(&samples).map_err(|e| e.to_string())?;
             let limits = crate::core::handeye::HandEyeLimits {
                 min_rotation_deg,
@@ -645,17 +640,17 @@ pub fn run(cli: Cli) -> Result<(), String> {
             noise_mm,
             seed,
         } => {
-            let rig = crate::io::rig::load_rig(&config).map_err(|e| e.to_string())?;
+            let rig = crate::config::rig::load_rig(&config).map_err(|e| e.to_string())?;
             let sim = crate::sim::handeye::HandEyeSim::around_rig(
                 &rig,
-                crate::units::mm_to_m(noise_mm),
+                crate::core::units::mm_to_m(noise_mm),
                 seed,
             );
             let rows = sim.samples(samples, seed);
             crate::io::write_atomically(&out, crate::io::handeye::encode_samples(&rows).as_bytes())
                 .map_err(|e| format!("{}: {e}", out.display()))?;
-            let m = crate::io::rig::RawPose::from_isometry(&sim.t_e_m);
-            let b = crate::io::rig::RawPose::from_isometry(&sim.t_f_b);
+            let m = crate::config::rig::RawPose::from_isometry(&sim.t_e_m);
+            let b = crate::config::rig::RawPose::from_isometry(&sim.t_f_b);
             println!("wrote {samples} samples to {}; the true mount is {:?} mm / {:?} deg, the true base {:?} mm / {:?} deg", out.display(), m.translation_mm, m.rpy_deg, b.translation_mm, b.rpy_deg);
             Ok(())
         }
@@ -724,7 +719,7 @@ fn parse_vars(vars: &[String]) -> Result<std::collections::BTreeMap<String, Stri
         .collect()
 }
 
-fn report_launch(o: &crate::launch::LaunchOutcome) -> Result<(), String> {
+fn report_launch(o: &crate::ipc::launch::LaunchOutcome) -> Result<(), String> {
     for (name, code) in &o.codes {
         println!(
             "{name}: {}",
@@ -763,7 +758,7 @@ fn send_command(command: CommandArg, services: &str) -> Result<(), String> {
 
 /// A subject from a recording, placed as `replay` does.
 fn subject(
-    rig: &crate::io::rig::Rig,
+    rig: &crate::config::rig::Rig,
     path: &Path,
     markers: &[String],
     up: UpArg,
@@ -787,7 +782,7 @@ fn subject(
 }
 
 fn place(
-    rig: &crate::io::rig::Rig,
+    rig: &crate::config::rig::Rig,
     raw: crate::sim::subject::Trajectory,
     place_at: Option<&[f64]>,
 ) -> Result<crate::sim::subject::Trajectory, String> {
@@ -802,7 +797,16 @@ fn place(
 fn replay_log(log: &Path, rig_path: &Path) -> Result<(), String> {
     use crate::ipc::session::{read, Record};
     let (header, records) = read(log)?;
-    let rig = crate::io::rig::load_rig(rig_path).map_err(|e| e.to_string())?;
+    let rig = crate::config::rig::load_rig(rig_path).map_err(|e| e.to_string())?;
+    if rig.cycle_s != header.cycle_s {
+        return Err(format!(
+            "{}: the session ran at a {} ms robot cycle, {} says {} ms",
+            log.display(),
+            header.cycle_s * 1e3,
+            rig_path.display(),
+            rig.cycle_s * 1e3
+        ));
+    }
     let mut ctl = rig.controller(header.follow.clone());
     let (mut ticks, mut markers) = (0usize, 0usize);
     let mut samples = Vec::with_capacity(crate::ipc::messages::MAX_MARKERS);
@@ -854,12 +858,12 @@ fn export_log(log: &Path, out: &Path) -> Result<(), String> {
         return Err(format!("{}: the log holds no marker frame", log.display()));
     }
     let labels: Vec<String> = (0..count).map(|k| format!("M{k}")).collect();
-    let mut rec = crate::recording::Recording::new(header.rate_hz, labels);
+    let mut rec = crate::core::recording::Recording::new(header.rate_hz, labels);
     let mut frame = vec![None; count];
     for r in &records {
         if let Record::Markers(m) = r {
             for (k, slot) in frame.iter_mut().enumerate() {
-                *slot = (k < m.count && m.valid[k] == 1).then(|| crate::recording::Sample {
+                *slot = (k < m.count && m.valid[k] == 1).then(|| crate::core::recording::Sample {
                     position: nalgebra::Vector3::from(m.positions_m[k]),
                     residual: 0.0,
                 });
@@ -885,9 +889,9 @@ fn replay(args: &ReplayArgs) -> Result<(), String> {
         return replay_log(log, &args.config);
     }
     let out_dir = args.out.clone().ok_or("--out is required")?;
-    let rig = crate::io::rig::load_rig(&args.config).map_err(|e| e.to_string())?;
+    let rig = crate::config::rig::load_rig(&args.config).map_err(|e| e.to_string())?;
     let cfg = match &args.follow {
-        Some(p) => crate::control::FollowConfig::load(p).map_err(|e| e.to_string())?,
+        Some(p) => crate::config::follow::load_follow(p).map_err(|e| e.to_string())?,
         None => crate::control::FollowConfig::default(),
     };
     if !(args.servo_lag_ms.is_finite() && args.servo_lag_ms >= 0.0) {
@@ -1011,7 +1015,7 @@ fn replay(args: &ReplayArgs) -> Result<(), String> {
 
 fn volume(args: &VolumeArgs) -> Result<(), String> {
     use crate::pipeline::volume::{analyse, write_views, VolumeOptions};
-    let rig = crate::io::rig::load_rig(&args.config).map_err(|e| e.to_string())?;
+    let rig = crate::config::rig::load_rig(&args.config).map_err(|e| e.to_string())?;
     if !(args.voxel.is_finite() && args.voxel >= 0.02) {
         return Err(format!("--voxel {}: use at least 0.02 m", args.voxel));
     }
@@ -1097,7 +1101,7 @@ fn demo_live(out: &Path) -> Result<(), String> {
     } else {
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config")
     };
-    let rig = crate::io::rig::load_rig(&config.join("rig.toml")).map_err(|e| e.to_string())?;
+    let rig = crate::config::rig::load_rig(&config.join("rig.toml")).map_err(|e| e.to_string())?;
     for f in [
         "daemon_summary.json",
         "mocap_summary.json",
@@ -1105,10 +1109,11 @@ fn demo_live(out: &Path) -> Result<(), String> {
     ] {
         let _ = std::fs::remove_file(out.join(f));
     }
-    let launch = crate::launch::parse(
+    let launch = crate::config::launch::parse_launch(
         include_str!("../launch/sim.toml"),
-        "launch/sim.toml (embedded)",
-    )?;
+        Path::new("launch/sim.toml (embedded)"),
+    )
+    .map_err(|e| e.to_string())?;
     let mut vars = std::collections::BTreeMap::new();
     vars.insert("CONFIG".to_string(), config.display().to_string());
     vars.insert(
@@ -1119,7 +1124,7 @@ fn demo_live(out: &Path) -> Result<(), String> {
     vars.insert("MARKER".to_string(), "Daphnee:WRIST".to_string());
     vars.insert("OUT".to_string(), out.display().to_string());
     println!("demo: {} following the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — driver, daemon and Mocap as three processes over shared memory", rig.chain.name);
-    let outcome = crate::launch::run(&launch, &vars, std::time::Duration::from_secs(30))?;
+    let outcome = crate::ipc::launch::run(&launch, &vars, std::time::Duration::from_secs(30))?;
     report_launch(&outcome)?;
     let read = |name: &str| -> Result<serde_json::Value, String> {
         let p = out.join(name);
@@ -1178,7 +1183,7 @@ fn demo_live(out: &Path) -> Result<(), String> {
 }
 
 /// The marker's true path in the camera frame against the nominal volume, from the Mocap's CSV.
-fn demo_plot(out: &Path, rig: &crate::io::rig::Rig) -> Result<PathBuf, String> {
+fn demo_plot(out: &Path, rig: &crate::config::rig::Rig) -> Result<PathBuf, String> {
     use plotters::prelude::*;
     crate::pipeline::plots::register_font();
     let csv = std::fs::read_to_string(out.join("mocap_truth.csv")).map_err(|e| e.to_string())?;

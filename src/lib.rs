@@ -14,8 +14,5 @@ pub mod control;
 pub mod core;
 pub mod io;
 pub mod ipc;
-pub mod launch;
 pub mod pipeline;
-pub mod recording;
 pub mod sim;
-pub mod units;

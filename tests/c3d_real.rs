@@ -3,8 +3,8 @@
 
 use std::path::PathBuf;
 
+use robcap::core::recording::Recording;
 use robcap::io::c3d::{read_c3d, Processor};
-use robcap::recording::Recording;
 
 fn data(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

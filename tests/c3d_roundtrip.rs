@@ -6,9 +6,9 @@ use std::process::Command;
 
 use nalgebra::Vector3;
 use proptest::prelude::*;
+use robcap::core::recording::{Recording, Sample};
 use robcap::io::c3d::{encode_c3d, parse_c3d, read_c3d, write_c3d};
 use robcap::io::csv::{encode_csv, parse_csv};
-use robcap::recording::{Recording, Sample};
 
 fn recording(frames: &[Vec<Option<[f64; 3]>>], labels: usize, rate: f64) -> Recording {
     let labels = (0..labels)

@@ -4,11 +4,11 @@
 use std::path::PathBuf;
 
 use nalgebra::{Isometry3, Point3, Vector3};
+use robcap::config::rig::{load_rig, Rig};
 use robcap::control::{
     Controller, FollowConfig, MarkerSample, RobotState, State, StopReason, TickInputs,
 };
 use robcap::io::c3d::read_c3d;
-use robcap::io::rig::{load_rig, Rig};
 use robcap::pipeline::replay::replay;
 use robcap::sim::closed_loop::{run, LoopOptions};
 use robcap::sim::subject::{from_recording, long_walk, run as running, Trajectory, UpAxis};
@@ -35,19 +35,21 @@ fn recording(path: PathBuf, marker: &str) -> Trajectory {
 #[test]
 fn shipped_follow_config_is_the_default() {
     assert_eq!(
-        FollowConfig::load(&root().join("config/follow.toml")).unwrap(),
+        robcap::config::follow::load_follow(&root().join("config/follow.toml")).unwrap(),
         FollowConfig::default()
     );
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("f.toml");
     std::fs::write(&p, "velocity_scale = 1.2\n").unwrap();
-    let e = FollowConfig::load(&p).unwrap_err().to_string();
+    let e = robcap::config::follow::load_follow(&p)
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("velocity_scale") && e.contains("beyond the robot's limits"),
         "{e}"
     );
     std::fs::write(&p, "gian = [1, 1, 1]\n").unwrap();
-    assert!(FollowConfig::load(&p)
+    assert!(robcap::config::follow::load_follow(&p)
         .unwrap_err()
         .to_string()
         .contains("gian"));

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use robcap::io::rig::load_rig;
+use robcap::config::rig::load_rig;
 use robcap::ipc::messages::*;
 use robcap::ipc::{node, publisher, subscriber};
 

@@ -6,8 +6,8 @@ use std::cell::Cell;
 use std::path::PathBuf;
 
 use nalgebra::Isometry3;
+use robcap::config::robot::load_robot;
 use robcap::core::kinematics::{manipulability, translational_manipulability};
-use robcap::io::robot::load_robot;
 
 struct Counting;
 
@@ -62,7 +62,7 @@ fn kinematics_and_the_mocap_model_allocate_nothing() {
         std::hint::black_box(acc);
     });
     assert_eq!(n, 0, "{n} allocations");
-    let model = robcap::io::rig::load_mocap(
+    let model = robcap::config::mocap::load_mocap(
         &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/mocap/cx1.toml"),
     )
     .unwrap();
@@ -83,7 +83,7 @@ fn kinematics_and_the_mocap_model_allocate_nothing() {
 fn a_control_tick_allocates_nothing() {
     use nalgebra::{Point3, Vector3};
     use robcap::control::{FollowConfig, MarkerSample, RobotState, SolverReport, TickInputs};
-    let rig = robcap::io::rig::load_rig(
+    let rig = robcap::config::rig::load_rig(
         &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml"),
     )
     .unwrap();

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
+use robcap::config::robot::{chain_from_urdf, load_robot, to_urdf, RawJoint};
 use robcap::core::kinematics::{manipulability, pose_difference, Chain, Joints, N_JOINTS};
-use robcap::io::robot::{chain_from_urdf, load_robot, to_urdf, RawJoint};
 
 fn kr500() -> Chain {
     load_robot(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/robots/kr500_r2830.toml"))
@@ -131,14 +131,14 @@ fn bad_robot_files_name_the_joint() {
     let p = dir.path().join("r.toml");
     std::fs::write(&p, base.replacen("sign = 1\n", "sign = 2\n", 1)).unwrap();
     let e = load_robot(&p).unwrap_err().to_string();
-    assert!(e.contains("joint A2") && e.contains("sign 2"), "{e}");
+    assert!(e.contains("[joint A2] sign = 2"), "{e}");
     std::fs::write(
         &p,
         base.replacen("vel_deg_s = 70.0", "vel_deg_s = -70.0", 1),
     )
     .unwrap();
     let e = load_robot(&p).unwrap_err().to_string();
-    assert!(e.contains("joint A3") && e.contains("vel_deg_s"), "{e}");
+    assert!(e.contains("[joint A3] limits.vel_deg_s = -70"), "{e}");
     std::fs::write(&p, base.replacen("max_deg = 20.0", "max_deg = -140.0", 1)).unwrap();
     let e = load_robot(&p).unwrap_err().to_string();
     assert!(
@@ -148,12 +148,12 @@ fn bad_robot_files_name_the_joint() {
     let cut = base.rfind("[[joint]]").unwrap();
     std::fs::write(&p, &base[..cut]).unwrap();
     let e = load_robot(&p).unwrap_err().to_string();
-    assert!(e.contains("5 [[joint]]"), "{e}");
+    assert!(e.contains("joint = 5 entries"), "{e}");
 }
 
 #[test]
 fn shipped_rig_loads_and_the_bar_looks_forward_level_at_home() {
-    let rig = robcap::io::rig::load_rig(
+    let rig = robcap::config::rig::load_rig(
         &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml"),
     )
     .unwrap();

@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 
 use nalgebra::{Isometry3, Vector3};
+use robcap::config::mocap::load_mocap;
 use robcap::io::c3d::read_c3d;
-use robcap::io::rig::load_mocap;
 use robcap::sim::mocap::{Miss, MocapSim};
 use robcap::sim::subject::{from_recording, long_walk, place_first_at, reaching, run, UpAxis};
 

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use robcap::io::rig::{load_rig, Rig};
+use robcap::config::rig::{load_rig, Rig};
 use robcap::pipeline::volume::{analyse, VolumeOptions};
 
 fn rig() -> Rig {

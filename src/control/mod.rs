@@ -10,18 +10,18 @@
 //! braking-distance bounds, and a minimum separation) → Ruckig (jerk-limited set-point) →
 //! supervisor (idle, following, holding, stopping, faulted).
 
-pub mod config;
 pub mod estimator;
 pub mod qp;
+pub mod settings;
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Rotation3, UnitQuaternion, Vector3, Vector6};
 use rsruckig::prelude::*;
 use serde::Serialize;
 
 use crate::core::kinematics::{Chain, Joints, N_JOINTS};
-pub use config::FollowConfig;
 use estimator::{Estimator, EstimatorSettings, Update};
 use qp::{QpPath, QpProblem, QpSolver};
+pub use settings::{FollowConfig, FollowSettings, InvalidSetting};
 
 /// The supervisor's states.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, PartialOrd, Ord)]
@@ -141,6 +141,7 @@ const HISTORY: usize = 64;
 /// The controller and every buffer it needs, allocated once.
 pub struct Controller {
     cfg: FollowConfig,
+    cycle_s: f64,
     chain: Chain,
     t_e_c: Isometry3<f64>,
     t_f_b: Isometry3<f64>,
@@ -169,9 +170,11 @@ fn joints_of(v: &Vector6<f64>) -> Joints {
 }
 
 impl Controller {
-    /// `centre` is the nominal volume's centre in C; `posture` the start pose.
+    /// `centre` is the nominal volume's centre in C; `posture` the start pose; `cycle_s` the
+    /// robot's interpolation cycle (one tick per cycle).
     pub fn new(
         cfg: FollowConfig,
+        cycle_s: f64,
         chain: Chain,
         t_e_c: Isometry3<f64>,
         t_f_b: Isometry3<f64>,
@@ -196,9 +199,9 @@ impl Controller {
         }
         let stop_input = input.clone();
         Self {
-            otg: Ruckig::new(None, cfg.cycle_s),
+            otg: Ruckig::new(None, cycle_s),
             output: OutputParameter::new(None),
-            stop_otg: Ruckig::new(None, cfg.cycle_s),
+            stop_otg: Ruckig::new(None, cycle_s),
             stop_input,
             stop_traj: Trajectory::new(None),
             stop_end: DataArrayOrVec::new(None, 0.0),
@@ -206,6 +209,7 @@ impl Controller {
             estimator,
             qp: QpSolver::with_backend(cfg.qp_backend),
             cfg,
+            cycle_s,
             chain,
             t_e_c,
             t_f_b,
@@ -226,6 +230,11 @@ impl Controller {
 
     pub fn config(&self) -> &FollowConfig {
         &self.cfg
+    }
+
+    /// The robot cycle the controller plans for (s).
+    pub fn cycle_s(&self) -> f64 {
+        self.cycle_s
     }
 
     /// `T_F_C` for joint angles `q`.

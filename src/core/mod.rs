@@ -1,4 +1,6 @@
-//! The pure core: geometry, frames, calibration, statistics. No clock, no I/O, no files.
+//! The pure core: geometry, frames, calibration, kinematics, the Mocap model, statistics and
+//! the domain types every edge shares (recordings, units). No clock, no I/O, no files, and
+//! nothing of the crate outside `core` (a test reads the `use` lines).
 
 pub mod calibration;
 pub mod frames;
@@ -7,4 +9,6 @@ pub mod geometry;
 pub mod handeye;
 pub mod kinematics;
 pub mod mocap;
+pub mod recording;
 pub mod stats;
+pub mod units;

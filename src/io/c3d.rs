@@ -18,8 +18,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use thiserror::Error;
 
-use crate::recording::{Recording, Sample};
-use crate::units::length_unit_to_m;
+use crate::core::recording::{Recording, Sample};
+use crate::core::units::length_unit_to_m;
 
 const BLOCK: usize = 512;
 

@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use thiserror::Error;
 
-use crate::recording::{Recording, Sample};
-use crate::units::{m_to_mm, mm_to_m};
+use crate::core::recording::{Recording, Sample};
+use crate::core::units::{m_to_mm, mm_to_m};
 
 #[derive(Debug, Error)]
 #[non_exhaustive]

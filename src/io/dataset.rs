@@ -21,9 +21,9 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::core::frames::PlateGeometry;
+use crate::core::recording::{LabelError, Recording, Sample};
+use crate::core::units::mm_to_m;
 use crate::io::{read_recording, RecordingFileError};
-use crate::recording::{LabelError, Recording, Sample};
-use crate::units::mm_to_m;
 
 pub const DATASET_FILE: &str = "dataset.toml";
 

@@ -11,7 +11,7 @@ use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::core::kinematics::{Joints, N_JOINTS};
-use crate::units::{m_to_mm, mm_to_m};
+use crate::core::units::{m_to_mm, mm_to_m};
 
 pub const HEADER: [&str; 15] = [
     "a1_deg", "a2_deg", "a3_deg", "a4_deg", "a5_deg", "a6_deg", "O_x", "O_y", "O_z", "A_x", "A_y",

@@ -1,16 +1,15 @@
-//! Adapters at the edge: file formats. Only this module knows wire formats and units.
+//! Adapters at the edge: recording and data file formats (C3D, CSV, datasets, hand-eye
+//! samples). Configuration files are in [`crate::config`].
 
 pub mod c3d;
 pub mod csv;
 pub mod dataset;
 pub mod handeye;
-pub mod rig;
-pub mod robot;
 
 use std::io::Write;
 use std::path::Path;
 
-use crate::recording::Recording;
+use crate::core::recording::Recording;
 
 /// Writes a file through a temporary sibling and a rename, so that a crash or a full disk
 /// never leaves a half-written output under the final name.

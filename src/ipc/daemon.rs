@@ -13,11 +13,11 @@ use serde::Serialize;
 
 use super::messages::*;
 use super::{clean_dead_nodes, node, publisher, subscriber, IpcResult};
+use crate::config::rig::Rig;
 use crate::control::{
     Controller, FollowConfig, MarkerSample, Report, RobotState, SolverReport, State, TickInputs,
 };
 use crate::core::stats::{percentiles, Percentiles};
-use crate::io::rig::Rig;
 
 #[derive(Debug, Clone)]
 pub struct DaemonOptions {
@@ -133,13 +133,14 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let marker_sub = subscriber::<MarkerFrame>(&node, &names.markers, 2)?;
     let joint_sub = subscriber::<JointState>(&node, &names.joint_state, 2)?;
     let command_sub = subscriber::<Command>(&node, &names.command, 4)?;
-    tracing::info!(prefix = %opts.prefix, cycle_ms = cfg.cycle_s * 1e3, robot = %rig.chain.name, mocap = %rig.mocap.name, busy_poll = opts.busy_poll, enabled = opts.enable, "daemon ready; services {}, {}, {}", names.markers, names.joint_state, names.setpoint);
+    tracing::info!(prefix = %opts.prefix, cycle_ms = rig.cycle_s * 1e3, robot = %rig.chain.name, mocap = %rig.mocap.name, busy_poll = opts.busy_poll, enabled = opts.enable, "daemon ready; services {}, {}, {}", names.markers, names.joint_state, names.setpoint);
 
     let log = match &opts.log {
         Some(p) => {
             let header = super::session::Header {
                 schema: SCHEMA_VERSION,
                 follow: cfg.clone(),
+                cycle_s: rig.cycle_s,
                 rig: opts.rig_path.clone(),
                 rate_hz: rig.mocap.rate_hz,
             };
@@ -153,7 +154,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let mut ctl = rig.controller(cfg.clone());
     let t0 = monotonic_ns();
     let secs = |ns: u64| (ns as i128 - t0 as i128) as f64 * 1e-9;
-    let cycle_ns = (cfg.cycle_s * 1e9) as u64;
+    let cycle_ns = (rig.cycle_s * 1e9) as u64;
     // Preallocated records: an hour at 250 Hz; beyond that the figures stop accumulating.
     let cap = 1_000_000;
     let mut tick_us: Vec<f64> = Vec::with_capacity(cap);
@@ -374,7 +375,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
             .map_err(|e| format!("cannot create the WaitSet: {e:?}"))?;
         let guard = waitset
             .attach_interval(Duration::from_nanos(cycle_ns))
-            .map_err(|e| format!("cannot attach the {} ms interval: {e:?}", cfg.cycle_s * 1e3))?;
+            .map_err(|e| format!("cannot attach the {} ms interval: {e:?}", rig.cycle_s * 1e3))?;
         let result = waitset.wait_and_process(|id| {
             if id.has_event_from(&guard) {
                 commands(&mut enable);
@@ -429,13 +430,13 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let ticks: u64 = states.iter().sum();
     let summary = DaemonSummary {
         ticks,
-        duration_s: ticks as f64 * cfg.cycle_s,
+        duration_s: ticks as f64 * rig.cycle_s,
         states_s: State::ALL
             .iter()
             .map(|s| {
                 (
                     s.name().to_string(),
-                    states[state_code(*s) as usize] as f64 * cfg.cycle_s,
+                    states[state_code(*s) as usize] as f64 * rig.cycle_s,
                 )
             })
             .collect(),

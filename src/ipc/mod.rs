@@ -2,6 +2,7 @@
 //! and the simulated robot driver and Mocap as separate processes.
 
 pub mod daemon;
+pub mod launch;
 pub mod messages;
 pub mod session;
 pub mod sim;

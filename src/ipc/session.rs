@@ -58,7 +58,10 @@ pub enum Record {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Header {
     pub schema: u32,
+    /// Validated when the header is read: a log cannot smuggle in an invalid controller.
     pub follow: crate::control::FollowConfig,
+    /// The robot cycle the session ran at (s); replay refuses a rig with another.
+    pub cycle_s: f64,
     pub rig: PathBuf,
     pub rate_hz: f64,
 }

@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use super::messages::*;
 use super::{clean_dead_nodes, latest, node, publisher, subscriber, IpcResult};
-use crate::io::rig::Rig;
+use crate::config::rig::Rig;
 use crate::sim::closed_loop::truth_at;
 use crate::sim::mocap::MocapSim;
 use crate::sim::subject::Trajectory;

@@ -8,9 +8,9 @@ use crate::core::calibration::{self, Calibration, Correspondence, FitLimits, Mod
 use crate::core::frames::{plate_pose, smooth_poses, Basis, FrameError, PlateGeometry, PlatePose};
 use crate::core::gaps::{fill_linear, presence};
 use crate::core::geometry::AffineMap;
+use crate::core::recording::{Recording, Sample};
 use crate::core::stats::{AxisErrors, ErrorAccumulator};
 use crate::io::dataset::Acquisition;
-use crate::recording::{Recording, Sample};
 
 /// Where the rigid basis takes the plate's shape from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -4,11 +4,11 @@ use std::fmt::Write as _;
 
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion};
 
+use crate::config::rig::RawPose;
 use crate::core::frames::{plate_pose, Basis, PlateGeometry};
 use crate::core::handeye::{calibrate, HandEyeLimits, HandEyeResult, HandEyeSample};
 use crate::core::kinematics::Chain;
 use crate::io::handeye::RawSample;
-use crate::io::rig::RawPose;
 
 /// The calibration and what it was made from.
 #[derive(Debug, Clone)]

@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::config::rig::Rig;
 use crate::control::{FollowConfig, SolverReport, State};
 use crate::core::kinematics::N_JOINTS;
-use crate::io::rig::Rig;
 use crate::sim::closed_loop::{run, LoopOptions, LoopResult};
 use crate::sim::subject::Trajectory;
 

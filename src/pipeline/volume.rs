@@ -12,9 +12,9 @@
 use nalgebra::{Isometry3, Vector3};
 use serde::Serialize;
 
+use crate::config::rig::Rig;
 use crate::core::kinematics::{Joints, N_JOINTS};
 use crate::core::mocap::Volume;
-use crate::io::rig::Rig;
 use crate::sim::dataset::Rng;
 
 #[derive(Debug, Clone, PartialEq)]

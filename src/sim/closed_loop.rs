@@ -6,11 +6,11 @@ use std::collections::VecDeque;
 
 use nalgebra::{Point3, Vector3};
 
+use crate::config::rig::Rig;
 use crate::control::{
     FollowConfig, MarkerSample, Report, RobotState, SetPoint, SolverReport, State, TickInputs,
 };
 use crate::core::kinematics::{Joints, N_JOINTS};
-use crate::io::rig::Rig;
 use crate::sim::mocap::MocapSim;
 use crate::sim::subject::Trajectory;
 
@@ -77,7 +77,7 @@ pub fn truth_at(traj: &Trajectory, t: f64) -> Option<Vector3<f64>> {
 
 /// Runs the loop over the trajectory's duration.
 pub fn run(rig: &Rig, cfg: &FollowConfig, traj: &Trajectory, opts: &LoopOptions) -> LoopResult {
-    let dt = cfg.cycle_s;
+    let dt = rig.cycle_s;
     let centre = rig.mocap.nominal.centre();
     let mut ctl = rig.controller(cfg.clone());
     let mut mocap = MocapSim::new(rig.mocap.clone(), 1, opts.mocap_seed);

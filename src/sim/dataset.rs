@@ -17,8 +17,8 @@ use std::path::Path;
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 
 use crate::core::geometry::AffineMap;
+use crate::core::recording::{Recording, Sample};
 use crate::io::dataset::{write_spec, RawAcquisition, RawDataset, RawPlate};
-use crate::recording::{Recording, Sample};
 
 /// Seeded pseudo-random numbers (SplitMix64), for reproducible simulations.
 #[derive(Debug, Clone)]

@@ -29,7 +29,7 @@ impl HandEyeSim {
     /// A session on `rig`: its mount and base shifted by a few mm and tenths of a degree
     /// (what a calibration has to find), a 100 mm plate at 90.3°, poses spread widely
     /// around the start pose.
-    pub fn around_rig(rig: &crate::io::rig::Rig, marker_noise_m: f64, seed: u64) -> Self {
+    pub fn around_rig(rig: &crate::config::rig::Rig, marker_noise_m: f64, seed: u64) -> Self {
         let mut rng = Rng::new(seed ^ 0xA11CE);
         let mut jitter = |t_mm: f64, r_deg: f64| {
             Isometry3::from_parts(

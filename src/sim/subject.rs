@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Rotation3, Vector3};
 use serde::Serialize;
 
-use crate::recording::{LabelError, Recording};
+use crate::core::recording::{LabelError, Recording};
 use crate::sim::dataset::Rng;
 
 /// A marker path at a fixed rate.

@@ -1,41 +1,14 @@
-//! `robcap launch FILE`: starts the processes a launch file names, in order, streams their
-//! logs with a prefix each, and stops them all (SIGINT, then SIGKILL after a grace period)
-//! on Ctrl-C or as soon as one of them exits.
-//!
-//! ```toml
-//! [[process]]
-//! name = "driver"
-//! args = ["sim-driver", "--services", "${PREFIX}"]   # robcap subcommand and arguments
-//! delay_ms = 200                                      # wait before the next one starts
-//! ```
-//! `${NAME}` is replaced by `--var NAME=VALUE` (or the environment).
+//! `robcap launch FILE`: starts the processes a launch file (`config::launch`) names, in
+//! order, streams their logs with a prefix each, and stops them all (SIGINT, then SIGKILL
+//! after a grace period) on Ctrl-C or as soon as one of them exits.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
-use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use serde::Deserialize;
-
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LaunchFile {
-    #[serde(rename = "process")]
-    pub processes: Vec<LaunchProcess>,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LaunchProcess {
-    pub name: String,
-    /// The program; default: this robcap binary.
-    pub program: Option<String>,
-    pub args: Vec<String>,
-    #[serde(default)]
-    pub delay_ms: u64,
-}
+use crate::config::launch::LaunchFile;
 
 /// How the launch ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -72,19 +45,6 @@ fn substitute(s: &str, vars: &BTreeMap<String, String>) -> Result<String, String
     }
     out.push_str(rest);
     Ok(out)
-}
-
-pub fn parse(text: &str, origin: &str) -> Result<LaunchFile, String> {
-    let f: LaunchFile = toml::from_str(text).map_err(|e| format!("{origin}: {e}"))?;
-    if f.processes.is_empty() {
-        return Err(format!("{origin}: no [[process]]"));
-    }
-    Ok(f)
-}
-
-pub fn load(path: &Path) -> Result<LaunchFile, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    parse(&text, &path.display().to_string())
 }
 
 fn signal_all(children: &mut [(String, Child)], sig: libc::c_int) {

@@ -13,34 +13,14 @@
 //! joint's `limits` by name (`acc_rad_s2` and `jerk_rad_s3` are required; position and
 //! velocity limits fall back to the URDF's).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::Deserialize;
-use thiserror::Error;
 
+use super::{load_toml, ConfigError};
 use crate::core::kinematics::{Chain, DhRow, Joint, JointLimits, N_JOINTS};
-use crate::units::mm_to_m;
-
-#[derive(Debug, Error)]
-#[non_exhaustive]
-pub enum RobotFileError {
-    #[error("{path}: cannot read: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: {message}")]
-    Syntax { path: PathBuf, message: String },
-    #[error("{path}: joint {joint}: {what}")]
-    Joint {
-        path: PathBuf,
-        joint: String,
-        what: String,
-    },
-    #[error("{path}: {what}")]
-    Invalid { path: PathBuf, what: String },
-}
+use crate::core::units::mm_to_m;
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -83,41 +63,38 @@ struct RawLimits {
 }
 
 /// Loads a robot model file.
-pub fn load_robot(path: &Path) -> Result<Chain, RobotFileError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RobotFileError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let raw: RawRobot = toml::from_str(&text).map_err(|e| RobotFileError::Syntax {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    let invalid = |what: String| RobotFileError::Invalid {
-        path: path.to_path_buf(),
-        what,
-    };
+pub fn load_robot(path: &Path) -> Result<Chain, ConfigError> {
+    let raw: RawRobot = load_toml(path)?;
     if raw.joints.len() != N_JOINTS {
-        return Err(invalid(format!(
-            "{} [[joint]] entries; robcap models {N_JOINTS}-axis arms",
-            raw.joints.len()
-        )));
+        return Err(ConfigError::invalid(
+            path,
+            "",
+            "joint",
+            format!("{} entries", raw.joints.len()),
+            format!("robcap models {N_JOINTS}-axis arms"),
+        ));
     }
     match &raw.urdf {
         None => {
             let mut joints = Vec::with_capacity(N_JOINTS);
             for j in &raw.joints {
-                let bad = |what: String| RobotFileError::Joint {
-                    path: path.to_path_buf(),
-                    joint: j.name.clone(),
-                    what,
+                let table = format!("joint {}", j.name);
+                let bad = |key: &str, value: &dyn std::fmt::Display, what: &str| {
+                    ConfigError::invalid(path, table.as_str(), key, value, what)
                 };
-                let dh =
-                    j.dh.ok_or_else(|| bad("has no dh row (and the file names no urdf)".into()))?;
+                let dh = j.dh.ok_or_else(|| {
+                    bad(
+                        "dh",
+                        &"(absent)",
+                        "every joint needs a dh row when the file names no urdf",
+                    )
+                })?;
                 let sign = j.sign.unwrap_or(1.0);
                 if sign != 1.0 && sign != -1.0 {
-                    return Err(bad(format!("sign {sign} must be 1 or -1")));
+                    return Err(bad("sign", &sign, "must be 1 or -1"));
                 }
-                let limits = limits(&j.limits, None).map_err(bad)?;
+                let limits = limits(&j.limits, None)
+                    .map_err(|(key, value, what)| bad(&format!("limits.{key}"), &value, &what))?;
                 let row = DhRow {
                     alpha_rad: dh.alpha_deg.to_radians(),
                     a_m: mm_to_m(dh.a_mm),
@@ -127,9 +104,9 @@ pub fn load_robot(path: &Path) -> Result<Chain, RobotFileError> {
                 };
                 joints.push(row.joint(&j.name, limits));
             }
-            let joints: [Joint; N_JOINTS] = joints
-                .try_into()
-                .map_err(|_| invalid("joint count".into()))?;
+            let joints: [Joint; N_JOINTS] = joints.try_into().map_err(|j: Vec<Joint>| {
+                ConfigError::invalid(path, "", "joint", format!("{} entries", j.len()), "six")
+            })?;
             Ok(Chain {
                 name: raw.name,
                 joints,
@@ -138,10 +115,7 @@ pub fn load_robot(path: &Path) -> Result<Chain, RobotFileError> {
         }
         Some(urdf) => {
             let upath = path.parent().unwrap_or(Path::new(".")).join(urdf);
-            let text = std::fs::read_to_string(&upath).map_err(|source| RobotFileError::Io {
-                path: upath.clone(),
-                source,
-            })?;
+            let text = super::read_text(&upath)?;
             chain_from_urdf(
                 &raw.name,
                 &text,
@@ -149,27 +123,34 @@ pub fn load_robot(path: &Path) -> Result<Chain, RobotFileError> {
                 raw.tip_link.as_deref(),
                 &raw.joints,
             )
-            .map_err(|what| RobotFileError::Invalid { path: upath, what })
+            .map_err(|what| ConfigError::Syntax {
+                path: upath,
+                message: what,
+            })
         }
     }
 }
 
-fn limits(raw: &RawLimits, urdf: Option<(f64, f64, f64)>) -> Result<JointLimits, String> {
+/// A limit at fault: its key, value and why.
+type LimitError = (&'static str, String, String);
+
+fn limits(raw: &RawLimits, urdf: Option<(f64, f64, f64)>) -> Result<JointLimits, LimitError> {
+    let need = |key: &'static str| (key, "(absent)".to_string(), "is required".to_string());
     let min = raw
         .min_deg
         .map(f64::to_radians)
         .or(urdf.map(|u| u.0))
-        .ok_or("limits need min_deg")?;
+        .ok_or_else(|| need("min_deg"))?;
     let max = raw
         .max_deg
         .map(f64::to_radians)
         .or(urdf.map(|u| u.1))
-        .ok_or("limits need max_deg")?;
+        .ok_or_else(|| need("max_deg"))?;
     let vel = raw
         .vel_deg_s
         .map(f64::to_radians)
         .or(urdf.map(|u| u.2))
-        .ok_or("limits need vel_deg_s")?;
+        .ok_or_else(|| need("vel_deg_s"))?;
     let l = JointLimits {
         min_rad: min,
         max_rad: max,
@@ -178,19 +159,23 @@ fn limits(raw: &RawLimits, urdf: Option<(f64, f64, f64)>) -> Result<JointLimits,
         jerk_rad_s3: raw.jerk_rad_s3,
     };
     if !(min.is_finite() && max.is_finite() && min < max) {
-        return Err(format!(
-            "position limits {:.3}..{:.3} deg are not an interval",
-            min.to_degrees(),
-            max.to_degrees()
+        return Err((
+            "max_deg",
+            format!("{:.3}", max.to_degrees()),
+            format!(
+                "the position limits {:.3}..{:.3} deg are not an interval",
+                min.to_degrees(),
+                max.to_degrees()
+            ),
         ));
     }
-    for (what, v) in [
-        ("vel_deg_s", vel),
-        ("acc_rad_s2", l.acc_rad_s2),
-        ("jerk_rad_s3", l.jerk_rad_s3),
+    for (key, v, shown) in [
+        ("vel_deg_s", vel, vel.to_degrees()),
+        ("acc_rad_s2", l.acc_rad_s2, l.acc_rad_s2),
+        ("jerk_rad_s3", l.jerk_rad_s3, l.jerk_rad_s3),
     ] {
         if !(v.is_finite() && v > 0.0) {
-            return Err(format!("{what} must be a positive number"));
+            return Err((key, shown.to_string(), "must be a positive number".into()));
         }
     }
     Ok(l)
@@ -264,8 +249,9 @@ pub fn chain_from_urdf(
                     j.name
                 ))?;
                 let u = (j.limit.lower, j.limit.upper, j.limit.velocity);
-                let lim =
-                    limits(&raw.limits, Some(u)).map_err(|e| format!("joint {}: {e}", j.name))?;
+                let lim = limits(&raw.limits, Some(u)).map_err(|(key, value, what)| {
+                    format!("joint {}: limits.{key} = {value}: {what}", j.name)
+                })?;
                 let [ax, ay, az] = *j.axis.xyz;
                 let axis = Unit::try_new(Vector3::new(ax, ay, az), 1e-9)
                     .ok_or(format!("joint {} has a zero axis", j.name))?;

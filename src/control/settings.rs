@@ -1,16 +1,14 @@
-//! The follow controller's settings (`config/follow.toml`), SI units, validated once.
+//! The follow controller's settings (`config/follow.toml`, read by `config::follow`): SI units, validated once. A [`FollowConfig`] exists only
+//! through [`FollowSettings::validate`], so a controller is never built from bad values.
+//! The robot's interpolation cycle is not here: it belongs to the rig (`Rig::cycle_s`).
 
-use std::path::{Path, PathBuf};
-
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// Every tunable of the follow loop. Defaults are the shipped `config/follow.toml`.
-#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct FollowConfig {
-    /// The robot's interpolation cycle (s): one controller tick per cycle.
-    pub cycle_s: f64,
+pub struct FollowSettings {
     /// From the set-point's computation to its effect on the bar (s): the prediction horizon
     /// of latency compensation (the robot's delay plus its servo lag).
     pub effect_latency_s: f64,
@@ -63,10 +61,9 @@ pub struct FollowConfig {
     pub qp_backend: crate::control::qp::QpBackend,
 }
 
-impl Default for FollowConfig {
+impl Default for FollowSettings {
     fn default() -> Self {
         Self {
-            cycle_s: 0.004,
             effect_latency_s: 0.05,
             gain: [1.0, 1.0, 0.8],
             max_cartesian_accel: 0.8,
@@ -97,51 +94,82 @@ impl Default for FollowConfig {
     }
 }
 
-#[derive(Debug, Error)]
-#[non_exhaustive]
-pub enum FollowConfigError {
-    #[error("{path}: cannot read: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: {message}")]
-    Syntax { path: PathBuf, message: String },
-    #[error("{path}: {key}: {what}")]
-    Invalid {
-        path: PathBuf,
-        key: &'static str,
-        what: String,
-    },
+/// A setting that is not allowed, with its key and value.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[error("{key} = {value}: {what}")]
+pub struct InvalidSetting {
+    pub key: &'static str,
+    pub value: String,
+    pub what: String,
+}
+
+impl InvalidSetting {
+    fn new(key: &'static str, value: f64, what: &str) -> Self {
+        Self {
+            key,
+            value: value.to_string(),
+            what: what.to_string(),
+        }
+    }
+}
+
+/// Validated follow settings; read them through `Deref` (`cfg.gain`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "FollowSettings", into = "FollowSettings")]
+pub struct FollowConfig(FollowSettings);
+
+impl Default for FollowConfig {
+    fn default() -> Self {
+        FollowSettings::default()
+            .validate()
+            .expect("the built-in follow settings are valid")
+    }
+}
+
+impl std::ops::Deref for FollowConfig {
+    type Target = FollowSettings;
+    fn deref(&self) -> &FollowSettings {
+        &self.0
+    }
 }
 
 impl FollowConfig {
-    /// Checks every value; returns the key at fault and why.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+    /// The settings, to change and validate again.
+    pub fn settings(&self) -> FollowSettings {
+        self.0.clone()
+    }
+}
+
+impl From<FollowConfig> for FollowSettings {
+    fn from(c: FollowConfig) -> Self {
+        c.0
+    }
+}
+
+impl TryFrom<FollowSettings> for FollowConfig {
+    type Error = InvalidSetting;
+    fn try_from(s: FollowSettings) -> Result<Self, InvalidSetting> {
+        s.validate()
+    }
+}
+
+impl FollowSettings {
+    /// Checks every value: the only way to a [`FollowConfig`].
+    pub fn validate(self) -> Result<FollowConfig, InvalidSetting> {
         let pos = |k: &'static str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err((k, format!("{v} must be a positive number")))
+                Err(InvalidSetting::new(k, v, "must be a positive number"))
             }
         };
         let nonneg = |k: &'static str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err((k, format!("{v} must be ≥ 0")))
+                Err(InvalidSetting::new(k, v, "must be ≥ 0"))
             }
         };
-        pos("cycle_s", self.cycle_s)?;
-        if self.cycle_s > 0.1 {
-            return Err((
-                "cycle_s",
-                format!(
-                    "{} s is not a robot cycle (RSI runs at 0.004 or 0.012 s)",
-                    self.cycle_s
-                ),
-            ));
-        }
         nonneg("effect_latency_s", self.effect_latency_s)?;
         for g in self.gain {
             nonneg("gain", g)?;
@@ -162,7 +190,11 @@ impl FollowConfig {
             ("acceleration_scale", self.acceleration_scale),
         ] {
             if !(v > 0.0 && v <= 1.0) {
-                return Err((k, format!("{v} must be in (0, 1]: the controller may not plan beyond the robot's limits")));
+                return Err(InvalidSetting::new(
+                    k,
+                    v,
+                    "must be in (0, 1]: the controller may not plan beyond the robot's limits",
+                ));
             }
         }
         pos("acceleration_horizon_s", self.acceleration_horizon_s)?;
@@ -176,24 +208,6 @@ impl FollowConfig {
         pos("gate_sigma", self.gate_sigma)?;
         nonneg("gate_min_m", self.gate_min_m)?;
         pos("max_marker_speed", self.max_marker_speed)?;
-        Ok(())
-    }
-
-    pub fn load(path: &Path) -> Result<Self, FollowConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| FollowConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let c: FollowConfig = toml::from_str(&text).map_err(|e| FollowConfigError::Syntax {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        c.validate()
-            .map_err(|(key, what)| FollowConfigError::Invalid {
-                path: path.to_path_buf(),
-                key,
-                what,
-            })?;
-        Ok(c)
+        Ok(FollowConfig(self))
     }
 }
