@@ -11,6 +11,10 @@ use std::path::Path;
 
 use crate::core::recording::Recording;
 
+/// The bundled real recording (`data/Vicon.c3d`, Apache-2.0, see `data/README.md`): the
+/// subject of `robcap demo` and `robcap demo-evaluate`.
+pub const BUNDLED_RECORDING: &[u8] = include_bytes!("../../data/Vicon.c3d");
+
 /// Writes a file through a temporary sibling and a rename, so that a crash or a full disk
 /// never leaves a half-written output under the final name.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
@@ -26,6 +30,28 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         f.sync_all()?;
     }
     std::fs::rename(&tmp, path)
+}
+
+/// An output (a plot, a dataset, a report) that could not be written, naming the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: cannot write: {what}", path.display())]
+pub struct OutputError {
+    pub path: std::path::PathBuf,
+    pub what: String,
+}
+
+impl OutputError {
+    pub fn new(path: &Path, what: impl std::fmt::Display) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            what: what.to_string(),
+        }
+    }
+}
+
+/// [`write_atomically`] with the error naming the file.
+pub fn write_output(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
+    write_atomically(path, bytes).map_err(|e| OutputError::new(path, e))
 }
 
 /// Errors of reading or writing any recording file.

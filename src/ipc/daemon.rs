@@ -12,7 +12,7 @@ use nalgebra::{Point3, Vector3};
 use serde::Serialize;
 
 use super::messages::*;
-use super::{clean_dead_nodes, node, publisher, subscriber, IpcResult};
+use super::{clean_dead_nodes, iox, node, publisher, subscriber, IpcError, IpcResult};
 use crate::config::rig::Rig;
 use crate::control::{
     Controller, FollowConfig, MarkerSample, Report, RobotState, SolverReport, State, TickInputs,
@@ -123,10 +123,10 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let node = node("robcap-daemon")?;
     // The set-point service admits one publisher: a second daemon fails here.
     let setpoint_pub = publisher::<SetPointMsg>(&node, &names.setpoint, 1).map_err(|e| {
-        format!(
-            "{e}\n(refusing to start: another daemon already drives {})",
-            names.setpoint
-        )
+        IpcError::SecondDaemon {
+            service: names.setpoint.clone(),
+            detail: e.to_string(),
+        }
     })?;
     let status_pub = publisher::<Status>(&node, &names.status, 1)?;
     let global_pub = publisher::<GlobalMarkers>(&node, &names.global_markers, 1)?;
@@ -372,10 +372,13 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     } else {
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
-            .map_err(|e| format!("cannot create the WaitSet: {e:?}"))?;
+            .map_err(iox("cannot create the WaitSet"))?;
         let guard = waitset
             .attach_interval(Duration::from_nanos(cycle_ns))
-            .map_err(|e| format!("cannot attach the {} ms interval: {e:?}", rig.cycle_s * 1e3))?;
+            .map_err(iox(format!(
+                "cannot attach the {} ms interval",
+                rig.cycle_s * 1e3
+            )))?;
         let result = waitset.wait_and_process(|id| {
             if id.has_event_from(&guard) {
                 commands(&mut enable);
@@ -458,9 +461,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         log_records_dropped: dropped,
     };
     if let Some(path) = &opts.summary {
-        let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
-        crate::io::write_atomically(path, json.as_bytes())
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+        super::write_json(path, &summary)?;
     }
     Ok(summary)
 }

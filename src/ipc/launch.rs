@@ -10,6 +10,22 @@ use std::time::{Duration, Instant};
 
 use crate::config::launch::LaunchFile;
 
+/// A launch that could not start.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LaunchError {
+    #[error("process {process}: {what}")]
+    Variable { process: String, what: String },
+    #[error("process {process}: cannot start {program}: {source}")]
+    Spawn {
+        process: String,
+        program: String,
+        source: std::io::Error,
+    },
+    #[error("cannot find the robcap binary: {0}")]
+    Exe(std::io::Error),
+}
+
 /// How the launch ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LaunchOutcome {
@@ -61,13 +77,13 @@ pub fn run(
     file: &LaunchFile,
     vars: &BTreeMap<String, String>,
     grace: Duration,
-) -> Result<LaunchOutcome, String> {
+) -> Result<LaunchOutcome, LaunchError> {
     // SAFETY: installing a handler that only stores to an atomic.
     unsafe {
         libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
         libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
     }
-    let exe = std::env::current_exe().map_err(|e| format!("cannot find the robcap binary: {e}"))?;
+    let exe = std::env::current_exe().map_err(LaunchError::Exe)?;
     let mut children: Vec<(String, Child)> = Vec::new();
     let width = file
         .processes
@@ -81,20 +97,33 @@ pub fn run(
             .iter()
             .map(|a| substitute(a, vars))
             .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| format!("process {}: {e}", p.name))?;
-        let program = match &p.program {
-            Some(prog) => substitute(prog, vars)?,
-            None => exe.display().to_string(),
-        };
+            .and_then(|args| {
+                let program = match &p.program {
+                    Some(prog) => substitute(prog, vars)?,
+                    None => exe.display().to_string(),
+                };
+                Ok((args, program))
+            });
+        let (args, program) = args.map_err(|what| {
+            signal_all(&mut children, libc::SIGKILL);
+            LaunchError::Variable {
+                process: p.name.clone(),
+                what,
+            }
+        })?;
         let mut child = Command::new(&program)
             .args(&args)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .stdin(Stdio::null())
             .spawn()
-            .map_err(|e| {
+            .map_err(|source| {
                 signal_all(&mut children, libc::SIGKILL);
-                format!("process {}: cannot start {program}: {e}", p.name)
+                LaunchError::Spawn {
+                    process: p.name.clone(),
+                    program: program.clone(),
+                    source,
+                }
             })?;
         for stream in [
             child

@@ -1,20 +1,72 @@
 //! The shared-memory edge: iceoryx2 services, the real-time daemon around the controller,
-//! and the simulated robot driver and Mocap as separate processes.
+//! the simulated robot driver and Mocap as separate processes, the session log, and the
+//! launcher that starts a rig's processes together (and the demo built on it).
 
 pub mod daemon;
+pub mod demo;
 pub mod launch;
 pub mod messages;
 pub mod session;
 pub mod sim;
 
 use std::fmt::Debug;
+use std::path::{Path, PathBuf};
 
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-/// Errors at the IPC edge, as messages that name the service at fault.
-pub type IpcResult<T> = Result<T, String>;
+/// What went wrong at the IPC edge, naming the node, service or file at fault.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum IpcError {
+    /// iceoryx2 refused what was asked (`what`: the node, service, port or WaitSet).
+    #[error("{what}: {detail}")]
+    Iceoryx { what: String, detail: String },
+    /// The set-point service admits one publisher.
+    #[error("{detail}\n(refusing to start: another daemon already drives {service})")]
+    SecondDaemon { service: String, detail: String },
+    /// An output file (summary, truth CSV) could not be written.
+    #[error("{}: cannot write: {source}", path.display())]
+    Output {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Session(#[from] session::SessionError),
+    #[error(transparent)]
+    Launch(#[from] launch::LaunchError),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+}
+
+pub type IpcResult<T> = Result<T, IpcError>;
+
+/// Maps an iceoryx2 error (they are `Debug`) to an [`IpcError`] saying what was asked.
+fn iox<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
+    let what = what.into();
+    move |e| IpcError::Iceoryx {
+        what,
+        detail: format!("{e:?}"),
+    }
+}
+
+/// Writes a summary or report file through the temporary-file-and-rename path.
+pub(crate) fn write_output(path: &Path, bytes: &[u8]) -> IpcResult<()> {
+    crate::io::write_atomically(path, bytes).map_err(|source| IpcError::Output {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// A value as pretty JSON, written to `path`.
+pub(crate) fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> IpcResult<()> {
+    let json = serde_json::to_string_pretty(value).map_err(|e| IpcError::Output {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e),
+    })?;
+    write_output(path, json.as_bytes())
+}
 
 /// Removes what dead processes left in shared memory (a killed peer's ports), so that a
 /// restarted peer can take their place.
@@ -30,12 +82,12 @@ pub fn clean_dead_nodes() {
 pub fn node(name: &str) -> IpcResult<Node<ipc::Service>> {
     let n: NodeName = name
         .try_into()
-        .map_err(|e| format!("node name {name:?}: {e:?}"))?;
+        .map_err(iox(format!("node name {name:?}")))?;
     NodeBuilder::new()
         .name(&n)
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
-        .map_err(|e| format!("cannot create the iceoryx2 node {name}: {e:?}"))
+        .map_err(iox(format!("cannot create the iceoryx2 node {name}")))
 }
 
 /// Opens (or creates) a publish–subscribe service with the settings every robcap process
@@ -49,7 +101,7 @@ fn service<T: Debug + ZeroCopySend + 'static>(
 {
     let sn: ServiceName = name
         .try_into()
-        .map_err(|e| format!("service name {name:?}: {e:?}"))?;
+        .map_err(iox(format!("service name {name:?}")))?;
     node.service_builder(&sn)
         .publish_subscribe::<T>()
         .max_publishers(max_publishers)
@@ -57,7 +109,7 @@ fn service<T: Debug + ZeroCopySend + 'static>(
         .history_size(0)
         .subscriber_max_buffer_size(16)
         .open_or_create()
-        .map_err(|e| format!("service {name}: {e:?} (a peer built with another message schema, or with other service settings?)"))
+        .map_err(iox(format!("service {name} (a peer built with another message schema, or with other service settings?)")))
 }
 
 pub fn publisher<T: Debug + ZeroCopySend + 'static>(
@@ -65,7 +117,10 @@ pub fn publisher<T: Debug + ZeroCopySend + 'static>(
     name: &str,
     max_publishers: usize,
 ) -> IpcResult<Publisher<ipc::Service, T, ()>> {
-    service::<T>(node, name, max_publishers)?.publisher_builder().create().map_err(|e| format!("service {name}: cannot publish: {e:?} (another process already publishes here — is a second instance running?)"))
+    service::<T>(node, name, max_publishers)?
+        .publisher_builder()
+        .create()
+        .map_err(iox(format!("service {name}: cannot publish (another process already publishes here — is a second instance running?)")))
 }
 
 pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
@@ -76,7 +131,7 @@ pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
     service::<T>(node, name, max_publishers)?
         .subscriber_builder()
         .create()
-        .map_err(|e| format!("service {name}: cannot subscribe: {e:?}"))
+        .map_err(iox(format!("service {name}: cannot subscribe")))
 }
 
 /// The latest of everything waiting on a subscriber (older samples are dropped: a control
@@ -89,4 +144,26 @@ pub fn latest<T: Debug + ZeroCopySend + Copy + 'static>(
         last = Some(*s);
     }
     last
+}
+
+/// Sends an operator command (enable or disable) to the daemon on `prefix`'s services.
+pub fn send_command(prefix: &str, enable: bool) -> IpcResult<String> {
+    use messages::*;
+    let names = ServiceNames::new(prefix);
+    let node = node("robcap-command")?;
+    let p = publisher::<Command>(&node, &names.command, 4)?;
+    // A sequence from the clock: later commands always compare greater.
+    p.send_copy(Command {
+        schema: SCHEMA_VERSION,
+        command: if enable {
+            COMMAND_ENABLE
+        } else {
+            COMMAND_DISABLE
+        },
+        sequence: monotonic_ns(),
+    })
+    .map_err(iox(format!("{}: send", names.command)))?;
+    // give the subscriber a moment to connect before the publisher goes away
+    std::thread::sleep(std::time::Duration::from_millis(50));
+    Ok(names.command)
 }

@@ -21,6 +21,47 @@ use super::messages::MAX_MARKERS;
 use crate::control::{MarkerSample, RobotState, SetPoint};
 
 const MAGIC: &[u8] = b"ROBCAPLOG1\n";
+
+/// A session log that could not be written or read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SessionError {
+    #[error("{}: {what}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        what: &'static str,
+        source: std::io::Error,
+    },
+    /// The writer failed part-way (a full disk): what it had written is kept.
+    #[error("{}: writing the session log failed after {written} records: {source} (disk full?)", path.display())]
+    WriteFailed {
+        path: PathBuf,
+        written: u64,
+        source: std::io::Error,
+    },
+    #[error("the session-log writer thread panicked")]
+    WriterPanicked,
+    /// Not a session log, or a header or record that does not decode.
+    #[error("{}: {what}", path.display())]
+    Format { path: PathBuf, what: String },
+    /// The controller replayed from the log did not reproduce a logged set-point.
+    #[error("{}: tick {tick} (t = {now_s:.6} s) differs: logged {logged:?}, replayed {replayed:?}", path.display())]
+    Mismatch {
+        path: PathBuf,
+        tick: usize,
+        now_s: f64,
+        logged: Box<SetPoint>,
+        replayed: Box<SetPoint>,
+    },
+    /// The session ran at another robot cycle than the rig it is replayed with.
+    #[error("{}: the session ran at a {} ms robot cycle, {} says {} ms", path.display(), logged_s * 1e3, rig.display(), rig_s * 1e3)]
+    CycleDiffers {
+        path: PathBuf,
+        rig: PathBuf,
+        logged_s: f64,
+        rig_s: f64,
+    },
+}
 const TAG_TICK: u8 = 1;
 const TAG_MARKERS: u8 = 2;
 
@@ -202,27 +243,34 @@ fn decode(c: &mut Cursor) -> Option<Record> {
 pub struct SessionLog {
     tx: Option<Sender<Record>>,
     dropped: Arc<AtomicU64>,
-    writer: Option<std::thread::JoinHandle<Result<u64, String>>>,
+    writer: Option<std::thread::JoinHandle<Result<u64, SessionError>>>,
     pub path: PathBuf,
 }
 
 impl SessionLog {
     /// Creates the file and starts the writer thread; `capacity` records may wait.
-    pub fn create(path: &Path, header: &Header, capacity: usize) -> Result<Self, String> {
+    pub fn create(path: &Path, header: &Header, capacity: usize) -> Result<Self, SessionError> {
+        let io = |what: &'static str| {
+            move |source| SessionError::Io {
+                path: path.to_path_buf(),
+                what,
+                source,
+            }
+        };
         if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
+            std::fs::create_dir_all(d).map_err(io("cannot create its folder"))?;
         }
-        let file = std::fs::File::create(path)
-            .map_err(|e| format!("{}: cannot create the session log: {e}", path.display()))?;
+        let file = std::fs::File::create(path).map_err(io("cannot create the session log"))?;
         let mut w = BufWriter::with_capacity(1 << 20, file);
-        let head = serde_json::to_string(header).map_err(|e| e.to_string())?;
+        let head = serde_json::to_string(header)
+            .map_err(|e| io("cannot encode the header")(std::io::Error::other(e)))?;
         w.write_all(MAGIC)
             .and_then(|_| w.write_all(head.as_bytes()))
             .and_then(|_| w.write_all(b"\n"))
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+            .map_err(io("cannot write the header"))?;
         let (tx, rx) = bounded::<Record>(capacity);
         let dropped = Arc::new(AtomicU64::new(0));
-        let shown = path.display().to_string();
+        let shown = path.to_path_buf();
         let writer = std::thread::Builder::new()
             .name("session-log".into())
             .spawn(move || {
@@ -231,15 +279,23 @@ impl SessionLog {
                 for r in rx {
                     buf.clear();
                     encode(&r, &mut buf);
-                    if let Err(e) = w.write_all(&buf) {
-                        return Err(format!("{shown}: writing the session log failed after {written} records: {e} (disk full?)"));
+                    if let Err(source) = w.write_all(&buf) {
+                        return Err(SessionError::WriteFailed {
+                            path: shown,
+                            written,
+                            source,
+                        });
                     }
                     written += 1;
                 }
-                w.flush().map_err(|e| format!("{shown}: {e}"))?;
+                w.flush().map_err(|source| SessionError::WriteFailed {
+                    path: shown.clone(),
+                    written,
+                    source,
+                })?;
                 Ok(written)
             })
-            .map_err(|e| format!("cannot start the session-log writer: {e}"))?;
+            .map_err(io("cannot start the session-log writer"))?;
         Ok(Self {
             tx: Some(tx),
             dropped,
@@ -262,32 +318,40 @@ impl SessionLog {
     }
 
     /// Flushes and closes; returns (records written, records dropped).
-    pub fn finish(mut self) -> Result<(u64, u64), String> {
+    pub fn finish(mut self) -> Result<(u64, u64), SessionError> {
         self.tx = None;
         let written = match self.writer.take().map(|h| h.join()) {
             Some(Ok(r)) => r?,
-            _ => return Err("the session-log writer panicked".into()),
+            _ => return Err(SessionError::WriterPanicked),
         };
         Ok((written, self.dropped()))
     }
 }
 
 /// Reads a whole session log.
-pub fn read(path: &Path) -> Result<(Header, Vec<Record>), String> {
+pub fn read(path: &Path) -> Result<(Header, Vec<Record>), SessionError> {
     let mut bytes = Vec::new();
     std::fs::File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        .map_err(|source| SessionError::Io {
+            path: path.to_path_buf(),
+            what: "cannot read",
+            source,
+        })?;
+    let format = |what: String| SessionError::Format {
+        path: path.to_path_buf(),
+        what,
+    };
     if !bytes.starts_with(MAGIC) {
-        return Err(format!("{}: not a robcap session log", path.display()));
+        return Err(format("not a robcap session log".into()));
     }
     let rest = &bytes[MAGIC.len()..];
     let nl = rest
         .iter()
         .position(|&b| b == b'\n')
-        .ok_or_else(|| format!("{}: truncated header", path.display()))?;
-    let header: Header = serde_json::from_slice(&rest[..nl])
-        .map_err(|e| format!("{}: header: {e}", path.display()))?;
+        .ok_or_else(|| format("truncated header".into()))?;
+    let header: Header =
+        serde_json::from_slice(&rest[..nl]).map_err(|e| format(format!("header: {e}")))?;
     let mut c = Cursor {
         b: &rest[nl + 1..],
         at: 0,
@@ -298,15 +362,103 @@ pub fn read(path: &Path) -> Result<(Header, Vec<Record>), String> {
         match decode(&mut c) {
             Some(r) => records.push(r),
             None => {
-                return Err(format!(
-                    "{}: record {} at byte {} is truncated or unknown ({} records read before it)",
-                    path.display(),
+                return Err(format(format!(
+                    "record {} at byte {} is truncated or unknown ({} records read before it)",
                     records.len() + 1,
                     MAGIC.len() + nl + 1 + start,
                     records.len()
-                ))
+                )))
             }
         }
     }
     Ok((header, records))
+}
+
+/// What [`replay`] checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Replayed {
+    pub ticks: usize,
+    pub marker_frames: usize,
+}
+
+/// Feeds every logged tick back through a controller built from the log's settings on `rig`
+/// and checks that each set-point is the logged one, bit for bit.
+pub fn replay(path: &Path, rig: &crate::config::rig::Rig) -> Result<Replayed, SessionError> {
+    let (header, records) = read(path)?;
+    if rig.cycle_s != header.cycle_s {
+        return Err(SessionError::CycleDiffers {
+            path: path.to_path_buf(),
+            rig: rig.path.clone(),
+            logged_s: header.cycle_s,
+            rig_s: rig.cycle_s,
+        });
+    }
+    let mut ctl = rig.controller(header.follow.clone());
+    let mut done = Replayed {
+        ticks: 0,
+        marker_frames: 0,
+    };
+    let mut samples = Vec::with_capacity(MAX_MARKERS);
+    for r in &records {
+        match r {
+            Record::Tick(t) => {
+                samples.clear();
+                samples.extend(t.markers());
+                let rep = ctl.step(&crate::control::TickInputs {
+                    now: t.now_s,
+                    markers: &samples,
+                    robot: t.robot,
+                    enable: t.enable,
+                });
+                if rep.setpoint != t.setpoint {
+                    return Err(SessionError::Mismatch {
+                        path: path.to_path_buf(),
+                        tick: done.ticks + 1,
+                        now_s: t.now_s,
+                        logged: Box::new(t.setpoint),
+                        replayed: Box::new(rep.setpoint),
+                    });
+                }
+                done.ticks += 1;
+            }
+            Record::Markers(_) => done.marker_frames += 1,
+        }
+    }
+    Ok(done)
+}
+
+/// The log's marker frames in the global frame F as a recording (labels `M0`, `M1`, … at the
+/// Mocap's rate; a marker not seen in a frame is missing).
+pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, SessionError> {
+    use crate::core::recording::{Recording, Sample};
+    let (header, records) = read(path)?;
+    let count = records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Markers(m) => Some(m.count.min(MAX_MARKERS)),
+            Record::Tick(_) => None,
+        })
+        .max()
+        .unwrap_or(0);
+    if count == 0 {
+        return Err(SessionError::Format {
+            path: path.to_path_buf(),
+            what: "the log holds no marker frame".into(),
+        });
+    }
+    let labels: Vec<String> = (0..count).map(|k| format!("M{k}")).collect();
+    let mut rec = Recording::new(header.rate_hz, labels);
+    let mut frame = vec![None; count];
+    for r in &records {
+        if let Record::Markers(m) = r {
+            for (k, slot) in frame.iter_mut().enumerate() {
+                *slot = (k < m.count && m.valid[k] == 1).then(|| Sample {
+                    position: Vector3::from(m.positions_m[k]),
+                    residual: 0.0,
+                });
+            }
+            rec.push_frame(&frame);
+        }
+    }
+    Ok(rec)
 }

@@ -18,8 +18,9 @@ use crate::sim::closed_loop::truth_at;
 use crate::sim::mocap::MocapSim;
 use crate::sim::subject::Trajectory;
 
-/// Runs the simulated driver until SIGINT/SIGTERM.
-pub fn run_driver(rig: &Rig, prefix: &str, cycle_s: f64, servo_lag_s: f64) -> IpcResult<()> {
+/// Runs the simulated driver until SIGINT/SIGTERM, at the rig's robot cycle.
+pub fn run_driver(rig: &Rig, prefix: &str, servo_lag_s: f64) -> IpcResult<()> {
+    let cycle_s = rig.cycle_s;
     clean_dead_nodes();
     let names = ServiceNames::new(prefix);
     let node = node("robcap-sim-driver")?;
@@ -39,10 +40,10 @@ pub fn run_driver(rig: &Rig, prefix: &str, cycle_s: f64, servo_lag_s: f64) -> Ip
     );
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
-        .map_err(|e| format!("WaitSet: {e:?}"))?;
+        .map_err(super::iox("WaitSet"))?;
     let guard = waitset
         .attach_interval(Duration::from_secs_f64(cycle_s))
-        .map_err(|e| format!("interval: {e:?}"))?;
+        .map_err(super::iox("WaitSet interval"))?;
     let r = waitset.wait_and_process(|id| {
         if id.has_event_from(&guard) {
             if let Some(sp) = latest(&setpoint_sub) {
@@ -115,10 +116,10 @@ pub fn run_mocap(
     );
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
-        .map_err(|e| format!("WaitSet: {e:?}"))?;
+        .map_err(super::iox("WaitSet"))?;
     let guard = waitset
         .attach_interval(Duration::from_secs_f64(period.min(0.004)))
-        .map_err(|e| format!("interval: {e:?}"))?;
+        .map_err(super::iox("WaitSet interval"))?;
     let mut next_exposure = 0.0;
     let r = waitset.wait_and_process(|id| {
         if !id.has_event_from(&guard) {
@@ -189,13 +190,10 @@ pub fn run_mocap(
         frames_without_robot: no_robot,
     };
     if let Some(path) = truth_csv {
-        crate::io::write_atomically(&path, rows.as_bytes())
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+        super::write_output(&path, rows.as_bytes())?;
     }
     if let Some(path) = summary {
-        let json = serde_json::to_string_pretty(&s).map_err(|e| e.to_string())?;
-        crate::io::write_atomically(&path, json.as_bytes())
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+        super::write_json(&path, &s)?;
     }
     Ok(s)
 }

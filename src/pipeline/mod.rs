@@ -21,8 +21,8 @@ pub enum PipelineError {
     Dataset(#[from] DatasetError),
     #[error("{0}")]
     Evaluation(String),
-    #[error("{path}: cannot write: {what}")]
-    Output { path: PathBuf, what: String },
+    #[error(transparent)]
+    Output(#[from] crate::io::OutputError),
 }
 
 /// Everything `robcap evaluate` produced.
@@ -71,10 +71,7 @@ pub fn run_evaluate(
     .map_err(PipelineError::Evaluation)?;
     let mut files = Vec::new();
     let wr = |path: PathBuf, bytes: &[u8], files: &mut Vec<PathBuf>| -> Result<(), PipelineError> {
-        crate::io::write_atomically(&path, bytes).map_err(|e| PipelineError::Output {
-            path: path.clone(),
-            what: e.to_string(),
-        })?;
+        crate::io::write_output(&path, bytes)?;
         files.push(path);
         Ok(())
     };
@@ -85,28 +82,18 @@ pub fn run_evaluate(
     wr(out.join("table1.md"), table.as_bytes(), &mut files)?;
     for p in &ev.prepared {
         let path = out.join("transformed").join(format!("{}.c3d", p.name));
-        crate::io::c3d::write_c3d(&path, &ev.transformed(p, &spec.tracked)).map_err(|e| {
-            PipelineError::Output {
-                path: path.clone(),
-                what: e.to_string(),
-            }
-        })?;
+        crate::io::c3d::write_c3d(&path, &ev.transformed(p, &spec.tracked))
+            .map_err(|e| crate::io::OutputError::new(&path, e))?;
         files.push(path);
     }
     if let Some(o) = ev.overlay(opts.calibrate_with.as_deref()) {
         let path = out.join("fig3_overlay.svg");
-        plots::overlay(&path, &o, &spec.tracked[0]).map_err(|what| PipelineError::Output {
-            path: path.clone(),
-            what,
-        })?;
+        plots::overlay(&path, &o, &spec.tracked[0])?;
         files.push(path);
     }
     if !ev.report.nc_sweep.is_empty() {
         let path = out.join("fig4_nc_sweep.svg");
-        plots::nc_sweep(&path, &ev.report.nc_sweep).map_err(|what| PipelineError::Output {
-            path: path.clone(),
-            what,
-        })?;
+        plots::nc_sweep(&path, &ev.report.nc_sweep)?;
         files.push(path);
     }
     Ok(EvaluateOutput {

@@ -34,7 +34,11 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
 
 /// Fig. 3: one marker's x, y, z (mm) over time, fixed Mocap vs RobCap before and after
 /// calibration.
-pub fn overlay(path: &Path, o: &Overlay, marker: &str) -> Result<(), String> {
+pub fn overlay(path: &Path, o: &Overlay, marker: &str) -> Result<(), crate::io::OutputError> {
+    overlay_inner(path, o, marker).map_err(|e| crate::io::OutputError::new(path, e))
+}
+
+fn overlay_inner(path: &Path, o: &Overlay, marker: &str) -> Result<(), String> {
     register_font();
     let root = SVGBackend::new(path, (1000, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
@@ -103,7 +107,11 @@ pub fn overlay(path: &Path, o: &Overlay, marker: &str) -> Result<(), String> {
 }
 
 /// Fig. 4: 3D error (mean ± std, and max) against NC.
-pub fn nc_sweep(path: &Path, sweep: &[SweepPoint]) -> Result<(), String> {
+pub fn nc_sweep(path: &Path, sweep: &[SweepPoint]) -> Result<(), crate::io::OutputError> {
+    nc_sweep_inner(path, sweep).map_err(|e| crate::io::OutputError::new(path, e))
+}
+
+fn nc_sweep_inner(path: &Path, sweep: &[SweepPoint]) -> Result<(), String> {
     register_font();
     let pts: Vec<(f64, f64, f64, f64)> = sweep
         .iter()

@@ -142,6 +142,68 @@ pub fn replay(
     (summary, follow, still)
 }
 
+/// The summary as `robcap replay` prints it (`cpu_s`: the wall time the two runs took).
+pub fn render(summary: &Summary, cpu_s: f64) -> String {
+    let f = &summary.follow;
+    let s = &summary.standing_still;
+    let mut o = String::from("                         following   standing still\n");
+    let _ = writeln!(
+        o,
+        "inside nominal volume    {:>8.1} %   {:>8.1} %",
+        100.0 * f.in_nominal_fraction,
+        100.0 * s.in_nominal_fraction
+    );
+    let _ = writeln!(
+        o,
+        "inside operational       {:>8.1} %   {:>8.1} %",
+        100.0 * f.in_operational_fraction,
+        100.0 * s.in_operational_fraction
+    );
+    let _ = writeln!(
+        o,
+        "marker visible           {:>8.1} %   {:>8.1} %",
+        100.0 * f.visible_fraction,
+        100.0 * s.visible_fraction
+    );
+    let _ = writeln!(
+        o,
+        "centring error mean      {:>8.0} mm  {:>8.0} mm",
+        f.centring_error_mm.mean, s.centring_error_mm.mean
+    );
+    let _ = writeln!(
+        o,
+        "centring error p95 / max {:>5.0} / {:<5.0} mm {:>5.0} / {:<5.0} mm",
+        f.centring_error_mm.p95,
+        f.centring_error_mm.max,
+        s.centring_error_mm.p95,
+        s.centring_error_mm.max
+    );
+    let _ = writeln!(o, "limits: {} violations; peak speed {:.2}, acceleration {:.2}, jerk {:.2} of the limits; closest joint {:.1}° from a limit; closest approach {:.2} m", f.limit_violations, f.max_joint_speed_ratio, f.max_joint_accel_ratio, f.max_joint_jerk_ratio, f.min_joint_limit_margin_deg, f.min_separation_m);
+    let _ = writeln!(
+        o,
+        "states: {}",
+        f.states
+            .iter()
+            .filter(|(_, v)| **v > 0.0)
+            .map(|(k, v)| format!("{k} {v:.2} s"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let _ = writeln!(
+        o,
+        "QP: {} ticks unconstrained (solver skipped), {} solved, {} fell back",
+        f.qp_unconstrained, f.qp_solved, f.qp_fallback
+    );
+    let _ = write!(
+        o,
+        "simulated {:.1} s in {:.2} s of CPU ({:.0}× real time)",
+        f.duration_s,
+        cpu_s,
+        f.duration_s / cpu_s.max(1e-9)
+    );
+    o
+}
+
 /// The per-tick CSV: time, state, true marker in C (mm), centring error (mm), set-point (deg).
 pub fn ticks_csv(r: &LoopResult) -> String {
     let mut s = String::from(
@@ -190,6 +252,15 @@ pub fn ticks_csv(r: &LoopResult) -> String {
 /// The three plots a person looks at: the marker's path in C against the nominal box, the
 /// centring error over time (following vs standing still), the joints against their limits.
 pub fn plots(
+    dir: &Path,
+    rig: &Rig,
+    follow: &LoopResult,
+    still: &LoopResult,
+) -> Result<Vec<PathBuf>, crate::io::OutputError> {
+    plots_inner(dir, rig, follow, still).map_err(|e| crate::io::OutputError::new(dir, e))
+}
+
+fn plots_inner(
     dir: &Path,
     rig: &Rig,
     follow: &LoopResult,

@@ -367,6 +367,44 @@ pub fn write_views(
     res: &VolumeResult,
     rig: &Rig,
     dir: &std::path::Path,
+) -> Result<Vec<std::path::PathBuf>, crate::io::OutputError> {
+    views_inner(res, rig, dir).map_err(|e| crate::io::OutputError::new(dir, e))
+}
+
+/// The report as `robcap volume` prints it.
+pub fn render(r: &VolumeReport) -> String {
+    let mut o = if r.converged {
+        format!(
+            "converged after {} samples ({} kept)\n",
+            r.samples, r.accepted_samples
+        )
+    } else {
+        format!(
+            "NOT converged after {} samples ({} kept): raise --max-samples\n",
+            r.samples, r.accepted_samples
+        )
+    };
+    o += "                     fixed bar    swept     paper (fixed → swept)\n";
+    o += &format!(
+        "nominal volume     {:>8.1} m³ {:>7.1} m³   75 → 523 m³\n",
+        r.fixed_nominal_m3, r.swept_nominal_m3
+    );
+    o += &format!(
+        "operational volume {:>8.1} m³ {:>7.1} m³  105 → 1436 m³\n",
+        r.fixed_operational_m3, r.swept_operational_m3
+    );
+    o += &format!(
+        "(voxel error: the fixed volumes count {:.1} and {:.1} m³ on this grid)\n",
+        r.fixed_nominal_voxelised_m3, r.fixed_operational_voxelised_m3
+    );
+    o += "The paper does not say how its swept volumes were computed. Sweeping every reachable, level bar pose in every direction gives far more; 523 / 1436 m³ fit a bar that keeps facing one motion area (try --heading-deg) over the part of the reach the lab used.";
+    o
+}
+
+fn views_inner(
+    res: &VolumeResult,
+    rig: &Rig,
+    dir: &std::path::Path,
 ) -> Result<Vec<std::path::PathBuf>, String> {
     use plotters::prelude::*;
     super::plots::register_font();

@@ -118,6 +118,40 @@ impl Default for SimConfig {
     }
 }
 
+impl SimConfig {
+    /// The default rig with four wrist markers of the bundled real recording as the subject
+    /// (`robcap demo-evaluate`).
+    pub fn around_bundled_recording() -> Result<Self, crate::sim::subject::SubjectError> {
+        let (rec, _) =
+            crate::io::c3d::parse_c3d(crate::io::BUNDLED_RECORDING).map_err(|problem| {
+                crate::io::RecordingFileError::C3d(crate::io::c3d::C3dError::Format {
+                    path: "data/Vicon.c3d (bundled)".into(),
+                    problem,
+                })
+            })?;
+        let markers = [
+            "Daphnee:WRIST",
+            "Daphnee:STYLr",
+            "Daphnee:STYLu",
+            "Daphnee:INDEX",
+        ]
+        .iter()
+        .map(|m| rec.point_index(m))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|source| crate::sim::subject::SubjectError::Label {
+            path: "data/Vicon.c3d (bundled)".into(),
+            source,
+        })?;
+        Ok(Self {
+            subject: Subject::Recording {
+                recording: rec,
+                markers,
+            },
+            ..Self::default()
+        })
+    }
+}
+
 /// One simulated acquisition.
 #[derive(Debug, Clone)]
 pub struct SimAcquisition {
@@ -390,9 +424,9 @@ pub fn simulate(cfg: &SimConfig) -> Vec<SimAcquisition> {
 }
 
 /// Writes a simulated dataset folder (`dataset.toml`, and mobile, fixed and truth C3D files).
-pub fn write_dataset(dir: &Path, cfg: &SimConfig) -> Result<usize, String> {
+pub fn write_dataset(dir: &Path, cfg: &SimConfig) -> Result<usize, crate::io::OutputError> {
     let acqs = simulate(cfg);
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(|e| crate::io::OutputError::new(dir, e))?;
     let mut raw = RawDataset {
         frame_markers: FRAME_MARKERS.map(String::from).to_vec(),
         tracked: TRACKED.map(String::from).to_vec(),
@@ -411,9 +445,10 @@ pub fn write_dataset(dir: &Path, cfg: &SimConfig) -> Result<usize, String> {
         ]
         .map(|(kind, rec)| {
             let file = format!("{}_{kind}.c3d", a.name);
-            crate::io::c3d::write_c3d(&dir.join(&file), rec)
+            let path = dir.join(&file);
+            crate::io::c3d::write_c3d(&path, rec)
                 .map(|_| file)
-                .map_err(|e| e.to_string())
+                .map_err(|e| crate::io::OutputError::new(&path, e))
         });
         let [mobile, fixed, truth] = files;
         raw.acquisition.push(RawAcquisition {
@@ -423,6 +458,6 @@ pub fn write_dataset(dir: &Path, cfg: &SimConfig) -> Result<usize, String> {
             truth: Some(truth?),
         });
     }
-    write_spec(dir, &raw).map_err(|e| e.to_string())?;
+    write_spec(dir, &raw).map_err(|e| crate::io::OutputError::new(&dir.join("dataset.toml"), e))?;
     Ok(acqs.len())
 }

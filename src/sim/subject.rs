@@ -193,3 +193,55 @@ pub fn reaching(rate_hz: f64, duration_s: f64, seed: u64) -> Trajectory {
     positions.truncate(n);
     Trajectory { rate_hz, positions }
 }
+
+/// Why a subject could not be taken from a recording.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SubjectError {
+    #[error(transparent)]
+    File(#[from] crate::io::RecordingFileError),
+    #[error("{}: {source}", path.display())]
+    Label {
+        path: std::path::PathBuf,
+        source: LabelError,
+    },
+    #[error("no marker to follow was named")]
+    NoMarker,
+    #[error("the followed marker is never present in the subject's path")]
+    NeverPresent,
+}
+
+/// Where a subject's first present sample goes in F: given, or the nominal volume's centre
+/// with the bar at its start pose (replay's and the simulated Mocap's default).
+pub fn placed(
+    rig: &crate::config::rig::Rig,
+    raw: Trajectory,
+    place_at: Option<[f64; 3]>,
+) -> Result<Trajectory, SubjectError> {
+    let target = place_at.map_or_else(|| rig.start_centre(), Vector3::from);
+    raw.placed_first_at(&target)
+        .ok_or(SubjectError::NeverPresent)
+}
+
+/// A subject from a recording file: the marker (or centroid) named, made z-up, turned by
+/// `yaw_deg` about the vertical, and [`placed`].
+pub fn load_placed(
+    rig: &crate::config::rig::Rig,
+    path: &std::path::Path,
+    markers: &[String],
+    up: UpAxis,
+    place_at: Option<[f64; 3]>,
+    yaw_deg: f64,
+) -> Result<Trajectory, SubjectError> {
+    let rec = crate::io::read_recording(path)?;
+    if markers.is_empty() {
+        return Err(SubjectError::NoMarker);
+    }
+    let labels: Vec<&str> = markers.iter().map(String::as_str).collect();
+    let yaw = Isometry3::rotation(Vector3::z() * yaw_deg.to_radians());
+    let raw = from_recording(&rec, &labels, up, &yaw).map_err(|source| SubjectError::Label {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    placed(rig, raw, place_at)
+}

@@ -1,0 +1,85 @@
+//! `robcap daemon`: the real-time follow daemon.
+
+use std::path::PathBuf;
+
+use super::{CliError, CliResult};
+use crate::ipc::daemon::DaemonOptions;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Rig file (robot, Mocap, mount, base, and the robot cycle the daemon ticks at).
+    #[arg(long, default_value = "config/rig.toml")]
+    pub config: PathBuf,
+    /// Follow-controller settings (default: the built-in values of config/follow.toml).
+    #[arg(long, value_name = "FILE")]
+    pub follow: Option<PathBuf>,
+    /// Service-name prefix: processes that talk share it (services are PREFIX/v1/…).
+    #[arg(long, default_value = "robcap")]
+    pub services: String,
+    /// Follow from the start instead of waiting for `robcap command enable`.
+    #[arg(long)]
+    pub enable: bool,
+    /// Busy-poll instead of sleeping on a WaitSet (for a dedicated core).
+    #[arg(long)]
+    pub busy_poll: bool,
+    /// Pin the daemon to this CPU.
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
+    /// Run SCHED_FIFO at this priority (1–99).
+    #[arg(long, value_name = "PRIO")]
+    pub fifo: Option<i32>,
+    /// Lock all memory (mlockall).
+    #[arg(long)]
+    pub lock_memory: bool,
+    /// Write the session summary (JSON) here at exit.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Record the session (every tick's inputs and set-point, the markers in F) to this
+    /// file, for `robcap replay --log` and `robcap export`.
+    #[arg(long, value_name = "FILE")]
+    pub log: Option<PathBuf>,
+}
+
+pub fn run(a: &Args) -> CliResult {
+    let rig = crate::config::rig::load_rig(&a.config)?;
+    let cfg = crate::config::follow::load_follow_or_default(a.follow.as_deref())?;
+    if let Some(c) = a.cpu {
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        if c >= libc::CPU_SETSIZE as usize || c >= n {
+            return Err(CliError::flag(
+                "--cpu",
+                c,
+                format!("this machine has CPUs 0 to {}", n - 1),
+            ));
+        }
+    }
+    if let Some(p) = a.fifo {
+        if !(1..=99).contains(&p) {
+            return Err(CliError::flag(
+                "--fifo",
+                p,
+                "SCHED_FIFO priorities are 1 to 99",
+            ));
+        }
+    }
+    tracing::info!(rig = %rig.path.display(), follow = ?a.follow, cycle_ms = rig.cycle_s * 1e3, "configuration loaded: {:?}", *cfg);
+    let opts = DaemonOptions {
+        prefix: a.services.clone(),
+        busy_poll: a.busy_poll,
+        enable: a.enable,
+        cpu: a.cpu,
+        fifo_priority: a.fifo,
+        lock_memory: a.lock_memory,
+        summary: a.summary.clone(),
+        log: a.log.clone(),
+        rig_path: a.config.clone(),
+    };
+    let s = crate::ipc::daemon::run(&rig, &cfg, &opts)?;
+    tracing::info!(
+        ticks = s.ticks,
+        late = s.late_ticks,
+        markers = s.markers_received,
+        "session ended"
+    );
+    Ok(())
+}

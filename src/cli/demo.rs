@@ -1,0 +1,37 @@
+//! `robcap demo` (the closed loop over shared memory) and `robcap demo-evaluate` (the offline
+//! pipeline), both on the bundled real recording.
+
+use std::path::PathBuf;
+
+use super::CliResult;
+use crate::pipeline::evaluate::EvaluateOptions;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Output folder.
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+}
+
+pub fn live(a: &Args) -> CliResult {
+    println!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — robot driver, daemon and Mocap as three processes over shared memory");
+    let r = crate::ipc::demo::run(&a.out)?;
+    super::launch::report(&r.launch)?;
+    println!("{}", r.render());
+    Ok(())
+}
+
+pub fn offline(a: &Args) -> CliResult {
+    let dataset = a.out.join("dataset");
+    let cfg = crate::sim::dataset::SimConfig::around_bundled_recording()?;
+    println!("simulating {} acquisitions of a RobCap rig following the bundled real wrist recording (Vicon.c3d) …", cfg.acquisitions);
+    crate::sim::dataset::write_dataset(&dataset, &cfg)?;
+    println!("\n== the paper's pipeline ==");
+    super::evaluate::evaluate_and_print(&dataset, &a.out.join("paper"), &EvaluateOptions::paper())?;
+    println!("\n== robcap's recommended pipeline ==");
+    super::evaluate::evaluate_and_print(
+        &dataset,
+        &a.out.join("recommended"),
+        &EvaluateOptions::default(),
+    )
+}

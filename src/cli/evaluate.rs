@@ -1,0 +1,159 @@
+//! `robcap evaluate`: flags → the same `EvaluateSettings` a config file gives → the pipeline.
+
+use std::path::{Path, PathBuf};
+
+use clap::ValueEnum;
+
+use super::{CliError, CliResult};
+use crate::config::evaluate::{load_evaluate, EvaluateSettings};
+use crate::core::frames::Basis;
+use crate::pipeline::evaluate::{EvaluateOptions, PlateSource, Selection};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Dataset folder (holding dataset.toml).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Output folder for report.json, table1.md, transformed/*.c3d and the plots.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Start from the paper's pipeline (Algorithm 1, affine C, first NC frames); other
+    /// options still override it.
+    #[arg(long)]
+    pub paper: bool,
+    /// An evaluation config (TOML, `[evaluate]` table; see config/evaluate.toml), applied
+    /// before the flags below; a flag means what the same key means in the file.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// How T_F_M is built from O, A, B.
+    #[arg(long, value_enum)]
+    pub basis: Option<BasisArg>,
+    /// Where the rigid basis takes the plate's shape from.
+    #[arg(long, value_enum)]
+    pub plate: Option<PlateArg>,
+    /// Smooth plate poses by a local quadratic fit over ±N frames (0 = off).
+    #[arg(long, value_name = "N")]
+    pub smooth: Option<usize>,
+    /// Calibration model, or none.
+    #[arg(long, value_enum)]
+    pub calibration: Option<CalibrationArg>,
+    /// Robust fitting: Huber IRLS with threshold K robust standard deviations (e.g. 1.345;
+    /// 0 = not robust).
+    #[arg(long, value_name = "K")]
+    pub huber: Option<f64>,
+    /// Name of the acquisition to calibrate with (default: the first that is used).
+    #[arg(long, value_name = "NAME")]
+    pub calibrate_with: Option<String>,
+    /// Number of calibration frames (each gives one point per tracked marker); 0 only with
+    /// --calibration none.
+    #[arg(long)]
+    pub nc: Option<usize>,
+    /// Which frames of the calibration acquisition to use.
+    #[arg(long, value_enum)]
+    pub selection: Option<SelectionArg>,
+    /// Detection filter: minimum fraction of frames a needed marker must be present in.
+    #[arg(long)]
+    pub min_presence: Option<f64>,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum BasisArg {
+    Paper,
+    Orthonormal,
+    Rigid,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum PlateArg {
+    Estimated,
+    Nominal,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum CalibrationArg {
+    None,
+    Affine,
+    Rigid,
+    Similarity,
+    Bilateral,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum SelectionArg {
+    First,
+    Spread,
+}
+
+/// The flag that sets each settings key (for errors that name what the user typed).
+fn flag_of(key: &str) -> &'static str {
+    match key {
+        "smooth_frames" => "--smooth",
+        "calibration" => "--calibration",
+        "huber_k" => "--huber",
+        "nc" => "--nc",
+        "min_presence" => "--min-presence",
+        _ => "a flag",
+    }
+}
+
+impl Args {
+    /// The flags as settings: the same keys, values and meaning as the `[evaluate]` table.
+    fn settings(&self) -> EvaluateSettings {
+        EvaluateSettings {
+            basis: self.basis.map(|b| match b {
+                BasisArg::Paper => Basis::Paper,
+                BasisArg::Orthonormal => Basis::Orthonormal,
+                BasisArg::Rigid => Basis::Rigid,
+            }),
+            plate: self.plate.map(|p| match p {
+                PlateArg::Estimated => PlateSource::Estimated,
+                PlateArg::Nominal => PlateSource::Nominal,
+            }),
+            smooth_frames: self.smooth,
+            calibration: self
+                .calibration
+                .and_then(|c| c.to_possible_value().map(|v| v.get_name().to_string())),
+            huber_k: self.huber,
+            calibrate_with: self.calibrate_with.clone(),
+            nc: self.nc,
+            selection: self.selection.map(|s| match s {
+                SelectionArg::First => Selection::First,
+                SelectionArg::Spread => Selection::Spread,
+            }),
+            min_presence: self.min_presence,
+            ..EvaluateSettings::default()
+        }
+    }
+
+    /// The pipeline: the base (paper or recommended), then the config file, then the flags.
+    pub fn options(&self) -> Result<EvaluateOptions, CliError> {
+        let mut o = if self.paper {
+            EvaluateOptions::paper()
+        } else {
+            EvaluateOptions::default()
+        };
+        if let Some(path) = &self.config {
+            o = load_evaluate(path, o)?;
+        }
+        self.settings()
+            .apply(o)
+            .map_err(|e| CliError::flag(flag_of(e.key), e.value, e.what))
+    }
+}
+
+pub fn run(a: &Args) -> CliResult {
+    let opts = a.options()?;
+    evaluate_and_print(&a.dataset, &a.out, &opts)
+}
+
+/// Evaluates a dataset folder and prints Table I (also used by `demo-evaluate`).
+pub(super) fn evaluate_and_print(dataset: &Path, out: &Path, opts: &EvaluateOptions) -> CliResult {
+    println!("pipeline: {}", opts.describe());
+    let res = crate::pipeline::run_evaluate(dataset, out, opts)?;
+    println!("{}", res.table);
+    println!("outputs in {}: {} files (report.json, table1.md, transformed/*.c3d, fig3_overlay.svg, fig4_nc_sweep.svg)", out.display(), res.files.len());
+    if res.evaluation.report.acquisitions.used == 0 {
+        return Err(CliError::NothingUsable);
+    }
+    Ok(())
+}

@@ -1,0 +1,213 @@
+//! The command line: one module per command, each parsing its flags and calling the library
+//! module that does the work. `main` calls [`run`] and turns a [`CliError`] into a message and
+//! an exit code. Nothing in the library imports this module.
+
+mod calibrate;
+mod command;
+mod convert;
+mod daemon;
+mod demo;
+mod evaluate;
+mod export;
+mod launch;
+mod replay;
+mod sim;
+mod simulate;
+mod volume;
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "robcap",
+    version,
+    about = "A motion-capture bar carried by a robot arm: a real-time follow daemon, its simulated rig, and the offline global reconstruction, calibration and evaluation.",
+    long_about = "robcap turns a Mocap bar carried by an industrial robot into a mobile capture rig.\n\nOnline: `daemon` steers the robot to keep the subject's wrist marker centred in the bar's capture volume (iceoryx2 shared memory; `sim-driver` and `sim-mocap` simulate the robot and the bar, `launch` starts them together, `command` enables or disables following). Offline: `replay` runs the same controller against a recorded subject on a simulated rig; `evaluate` expresses the bar's markers in the fixed frame through the frame markers O, A, B, calibrates against a fixed Mocap and reports the paper's Table I and Fig. 4; `volume`, `calibrate hand-eye` and the simulators model the rig.\n\nRun `robcap demo` for the embedded example (the closed loop over shared memory on a bundled real recording)."
+)]
+pub struct Cli {
+    /// More log output (-v debug, -vv trace); logs go to stderr. RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    /// Log format on stderr.
+    #[arg(long, value_enum, default_value = "human", global = true)]
+    pub log_format: LogFormat,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Evaluate a dataset (Table I, Fig. 3/4) and export the global trajectories.
+    ///
+    /// With no options it runs the recommended pipeline: rigid basis on the estimated plate,
+    /// plate poses smoothed by a local quadratic fit over ±25 frames, similarity calibration
+    /// from 100 frames spread over the first acquisition. `--paper` runs the paper's method
+    /// exactly.
+    Evaluate(evaluate::Args),
+    /// Write a synthetic dataset with known truth and the paper's error sources.
+    SimulateDataset(simulate::DatasetArgs),
+    /// Convert a recording between C3D and CSV (by extension).
+    Convert(convert::Args),
+    /// The capture volume the robot sweeps with the bar (Monte Carlo over joint space,
+    /// counted on voxels): writes OUT/volume.json and top and side views as PNG, and
+    /// compares with the paper's 75 → 523 m³ (nominal) and 105 → 1436 m³ (operational).
+    Volume(volume::Args),
+    /// Closed-loop replay: the follow controller against a simulated rig (robot with servo
+    /// lag and limits, the Mocap's sensor model) with the subject moving as recorded, on a
+    /// simulated clock. Writes OUT/summary.json (with the bar standing still for
+    /// comparison), OUT/ticks.csv and plots. With --log, checks a daemon's session log.
+    Replay(replay::Args),
+    /// The real-time follow daemon: one controller tick per robot cycle over iceoryx2
+    /// shared memory (markers and joint state in, set-points, status and global markers
+    /// out). SIGINT/SIGTERM bring the arm to rest before it exits.
+    Daemon(daemon::Args),
+    /// A simulated robot driver: follows set-points with a servo lag within its limits and
+    /// publishes its joint state each robot cycle (the rig's cycle_ms).
+    SimDriver(sim::DriverArgs),
+    /// A simulated mobile Mocap: plays a recording as the subject and publishes what the
+    /// moving bar sees, from the robot state it reads; exits at the end of the recording.
+    SimMocap(sim::MocapArgs),
+    /// Start the processes of a launch file (TOML), stream their logs, stop them all on
+    /// Ctrl-C or when one exits.
+    Launch(launch::Args),
+    /// Turn a daemon's session log into the global trajectories (C3D or CSV, by extension).
+    Export(export::Args),
+    /// Send an operator command to a running daemon.
+    Command(command::Args),
+    /// Calibrations that need the robot.
+    #[command(subcommand)]
+    Calibrate(calibrate::Command),
+    /// Write simulated hand-eye samples (a known mount and base, noisy O, A, B) to try
+    /// `calibrate hand-eye` with.
+    SimulateHandEye(simulate::HandEyeArgs),
+    /// The embedded example: the simulated rig as three processes over shared memory
+    /// (launch/sim.toml) following the bundled real recording's wrist; prints frames
+    /// followed, time inside the nominal volume, centring error and end-to-end latency, and
+    /// writes plots to `--out`.
+    Demo(demo::Args),
+    /// The offline example: simulate a dataset around the bundled real recording, evaluate
+    /// it with the paper's pipeline and robcap's, print Table I and write plots to `--out`.
+    DemoEvaluate(demo::Args),
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq)]
+pub enum LogFormat {
+    Human,
+    Json,
+}
+
+/// The recording's up axis (`--up`).
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum UpArg {
+    Z,
+    Y,
+}
+
+impl From<UpArg> for crate::sim::subject::UpAxis {
+    fn from(u: UpArg) -> Self {
+        match u {
+            UpArg::Z => Self::Z,
+            UpArg::Y => Self::Y,
+        }
+    }
+}
+
+/// Why a command failed. Each edge keeps its own typed error; `main` prints the message.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CliError {
+    /// A flag's value that no file would accept either.
+    #[error("{flag} {value}: {what}")]
+    Flag {
+        flag: &'static str,
+        value: String,
+        what: String,
+    },
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    #[error(transparent)]
+    Ipc(#[from] crate::ipc::IpcError),
+    #[error(transparent)]
+    Session(#[from] crate::ipc::session::SessionError),
+    #[error(transparent)]
+    Launch(#[from] crate::ipc::launch::LaunchError),
+    #[error(transparent)]
+    Pipeline(#[from] crate::pipeline::PipelineError),
+    #[error(transparent)]
+    Recording(#[from] crate::io::RecordingFileError),
+    #[error(transparent)]
+    Subject(#[from] crate::sim::subject::SubjectError),
+    #[error(transparent)]
+    Output(#[from] crate::io::OutputError),
+    #[error(transparent)]
+    HandEyeSamples(#[from] crate::io::handeye::SamplesError),
+    #[error("{}: {what}", path.display())]
+    HandEye {
+        path: std::path::PathBuf,
+        what: String,
+    },
+    /// A process of a launch ended with a failure.
+    #[error("{process} failed with exit code {code}")]
+    ProcessFailed { process: String, code: i32 },
+    #[error("no acquisition was usable; see the rejections above")]
+    NothingUsable,
+}
+
+impl CliError {
+    pub(crate) fn flag(
+        flag: &'static str,
+        value: impl std::fmt::Display,
+        what: impl Into<String>,
+    ) -> Self {
+        Self::Flag {
+            flag,
+            value: value.to_string(),
+            what: what.into(),
+        }
+    }
+}
+
+pub type CliResult = Result<(), CliError>;
+
+fn init_logging(verbose: u8, format: LogFormat) {
+    let level = match verbose {
+        0 => "info",
+        1 => "debug",
+        _ => "trace",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(
+            format == LogFormat::Human && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        )
+        .with_target(false);
+    let _ = match format {
+        LogFormat::Human => builder.try_init(),
+        LogFormat::Json => builder.json().try_init(),
+    };
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> CliResult {
+    init_logging(cli.verbose, cli.log_format);
+    match cli.command {
+        Command::Evaluate(a) => evaluate::run(&a),
+        Command::SimulateDataset(a) => simulate::dataset(&a),
+        Command::Convert(a) => convert::run(&a),
+        Command::Volume(a) => volume::run(&a),
+        Command::Replay(a) => replay::run(&a),
+        Command::Daemon(a) => daemon::run(&a),
+        Command::SimDriver(a) => sim::driver(&a),
+        Command::SimMocap(a) => sim::mocap(&a),
+        Command::Launch(a) => launch::run(&a),
+        Command::Export(a) => export::run(&a),
+        Command::Command(a) => command::run(&a),
+        Command::Calibrate(c) => calibrate::run(&c),
+        Command::SimulateHandEye(a) => simulate::hand_eye(&a),
+        Command::Demo(a) => demo::live(&a),
+        Command::DemoEvaluate(a) => demo::offline(&a),
+    }
+}

@@ -1,0 +1,152 @@
+//! `robcap replay`: the follow controller in closed loop on a simulated rig, or a daemon's
+//! session log checked bit for bit.
+
+use std::path::PathBuf;
+
+use clap::ValueEnum;
+
+use super::{CliError, CliResult, UpArg};
+use crate::config::follow::load_follow_or_default;
+use crate::sim::closed_loop::LoopOptions;
+use crate::sim::subject::{load_placed, long_walk, placed, reaching, run as running, Trajectory};
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum SyntheticArg {
+    Walk,
+    Run,
+    Reaching,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The subject's recording (C3D or CSV).
+    #[arg(long, value_name = "FILE", required_unless_present_any = ["synthetic", "log"], conflicts_with_all = ["synthetic", "log"])]
+    pub trajectory: Option<PathBuf>,
+    /// The marker to follow; several (comma-separated) follow their centroid.
+    #[arg(long, value_delimiter = ',', required_unless_present_any = ["synthetic", "log"])]
+    pub marker: Vec<String>,
+    /// Instead: run a daemon's session log back through the controller and check that it
+    /// reproduces the daemon's set-points bit for bit (with the rig of --config).
+    #[arg(long, value_name = "LOG", conflicts_with = "synthetic")]
+    pub log: Option<PathBuf>,
+    /// A synthetic subject instead of a recording.
+    #[arg(long, value_enum)]
+    pub synthetic: Option<SyntheticArg>,
+    /// Duration of a synthetic subject (s).
+    #[arg(long, default_value_t = 30.0)]
+    pub duration: f64,
+    /// Rig file (its cycle_ms is the tick).
+    #[arg(long, default_value = "config/rig.toml")]
+    pub config: PathBuf,
+    /// Follow-controller settings (default: the built-in values of config/follow.toml).
+    #[arg(long, value_name = "FILE")]
+    pub follow: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, required_unless_present = "log")]
+    pub out: Option<PathBuf>,
+    /// The recording's up axis.
+    #[arg(long, value_enum, default_value = "z")]
+    pub up: UpArg,
+    /// Put the first valid sample here (x,y,z in m, fixed frame) instead of at the centre of
+    /// the nominal volume with the bar at its start pose.
+    #[arg(long, value_delimiter = ',', num_args = 3, value_name = "X,Y,Z")]
+    pub place_at: Option<Vec<f64>>,
+    /// Turn the recording about the vertical before placing it (deg).
+    #[arg(long, default_value_t = 0.0)]
+    pub yaw_deg: f64,
+    /// The simulated robot's servo lag (ms).
+    #[arg(long, default_value_t = 30.0)]
+    pub servo_lag_ms: f64,
+    /// Seed of the Mocap simulation (and of a synthetic subject).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+pub fn run(a: &Args) -> CliResult {
+    let rig = crate::config::rig::load_rig(&a.config)?;
+    if let Some(log) = &a.log {
+        let r = crate::ipc::session::replay(log, &rig)?;
+        println!("{}: {} ticks replayed through the controller, every set-point identical bit for bit ({} marker frames)", log.display(), r.ticks, r.marker_frames);
+        return Ok(());
+    }
+    let Some(out_dir) = a.out.clone() else {
+        return Err(CliError::flag(
+            "--out",
+            "(absent)",
+            "is required without --log",
+        ));
+    };
+    let cfg = load_follow_or_default(a.follow.as_deref())?;
+    if !(a.servo_lag_ms.is_finite() && a.servo_lag_ms >= 0.0) {
+        return Err(CliError::flag(
+            "--servo-lag-ms",
+            a.servo_lag_ms,
+            "must be ≥ 0",
+        ));
+    }
+    let place_at = a.place_at.as_deref().map(|v| [v[0], v[1], v[2]]);
+    let (traj, source) = match (&a.trajectory, a.synthetic) {
+        (_, Some(kind)) => {
+            if !(a.duration.is_finite() && a.duration > 0.0) {
+                return Err(CliError::flag("--duration", a.duration, "must be positive"));
+            }
+            let t = match kind {
+                SyntheticArg::Walk => long_walk(250.0, a.duration, a.seed),
+                SyntheticArg::Run => running(250.0, a.duration, a.seed),
+                SyntheticArg::Reaching => reaching(250.0, a.duration, a.seed),
+            };
+            let yaw =
+                nalgebra::Isometry3::rotation(nalgebra::Vector3::z() * a.yaw_deg.to_radians());
+            let turned = Trajectory {
+                rate_hz: t.rate_hz,
+                positions: t.positions.iter().map(|p| p.map(|p| yaw * p)).collect(),
+            };
+            (
+                placed(&rig, turned, place_at)?,
+                format!("synthetic {kind:?}"),
+            )
+        }
+        (Some(path), None) => (
+            load_placed(&rig, path, &a.marker, a.up.into(), place_at, a.yaw_deg)?,
+            format!("{} marker {}", path.display(), a.marker.join("+")),
+        ),
+        (None, None) => {
+            return Err(CliError::flag(
+                "--trajectory",
+                "(absent)",
+                "give --trajectory FILE --marker LABEL, or --synthetic walk|run|reaching",
+            ))
+        }
+    };
+    let target = traj.first_present().unwrap_or_default();
+    println!("replaying {source}: {} frames at {} Hz ({:.1} s), first sample placed at ({:.2}, {:.2}, {:.2}) m", traj.positions.len(), traj.rate_hz, traj.duration_s(), target.x, target.y, target.z);
+    let opts = LoopOptions {
+        servo_lag_s: a.servo_lag_ms * 1e-3,
+        mocap_seed: a.seed,
+        follow: true,
+    };
+    let wall = std::time::Instant::now();
+    let (summary, follow, still) = crate::pipeline::replay::replay(&rig, &cfg, &traj, &opts);
+    let elapsed = wall.elapsed().as_secs_f64();
+    let path = out_dir.join("summary.json");
+    let json = serde_json::to_string_pretty(&summary)
+        .map_err(|e| crate::io::OutputError::new(&path, e))?;
+    crate::io::write_output(&path, json.as_bytes())?;
+    crate::io::write_output(
+        &out_dir.join("ticks.csv"),
+        crate::pipeline::replay::ticks_csv(&follow).as_bytes(),
+    )?;
+    let plots = crate::pipeline::replay::plots(&out_dir, &rig, &follow, &still)?;
+    println!("{}", crate::pipeline::replay::render(&summary, elapsed));
+    println!(
+        "wrote {}/summary.json, ticks.csv, {}",
+        out_dir.display(),
+        plots
+            .iter()
+            .filter_map(|p| p.file_name())
+            .map(|n| n.to_string_lossy().into_owned())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(())
+}

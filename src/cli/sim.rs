@@ -1,0 +1,79 @@
+//! `robcap sim-driver` and `robcap sim-mocap`: the simulated robot and bar as processes.
+
+use std::path::PathBuf;
+
+use super::{CliResult, UpArg};
+
+#[derive(clap::Args, Debug)]
+pub struct DriverArgs {
+    /// Rig file (its cycle_ms is the driver's cycle).
+    #[arg(long, default_value = "config/rig.toml")]
+    pub config: PathBuf,
+    /// Service-name prefix (processes that talk share it).
+    #[arg(long, default_value = "robcap")]
+    pub services: String,
+    /// Servo lag (ms).
+    #[arg(long, default_value_t = 30.0)]
+    pub servo_lag_ms: f64,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct MocapArgs {
+    /// Rig file (the Mocap model, mount and base).
+    #[arg(long, default_value = "config/rig.toml")]
+    pub config: PathBuf,
+    /// Service-name prefix (processes that talk share it).
+    #[arg(long, default_value = "robcap")]
+    pub services: String,
+    /// The subject's recording (C3D or CSV).
+    #[arg(long)]
+    pub trajectory: PathBuf,
+    /// The marker to play; several (comma-separated) play their centroid.
+    #[arg(long, value_delimiter = ',')]
+    pub marker: Vec<String>,
+    /// The recording's up axis.
+    #[arg(long, value_enum, default_value = "z")]
+    pub up: UpArg,
+    /// Seed of the sensor simulation.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write the truth-based summary here at the end.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Write the true marker in C, frame by frame, here (CSV).
+    #[arg(long)]
+    pub truth_csv: Option<PathBuf>,
+}
+
+pub fn driver(a: &DriverArgs) -> CliResult {
+    let rig = crate::config::rig::load_rig(&a.config)?;
+    if !(a.servo_lag_ms.is_finite() && a.servo_lag_ms >= 0.0) {
+        return Err(super::CliError::flag(
+            "--servo-lag-ms",
+            a.servo_lag_ms,
+            "must be ≥ 0",
+        ));
+    }
+    crate::ipc::sim::run_driver(&rig, &a.services, a.servo_lag_ms * 1e-3)?;
+    Ok(())
+}
+
+pub fn mocap(a: &MocapArgs) -> CliResult {
+    let rig = crate::config::rig::load_rig(&a.config)?;
+    let traj =
+        crate::sim::subject::load_placed(&rig, &a.trajectory, &a.marker, a.up.into(), None, 0.0)?;
+    let s = crate::ipc::sim::run_mocap(
+        &rig,
+        &traj,
+        &a.services,
+        a.seed,
+        a.summary.clone(),
+        a.truth_csv.clone(),
+    )?;
+    tracing::info!(
+        frames = s.frames,
+        in_nominal = s.in_nominal_fraction,
+        "recording played"
+    );
+    Ok(())
+}

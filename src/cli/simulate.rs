@@ -1,0 +1,123 @@
+//! `robcap simulate-dataset` and `robcap simulate-hand-eye`: synthetic inputs with known truth.
+
+use std::path::{Path, PathBuf};
+
+use super::{CliError, CliResult};
+use crate::sim::dataset::{SimConfig, Subject};
+
+#[derive(clap::Args, Debug)]
+pub struct DatasetArgs {
+    /// Output dataset folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of acquisitions.
+    #[arg(long, default_value_t = 12)]
+    pub acquisitions: usize,
+    /// Frames per acquisition (synthetic subject).
+    #[arg(long, default_value_t = 1000)]
+    pub frames: usize,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Use four markers of a real recording as the subject instead of a synthetic path.
+    #[arg(long, value_name = "FILE.c3d")]
+    pub subject: Option<PathBuf>,
+    /// The four marker labels of --subject.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "Daphnee:WRIST,Daphnee:STYLr,Daphnee:STYLu,Daphnee:INDEX"
+    )]
+    pub markers: Vec<String>,
+    /// The plate's true angle AOB (degrees); dataset.toml says 90.
+    #[arg(long, default_value_t = 90.3)]
+    pub plate_angle: f64,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct HandEyeArgs {
+    /// Rig file: its mount and base are the truth, slightly perturbed.
+    #[arg(long, default_value = "config/rig.toml")]
+    pub config: PathBuf,
+    /// Output CSV.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of robot stops.
+    #[arg(long, default_value_t = 30)]
+    pub samples: usize,
+    /// Standard deviation of the fixed Mocap's marker coordinates (mm).
+    #[arg(long, default_value_t = 0.2)]
+    pub noise_mm: f64,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+pub fn dataset(a: &DatasetArgs) -> CliResult {
+    let subject = match &a.subject {
+        None => Subject::Synthetic {
+            frames: a.frames,
+            rate_hz: 100.0,
+        },
+        Some(path) => recording_subject(path, &a.markers)?,
+    };
+    if a.acquisitions == 0 {
+        return Err(CliError::flag(
+            "--acquisitions",
+            0,
+            "a dataset needs at least one",
+        ));
+    }
+    let cfg = SimConfig {
+        acquisitions: a.acquisitions,
+        seed: a.seed,
+        subject,
+        plate_angle_deg: a.plate_angle,
+        ..SimConfig::default()
+    };
+    let n = crate::sim::dataset::write_dataset(&a.out, &cfg)?;
+    println!("wrote {n} acquisitions to {}", a.out.display());
+    Ok(())
+}
+
+/// Four markers of a recording as the simulated wrist cluster.
+fn recording_subject(path: &Path, markers: &[String]) -> Result<Subject, CliError> {
+    if markers.len() != 4 {
+        return Err(CliError::flag(
+            "--markers",
+            markers.join(","),
+            format!(
+                "names {} markers; the simulated wrist cluster has four",
+                markers.len()
+            ),
+        ));
+    }
+    let rec = crate::io::read_recording(path)?;
+    let idx = markers
+        .iter()
+        .map(|m| rec.point_index(m))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|source| crate::sim::subject::SubjectError::Label {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    Ok(Subject::Recording {
+        recording: rec,
+        markers: idx,
+    })
+}
+
+pub fn hand_eye(a: &HandEyeArgs) -> CliResult {
+    let rig = crate::config::rig::load_rig(&a.config)?;
+    let sim = crate::sim::handeye::HandEyeSim::around_rig(
+        &rig,
+        crate::core::units::mm_to_m(a.noise_mm),
+        a.seed,
+    );
+    let rows = sim.samples(a.samples, a.seed);
+    crate::io::write_output(&a.out, crate::io::handeye::encode_samples(&rows).as_bytes())?;
+    let m = crate::config::rig::RawPose::from_isometry(&sim.t_e_m);
+    let b = crate::config::rig::RawPose::from_isometry(&sim.t_f_b);
+    println!("wrote {} samples to {}; the true mount is {:?} mm / {:?} deg, the true base {:?} mm / {:?} deg", a.samples, a.out.display(), m.translation_mm, m.rpy_deg, b.translation_mm, b.rpy_deg);
+    Ok(())
+}

@@ -1,0 +1,231 @@
+//! `robcap demo`: the simulated rig as three processes over shared memory (`launch/sim.toml`:
+//! driver, daemon, Mocap) following the bundled real recording's wrist; then the figures a
+//! person wants first (frames followed, time inside the nominal volume, centring error,
+//! latency) and a plot of the marker's path against the volume.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde_json::Value;
+
+use super::launch::LaunchOutcome;
+use super::{write_output, IpcError, IpcResult};
+use crate::config::rig::Rig;
+
+/// What one demo run measured, read from the processes' summaries.
+#[derive(Debug, Clone)]
+pub struct DemoReport {
+    pub launch: LaunchOutcome,
+    pub daemon: Value,
+    pub mocap: Value,
+    pub files: Vec<PathBuf>,
+}
+
+/// The folder of `rig.toml` and `follow.toml`: `config/` here, else the crate's own.
+fn config_dir() -> PathBuf {
+    if Path::new("config/rig.toml").exists() {
+        PathBuf::from("config")
+    } else {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config")
+    }
+}
+
+/// Runs the closed loop over shared memory on the bundled recording, writing into `out`.
+pub fn run(out: &Path) -> IpcResult<DemoReport> {
+    let recording = out.join("Vicon.c3d");
+    write_output(&recording, crate::io::BUNDLED_RECORDING)?;
+    let config = config_dir();
+    let rig = crate::config::rig::load_rig(&config.join("rig.toml"))?;
+    for f in [
+        "daemon_summary.json",
+        "mocap_summary.json",
+        "mocap_truth.csv",
+    ] {
+        let _ = std::fs::remove_file(out.join(f));
+    }
+    let launch = crate::config::launch::parse_launch(
+        include_str!("../../launch/sim.toml"),
+        Path::new("launch/sim.toml (embedded)"),
+    )?;
+    let vars: BTreeMap<String, String> = [
+        ("CONFIG", config.display().to_string()),
+        ("PREFIX", format!("robcap-demo-{}", std::process::id())),
+        ("RECORDING", recording.display().to_string()),
+        ("MARKER", "Daphnee:WRIST".to_string()),
+        ("OUT", out.display().to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    let outcome = super::launch::run(&launch, &vars, Duration::from_secs(30))?;
+    let read = |name: &str| -> IpcResult<Value> {
+        let p = out.join(name);
+        let missing = |what: String| IpcError::Output {
+            path: p.clone(),
+            source: std::io::Error::other(format!(
+                "{what} (did a process fail? see its log above)"
+            )),
+        };
+        let t = std::fs::read_to_string(&p).map_err(|e| missing(e.to_string()))?;
+        serde_json::from_str(&t).map_err(|e| missing(e.to_string()))
+    };
+    let (daemon, mocap) = (read("daemon_summary.json")?, read("mocap_summary.json")?);
+    let plot = plot(out, &rig)?;
+    Ok(DemoReport {
+        launch: outcome,
+        daemon,
+        mocap,
+        files: vec![
+            out.join("daemon_summary.json"),
+            out.join("mocap_summary.json"),
+            out.join("mocap_truth.csv"),
+            plot,
+        ],
+    })
+}
+
+impl DemoReport {
+    /// The report as the demo prints it.
+    pub fn render(&self) -> String {
+        let (d, m) = (&self.daemon, &self.mocap);
+        let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+        let mut s = String::from("\n== robcap demo: the closed loop over shared memory ==\n");
+        s += &format!("frames played by the Mocap        {}\n", m["frames"]);
+        s += &format!(
+            "frames received by the daemon     {}\n",
+            d["markers_received"]
+        );
+        s += &format!(
+            "following                         {:.2} s of {:.2} s\n",
+            f(&d["states_s"]["following"]),
+            f(&d["duration_s"])
+        );
+        s += &format!(
+            "marker inside the nominal volume  {:.1} % of frames (true position)\n",
+            100.0 * f(&m["in_nominal_fraction"])
+        );
+        s += &format!(
+            "marker visible to the bar         {:.1} %\n",
+            100.0 * f(&m["visible_fraction"])
+        );
+        s += &format!(
+            "centring error (true)             p50 {:.0} mm, p99 {:.0} mm, max {:.0} mm\n",
+            f(&m["centring_error_mm"]["p50"]),
+            f(&m["centring_error_mm"]["p99"]),
+            f(&m["centring_error_mm"]["max"])
+        );
+        s += &format!("end-to-end latency                p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (exposure → set-point published; 10 ms of it is the simulated Mocap's)\n", f(&d["end_to_end_latency_ms"]["p50"]), f(&d["end_to_end_latency_ms"]["p99"]), f(&d["end_to_end_latency_ms"]["max"]));
+        s += &format!(
+            "tick computation                  p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} late ticks\n",
+            f(&d["tick_compute_us"]["p50"]),
+            f(&d["tick_compute_us"]["p99"]),
+            f(&d["tick_compute_us"]["max"]),
+            d["late_ticks"]
+        );
+        s += &format!(
+            "wrote {}",
+            self.files
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        s
+    }
+}
+
+/// One row of `mocap_truth.csv` (written by `sim-mocap --truth-csv`).
+#[derive(Debug, serde::Deserialize)]
+struct TruthRow {
+    t_s: f64,
+    marker_x_m: f64,
+    marker_y_m: f64,
+    marker_z_m: f64,
+}
+
+fn read_truth(path: &Path) -> IpcResult<Vec<TruthRow>> {
+    let bad = |e: csv::Error| IpcError::Output {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    };
+    let mut r = csv::Reader::from_path(path).map_err(bad)?;
+    r.deserialize()
+        .collect::<Result<Vec<TruthRow>, _>>()
+        .map_err(bad)
+}
+
+/// The marker's true path in the camera frame against the nominal volume (top view), and its
+/// distance from the volume's centre over time.
+fn plot(out: &Path, rig: &Rig) -> IpcResult<PathBuf> {
+    use plotters::prelude::*;
+    crate::pipeline::plots::register_font();
+    let rows = read_truth(&out.join("mocap_truth.csv"))?;
+    let path = out.join("demo_marker_path.png");
+    let centre = rig.mocap.nominal.centre();
+    let draw = || -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::new(&path, (1200, 600)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (left, right) = root.split_horizontally(600);
+        let mut top = ChartBuilder::on(&left)
+            .caption(
+                "Marker in the moving camera frame (top view)",
+                ("sans-serif", 18),
+            )
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(-4.0f64..4.0, 0.0f64..9.0)?;
+        top.configure_mesh()
+            .x_desc("x along the bar (m)")
+            .y_desc("depth (m)")
+            .draw()?;
+        let c = rig.mocap.nominal.corners();
+        let lo = c.iter().fold((f64::INFINITY, f64::INFINITY), |a, p| {
+            (a.0.min(p.x), a.1.min(p.z))
+        });
+        let hi = c
+            .iter()
+            .fold((f64::NEG_INFINITY, f64::NEG_INFINITY), |a, p| {
+                (a.0.max(p.x), a.1.max(p.z))
+            });
+        top.draw_series(std::iter::once(Rectangle::new(
+            [lo, hi],
+            RGBColor(40, 70, 160).stroke_width(2),
+        )))?;
+        top.draw_series(LineSeries::new(
+            rows.iter().map(|r| (r.marker_x_m, r.marker_z_m)),
+            RGBColor(0, 140, 0),
+        ))?;
+        let dist: Vec<(f64, f64)> = rows
+            .iter()
+            .map(|r| {
+                let d = nalgebra::Vector3::new(r.marker_x_m, r.marker_y_m, r.marker_z_m) - centre;
+                (r.t_s, d.norm() * 1e3)
+            })
+            .collect();
+        let t_max = rows.last().map_or(1.0, |r| r.t_s).max(0.1);
+        let y_max = dist.iter().map(|p| p.1).fold(100.0, f64::max) * 1.1;
+        let mut err = ChartBuilder::on(&right)
+            .caption(
+                "Distance from the nominal volume's centre",
+                ("sans-serif", 18),
+            )
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..t_max, 0.0..y_max)?;
+        err.configure_mesh()
+            .x_desc("time (s)")
+            .y_desc("mm")
+            .draw()?;
+        err.draw_series(LineSeries::new(dist, RGBColor(0, 140, 0)))?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| IpcError::Output {
+        path: path.clone(),
+        source: std::io::Error::other(e.to_string()),
+    })?;
+    Ok(path)
+}
