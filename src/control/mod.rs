@@ -13,6 +13,7 @@
 pub mod estimator;
 pub mod qp;
 pub mod settings;
+pub mod supervisor;
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Rotation3, UnitQuaternion, Vector3, Vector6};
 use rsruckig::prelude::*;
@@ -22,49 +23,8 @@ use crate::core::kinematics::{Chain, Joints, N_JOINTS};
 use estimator::{Estimator, EstimatorSettings, Update};
 use qp::{QpPath, QpProblem, QpSolver};
 pub use settings::{FollowConfig, FollowSettings, InvalidSetting};
-
-/// The supervisor's states.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, PartialOrd, Ord)]
-#[serde(rename_all = "lowercase")]
-pub enum State {
-    /// Not enabled, or waiting for a marker; at rest.
-    Idle,
-    Following,
-    /// The marker is stale: decelerate to rest within limits and wait for it.
-    Holding,
-    /// Decelerating to rest (operator disable, stale robot state, non-finite input).
-    Stopping,
-    /// Stopped after a fault; re-enable (disable, then enable) to leave.
-    Faulted,
-}
-
-impl State {
-    pub const ALL: [State; 5] = [
-        State::Idle,
-        State::Following,
-        State::Holding,
-        State::Stopping,
-        State::Faulted,
-    ];
-    pub fn name(self) -> &'static str {
-        match self {
-            State::Idle => "idle",
-            State::Following => "following",
-            State::Holding => "holding",
-            State::Stopping => "stopping",
-            State::Faulted => "faulted",
-        }
-    }
-}
-
-/// Why the controller is stopping or faulted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub enum StopReason {
-    Disabled,
-    StaleRobotState,
-    NonFiniteInput,
-    TrajectoryError,
-}
+use supervisor::{Action, Event, Mode};
+pub use supervisor::{State, StopReason};
 
 /// One marker sample from the mobile Mocap.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,14 +86,36 @@ pub struct Report {
     pub stop_reason: Option<StopReason>,
     /// The predicted marker in C minus the volume's centre (m), while a track exists.
     pub centring_error: Option<Vector3<f64>>,
-    /// Bit i: joint i at a bound; bit 6: separation row; bit 7: the braking check overrode
-    /// the command.
-    pub active_constraints: u8,
+    /// Which constraints shaped this tick's command.
+    pub active_constraints: Constraints,
     pub solver: SolverReport,
     pub separation_m: Option<f64>,
     /// Marker samples rejected as outliers this tick.
     pub rejected: u32,
     pub setpoint: SetPoint,
+}
+
+bitflags::bitflags! {
+    /// The constraints active in a tick: a joint at a bound of the QP, the separation row,
+    /// and the braking check overriding the command.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+    pub struct Constraints: u8 {
+        const A1 = 1 << 0;
+        const A2 = 1 << 1;
+        const A3 = 1 << 2;
+        const A4 = 1 << 3;
+        const A5 = 1 << 4;
+        const A6 = 1 << 5;
+        const SEPARATION = 1 << 6;
+        const BRAKING = 1 << 7;
+    }
+}
+
+impl Constraints {
+    /// Joint `i` (0-based) at a bound.
+    pub fn joint(self, i: usize) -> bool {
+        i < N_JOINTS && self.bits() & (1 << i) != 0
+    }
 }
 
 const HISTORY: usize = 64;
@@ -157,12 +139,23 @@ pub struct Controller {
     stop_input: InputParameter<N_JOINTS>,
     stop_traj: Trajectory<N_JOINTS>,
     stop_end: DataArrayOrVec<f64, N_JOINTS>,
-    state: State,
-    stop_reason: Option<StopReason>,
+    mode: Mode,
     setpoint: Option<SetPoint>,
     history: [(f64, Joints); HISTORY],
     history_len: usize,
     history_head: usize,
+}
+
+/// The predicted marker in F: position and velocity.
+type Track = (Vector3<f64>, Vector3<f64>);
+
+/// The camera and the task geometry of one tick.
+struct TaskFrame {
+    jac: Matrix6<f64>,
+    r_fc: Matrix3<f64>,
+    o_c: Vector3<f64>,
+    centring_error: Option<Vector3<f64>>,
+    separation: Option<f64>,
 }
 
 fn joints_of(v: &Vector6<f64>) -> Joints {
@@ -215,8 +208,7 @@ impl Controller {
             t_f_b,
             centre,
             posture,
-            state: State::Idle,
-            stop_reason: None,
+            mode: Mode::IDLE,
             setpoint: None,
             history: [(f64::NEG_INFINITY, [0.0; N_JOINTS]); HISTORY],
             history_len: 0,
@@ -225,7 +217,7 @@ impl Controller {
     }
 
     pub fn state(&self) -> State {
-        self.state
+        self.mode.state
     }
 
     pub fn config(&self) -> &FollowConfig {
@@ -282,31 +274,95 @@ impl Controller {
         Some(at(self.history_len - 1).1)
     }
 
-    fn begin_stop(&mut self, reason: StopReason) {
-        if !matches!(self.state, State::Faulted) {
-            self.state = State::Stopping;
-            // a fault outranks an operator stop
-            if self.stop_reason.is_none() || reason != StopReason::Disabled {
-                self.stop_reason = Some(reason);
-            }
-        }
+    /// Tells the supervisor; returns what the joints should do.
+    fn supervise(&mut self, e: Event) -> Action {
+        let (mode, action) = supervisor::next(self.mode, e);
+        self.mode = mode;
+        action
     }
 
     /// One control tick. Never allocates, never logs, never panics on input.
     pub fn step(&mut self, inp: &TickInputs) -> Report {
-        let mut rejected = 0;
         let now = inp.now;
-        // Robot state: freshness and finiteness.
-        let robot = match inp.robot {
+        let robot = self.accept_robot(inp.robot, now);
+        if !now.is_finite() {
+            self.supervise(Event::Stop(StopReason::NonFiniteInput));
+        }
+        let Some(sp) = self.setpoint else {
+            // Never saw the robot: nothing to command.
+            return self.report(
+                None,
+                Constraints::empty(),
+                SolverReport::None,
+                None,
+                0,
+                SetPoint::default(),
+            );
+        };
+        let rejected = self.estimate(inp.markers);
+        let (prediction, fresh) = self.predict(now);
+        let action = self.supervise(Event::Inputs {
+            enable: inp.enable,
+            track: fresh && prediction.is_some(),
+            robot: robot.is_some(),
+        });
+        let task = self.task_frame(robot.map_or(sp.q, |r| r.q), prediction);
+        let (target, solver, mut active) = match (action, prediction) {
+            (Action::Follow, Some((p, v))) => self.plan(&sp, &task, &p, &v),
+            _ => ([0.0; N_JOINTS], SolverReport::None, Constraints::empty()),
+        };
+        let next = self.smooth_within_limits(&sp, &target, &mut active);
+        self.setpoint = Some(next);
+        let at_rest =
+            next.qd.iter().all(|v| v.abs() < 1e-6) && next.qdd.iter().all(|a| a.abs() < 1e-5);
+        if at_rest {
+            self.supervise(Event::AtRest);
+        }
+        self.report(
+            task.centring_error,
+            active,
+            solver,
+            task.separation,
+            rejected,
+            next,
+        )
+    }
+
+    fn report(
+        &self,
+        centring_error: Option<Vector3<f64>>,
+        active_constraints: Constraints,
+        solver: SolverReport,
+        separation_m: Option<f64>,
+        rejected: u32,
+        setpoint: SetPoint,
+    ) -> Report {
+        Report {
+            state: self.mode.state,
+            stop_reason: self.mode.stop_reason,
+            centring_error,
+            active_constraints,
+            solver,
+            separation_m,
+            rejected,
+            setpoint,
+        }
+    }
+
+    /// The robot state if it is finite and fresh (a stale one stops a moving arm, a
+    /// non-finite one always); it extends the joint history, and the first one becomes the
+    /// set-point at rest, so the arm starts where it stands.
+    fn accept_robot(&mut self, robot: Option<RobotState>, now: f64) -> Option<RobotState> {
+        let robot = match robot {
             Some(r)
                 if !(r.stamp_s.is_finite() && r.q.iter().chain(&r.qd).all(|v| v.is_finite())) =>
             {
-                self.begin_stop(StopReason::NonFiniteInput);
+                self.supervise(Event::Stop(StopReason::NonFiniteInput));
                 None
             }
             Some(r) if now - r.stamp_s > self.cfg.robot_timeout_s => {
                 if self.setpoint.is_some() {
-                    self.begin_stop(StopReason::StaleRobotState);
+                    self.supervise(Event::Stop(StopReason::StaleRobotState));
                 }
                 None
             }
@@ -315,7 +371,6 @@ impl Controller {
         if let Some(r) = robot {
             self.push_history(r.stamp_s, r.q);
             if self.setpoint.is_none() {
-                // Start from where the robot is, at rest: no jump.
                 self.setpoint = Some(SetPoint {
                     q: r.q,
                     qd: [0.0; N_JOINTS],
@@ -323,27 +378,16 @@ impl Controller {
                 });
             }
         }
-        if !now.is_finite() {
-            self.begin_stop(StopReason::NonFiniteInput);
-        }
-        let Some(sp) = self.setpoint else {
-            // Never saw the robot: nothing to command.
-            return Report {
-                state: self.state,
-                stop_reason: self.stop_reason,
-                centring_error: None,
-                active_constraints: 0,
-                solver: SolverReport::None,
-                separation_m: None,
-                rejected: 0,
-                setpoint: SetPoint::default(),
-            };
-        };
+        robot
+    }
 
-        // Markers into the estimator, each at the bar pose of its exposure.
-        for m in inp.markers {
+    /// Markers into the estimator, each at the bar pose of its exposure; returns how many
+    /// were rejected as outliers. A non-finite sample stops the arm.
+    fn estimate(&mut self, markers: &[MarkerSample]) -> u32 {
+        let mut rejected = 0;
+        for m in markers {
             if !(m.exposure_s.is_finite() && m.position_c.iter().all(|v| v.is_finite())) {
-                self.begin_stop(StopReason::NonFiniteInput);
+                self.supervise(Event::Stop(StopReason::NonFiniteInput));
                 continue;
             }
             let pose = match m.bar_pose {
@@ -358,38 +402,26 @@ impl Controller {
                 rejected += 1;
             }
         }
+        rejected
+    }
+
+    /// The marker's position and velocity in F when this tick's set-point takes effect (if a
+    /// track exists and its speed is plausible), and whether the track is fresh.
+    fn predict(&self, now: f64) -> (Option<Track>, bool) {
         let fresh = self
             .estimator
             .last_measurement()
             .is_some_and(|t| now - t <= self.cfg.marker_timeout_s);
-        let t_eff = now + self.cfg.effect_latency_s;
         let prediction = self
             .estimator
-            .predict(t_eff)
+            .predict(now + self.cfg.effect_latency_s)
             .filter(|(_, v)| v.norm() <= self.cfg.max_marker_speed);
+        (prediction, fresh)
+    }
 
-        // Supervisor transitions.
-        match self.state {
-            State::Idle if inp.enable && fresh && robot.is_some() && prediction.is_some() => {
-                self.state = State::Following
-            }
-            State::Following | State::Holding if !inp.enable => {
-                self.begin_stop(StopReason::Disabled)
-            }
-            State::Following if !fresh || prediction.is_none() => self.state = State::Holding,
-            State::Holding if fresh && prediction.is_some() && robot.is_some() => {
-                self.state = State::Following
-            }
-            State::Faulted if !inp.enable => {
-                self.state = State::Idle;
-                self.stop_reason = None;
-            }
-            _ => {}
-        }
-
-        // Camera and task.
-        let q_meas = robot.map_or(sp.q, |r| r.q);
-        let (x_b, jac) = self.chain.jacobian(&q_meas, &self.t_e_c);
+    /// The camera at the measured joints, its Jacobian, and where the prediction lies.
+    fn task_frame(&self, q: Joints, prediction: Option<Track>) -> TaskFrame {
+        let (x_b, jac) = self.chain.jacobian(&q, &self.t_e_c);
         let cam = self.t_f_b * x_b;
         let r_fc = cam.rotation.to_rotation_matrix().into_inner();
         let o_c = cam.translation.vector;
@@ -400,74 +432,67 @@ impl Controller {
             ),
             None => (None, None),
         };
-
-        let mut solver = SolverReport::None;
-        let mut active = 0u8;
-        let mut target = [0.0; N_JOINTS];
-        if self.state == State::Following {
-            if let Some((p, v)) = prediction {
-                let pb = self.problem(&sp, &jac, &r_fc, &o_c, &p, &v);
-                let sol = self.qp.solve(&pb);
-                active = sol.active;
-                match sol.path {
-                    QpPath::Unconstrained => {
-                        solver = SolverReport::Unconstrained;
-                        target = joints_of(&sol.qd);
-                    }
-                    QpPath::Solved { iterations } => {
-                        solver = SolverReport::Solved { iterations };
-                        target = joints_of(&sol.qd);
-                    }
-                    QpPath::Failed { .. } => solver = SolverReport::Fallback,
-                }
-            }
+        TaskFrame {
+            jac,
+            r_fc,
+            o_c,
+            centring_error,
+            separation,
         }
+    }
 
-        // Jerk-limited smoothing of the target velocity (zero unless following), kept only
-        // if the bar could still stop inside the joint limits from where it leads; otherwise
-        // brake now. From rest within the limits this keeps every later set-point stoppable
-        // (the rest of a time-optimal stop is the time-optimal stop), so the position limits
-        // hold whatever the QP, the marker or the operator do.
-        let mut next = self.smooth(&sp, &target);
+    /// The follow QP's joint velocities (zero if it failed), how they came about, and the
+    /// constraints that shaped them.
+    fn plan(
+        &mut self,
+        sp: &SetPoint,
+        t: &TaskFrame,
+        p: &Vector3<f64>,
+        v: &Vector3<f64>,
+    ) -> (Joints, SolverReport, Constraints) {
+        let pb = self.problem(sp, &t.jac, &t.r_fc, &t.o_c, p, v);
+        let sol = self.qp.solve(&pb);
+        let active = Constraints::from_bits_retain(sol.active);
+        match sol.path {
+            QpPath::Unconstrained => (joints_of(&sol.qd), SolverReport::Unconstrained, active),
+            QpPath::Solved { iterations } => (
+                joints_of(&sol.qd),
+                SolverReport::Solved { iterations },
+                active,
+            ),
+            QpPath::Failed { .. } => ([0.0; N_JOINTS], SolverReport::Fallback, active),
+        }
+    }
+
+    /// Jerk-limited smoothing of the target velocity (zero unless following), kept only if
+    /// the bar could still stop inside the joint limits from where it leads; otherwise brake
+    /// now. From rest within the limits this keeps every later set-point stoppable (the rest
+    /// of a time-optimal stop is the time-optimal stop), so the position limits hold whatever
+    /// the QP, the marker or the operator do. If Ruckig refuses, hold the position and stop
+    /// with a fault.
+    fn smooth_within_limits(
+        &mut self,
+        sp: &SetPoint,
+        target: &Joints,
+        active: &mut Constraints,
+    ) -> SetPoint {
+        let mut next = self.smooth(sp, target);
         if let Some(n) = next {
             if target.iter().any(|v| *v != 0.0) && !self.stoppable(&n) {
-                next = self.smooth(&sp, &[0.0; N_JOINTS]);
-                active |= 1 << 7;
+                next = self.smooth(sp, &[0.0; N_JOINTS]);
+                *active |= Constraints::BRAKING;
             }
         }
-        let next = match next {
+        match next {
             Some(n) => n,
             None => {
-                // Ruckig refused the input: hold the position and stop with a fault.
-                self.begin_stop(StopReason::TrajectoryError);
+                self.supervise(Event::Stop(StopReason::TrajectoryError));
                 SetPoint {
                     q: sp.q,
                     qd: [0.0; N_JOINTS],
                     qdd: [0.0; N_JOINTS],
                 }
             }
-        };
-        self.setpoint = Some(next);
-        let at_rest =
-            next.qd.iter().all(|v| v.abs() < 1e-6) && next.qdd.iter().all(|a| a.abs() < 1e-5);
-        if self.state == State::Stopping && at_rest {
-            self.state = match self.stop_reason {
-                Some(StopReason::Disabled) | None => State::Idle,
-                Some(_) => State::Faulted,
-            };
-            if self.state == State::Idle {
-                self.stop_reason = None;
-            }
-        }
-        Report {
-            state: self.state,
-            stop_reason: self.stop_reason,
-            centring_error,
-            active_constraints: active,
-            solver,
-            separation_m: separation,
-            rejected,
-            setpoint: next,
         }
     }
 

@@ -15,7 +15,7 @@ use super::messages::*;
 use super::{clean_dead_nodes, iox, node, publisher, subscriber, IpcError, IpcResult};
 use crate::config::rig::Rig;
 use crate::control::{
-    Controller, FollowConfig, MarkerSample, Report, RobotState, SolverReport, State, TickInputs,
+    Controller, FollowConfig, MarkerSample, Report, RobotState, State, TickInputs,
 };
 use crate::core::stats::{percentiles, Percentiles};
 
@@ -37,13 +37,7 @@ pub struct DaemonOptions {
 }
 
 fn state_code(s: State) -> u32 {
-    match s {
-        State::Idle => 0,
-        State::Following => 1,
-        State::Holding => 2,
-        State::Stopping => 3,
-        State::Faulted => 4,
-    }
+    StateCode::from(s).0
 }
 
 /// Applies the Linux real-time options, each reporting clearly when the OS refuses.
@@ -307,12 +301,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
             stamp_ns: done,
             centring_error_m: [e.x, e.y, e.z],
             centring_valid: r.centring_error.is_some() as u32,
-            solver: match r.solver {
-                SolverReport::None => 0,
-                SolverReport::Unconstrained => 1,
-                SolverReport::Solved { .. } => 2,
-                SolverReport::Fallback => 3,
-            },
+            solver: SolverCode::from(r.solver).0,
             tick_ns: done - start,
             marker_age_ns: age,
             markers_received: markers_rx,

@@ -93,6 +93,39 @@ pub struct Command {
     pub sequence: u64,
 }
 
+/// The wire code of a supervisor state (`SetPoint.state`, `Status.state`, docs/ipc.md):
+/// 0 idle, 1 following, 2 holding, 3 stopping, 4 faulted.
+pub struct StateCode(pub u32);
+
+impl From<crate::control::State> for StateCode {
+    fn from(s: crate::control::State) -> Self {
+        use crate::control::State::*;
+        StateCode(match s {
+            Idle => 0,
+            Following => 1,
+            Holding => 2,
+            Stopping => 3,
+            Faulted => 4,
+        })
+    }
+}
+
+/// The wire code of how a tick's joint velocities came about (`Status.solver`): 0 none,
+/// 1 unconstrained optimum, 2 QP solved, 3 fallback.
+pub struct SolverCode(pub u32);
+
+impl From<crate::control::SolverReport> for SolverCode {
+    fn from(s: crate::control::SolverReport) -> Self {
+        use crate::control::SolverReport::*;
+        SolverCode(match s {
+            None => 0,
+            Unconstrained => 1,
+            Solved { .. } => 2,
+            Fallback => 3,
+        })
+    }
+}
+
 pub const COMMAND_ENABLE: u32 = 1;
 pub const COMMAND_DISABLE: u32 = 2;
 
@@ -167,5 +200,29 @@ impl JointState {
             positions_rad: q,
             velocities_rad_s: qd,
         }
+    }
+}
+
+#[cfg(test)]
+mod codes {
+    use super::*;
+    use crate::control::{SolverReport, State};
+
+    /// The codes docs/ipc.md gives for every state and solver path.
+    #[test]
+    fn wire_codes_match_the_document() {
+        let doc = include_str!("../../docs/ipc.md");
+        assert!(doc.contains("0 idle, 1 following, 2 holding, 3 stopping, 4 faulted"));
+        assert!(doc.contains("0 none, 1 unconstrained optimum, 2 QP solved, 3 fallback"));
+        let states: Vec<u32> = State::ALL.iter().map(|s| StateCode::from(*s).0).collect();
+        assert_eq!(states, [0, 1, 2, 3, 4]);
+        let solvers = [
+            SolverReport::None,
+            SolverReport::Unconstrained,
+            SolverReport::Solved { iterations: 3 },
+            SolverReport::Fallback,
+        ]
+        .map(|s| SolverCode::from(s).0);
+        assert_eq!(solvers, [0, 1, 2, 3]);
     }
 }
