@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use robcap::config::rig::{load_rig, Rig};
 use robcap::core::handeye::HandEyeLimits;
+use robcap::core::rng::Rng;
 use robcap::io::handeye::{encode_samples, parse_samples};
 use robcap::pipeline::handeye::{bar_pose, run};
-use robcap::sim::dataset::Rng;
 use robcap::sim::handeye::HandEyeSim;
 
 fn rig() -> Rig {

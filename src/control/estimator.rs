@@ -150,7 +150,7 @@ impl Estimator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::dataset::Rng;
+    use crate::core::rng::Rng;
 
     fn settings() -> EstimatorSettings {
         EstimatorSettings {

@@ -443,7 +443,7 @@ fn box_qp(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::dataset::Rng;
+    use crate::core::rng::Rng;
 
     fn random_problem(rng: &mut Rng, tight: bool) -> QpProblem {
         let m = Matrix6::from_fn(|_, _| rng.range(-1.0, 1.0));

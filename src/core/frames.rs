@@ -420,7 +420,7 @@ mod tests {
 
     #[test]
     fn smoothing_is_exact_for_quadratic_translation_and_cuts_noise() {
-        let mut rng = crate::sim::dataset::Rng::new(3);
+        let mut rng = crate::core::rng::Rng::new(3);
         let truth = |f: usize| v(0.01 * f as f64, 0.0005 * (f * f) as f64, 1.0);
         let poses: Vec<Option<PlatePose>> = (0..200)
             .map(|f| {

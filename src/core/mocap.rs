@@ -168,7 +168,7 @@ mod tests {
             half_y_rad: 0.3,
         };
         // Monte Carlo of the frustum inside its bounding box agrees with the formula
-        let mut rng = crate::sim::dataset::Rng::new(5);
+        let mut rng = crate::core::rng::Rng::new(5);
         let (hx, hy) = (7.0 * 0.5f64.tan(), 7.0 * 0.3f64.tan());
         let n = 200_000;
         let inside = (0..n)

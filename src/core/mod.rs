@@ -10,5 +10,6 @@ pub mod handeye;
 pub mod kinematics;
 pub mod mocap;
 pub mod recording;
+pub mod rng;
 pub mod stats;
 pub mod units;

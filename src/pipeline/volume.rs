@@ -15,7 +15,7 @@ use serde::Serialize;
 use crate::config::rig::Rig;
 use crate::core::kinematics::{Joints, N_JOINTS};
 use crate::core::mocap::Volume;
-use crate::sim::dataset::Rng;
+use crate::core::rng::Rng;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct VolumeOptions {

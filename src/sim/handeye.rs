@@ -5,8 +5,8 @@ use nalgebra::{Isometry3, Point3, Vector3};
 
 use crate::core::frames::PlateGeometry;
 use crate::core::kinematics::{Chain, Joints, N_JOINTS};
+use crate::core::rng::Rng;
 use crate::io::handeye::RawSample;
-use crate::sim::dataset::Rng;
 
 /// What is simulated.
 #[derive(Debug, Clone)]

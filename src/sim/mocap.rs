@@ -6,7 +6,7 @@
 use nalgebra::Vector3;
 
 use crate::core::mocap::MocapModel;
-use crate::sim::dataset::Rng;
+use crate::core::rng::Rng;
 
 /// One simulated sample.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -6,7 +6,7 @@ use nalgebra::{Isometry3, Rotation3, Vector3};
 use serde::Serialize;
 
 use crate::core::recording::{LabelError, Recording};
-use crate::sim::dataset::Rng;
+use crate::core::rng::Rng;
 
 /// A marker path at a fixed rate.
 #[derive(Debug, Clone, PartialEq)]

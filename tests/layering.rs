@@ -1,0 +1,152 @@
+//! The layering, enforced by reading the source (a tidy test, as rust-analyzer has one):
+//! `core` uses nothing of the crate outside `core` and no clock, file, network or log;
+//! `control` uses only `core` (and itself) and no clock, file, network or log; nothing in
+//! the library uses `cli`.
+
+use std::path::{Path, PathBuf};
+
+fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            rust_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+/// The code lines of a file (comments dropped), numbered from 1.
+fn code_lines(path: &Path) -> Vec<(usize, String)> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .enumerate()
+        .filter_map(|(i, l)| {
+            let code = match l.find("//") {
+                Some(k) => &l[..k],
+                None => l,
+            };
+            (!code.trim().is_empty()).then(|| (i + 1, code.to_string()))
+        })
+        .collect()
+}
+
+/// Every `crate::<module>` a line names.
+fn crate_modules(line: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut rest = line;
+    while let Some(i) = rest.find("crate::") {
+        let after = &rest[i + "crate::".len()..];
+        let name: String = after
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect();
+        // `crate::{a, b}` lists several
+        if after.starts_with('{') {
+            let end = after.find('}').unwrap_or(after.len());
+            for part in after[1..end].split(',') {
+                let m: String = part
+                    .trim()
+                    .chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_')
+                    .collect();
+                if !m.is_empty() {
+                    out.push(m);
+                }
+            }
+        } else if !name.is_empty() {
+            out.push(name);
+        }
+        rest = after;
+    }
+    out
+}
+
+fn src() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("src")
+}
+
+fn violations(layer: &str, allowed: &[&str], banned: &[&str]) -> Vec<String> {
+    let mut files = Vec::new();
+    rust_files(&src().join(layer), &mut files);
+    assert!(!files.is_empty(), "no files under src/{layer}");
+    let mut bad = Vec::new();
+    for f in files {
+        for (n, line) in code_lines(&f) {
+            for m in crate_modules(&line) {
+                if !allowed.contains(&m.as_str()) {
+                    bad.push(format!("{}:{n}: uses crate::{m}", f.display()));
+                }
+            }
+            for b in banned {
+                if line.contains(b) {
+                    bad.push(format!("{}:{n}: uses {b}", f.display()));
+                }
+            }
+        }
+    }
+    bad
+}
+
+/// What a pure layer may not touch: clocks, files, the network, processes, logs.
+const IMPURE: &[&str] = &[
+    "std::fs",
+    "std::time",
+    "Instant",
+    "SystemTime",
+    "std::net",
+    "std::process",
+    "std::thread",
+    "println!",
+    "eprintln!",
+    "tracing::",
+    "libc::",
+];
+
+#[test]
+fn core_uses_only_core_and_nothing_impure() {
+    let bad = violations("core", &["core"], IMPURE);
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}
+
+#[test]
+fn control_uses_only_core_and_nothing_impure() {
+    let bad = violations("control", &["core", "control"], IMPURE);
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}
+
+#[test]
+fn nothing_in_the_library_uses_the_cli() {
+    let mut files = Vec::new();
+    rust_files(&src(), &mut files);
+    let cli = src().join("cli");
+    let mut bad = Vec::new();
+    for f in files
+        .iter()
+        .filter(|f| !f.starts_with(&cli) && !f.ends_with("main.rs"))
+    {
+        for (n, line) in code_lines(f) {
+            if crate_modules(&line).iter().any(|m| m == "cli") || line.contains("robcap::cli") {
+                bad.push(format!("{}:{n}", f.display()));
+            }
+        }
+    }
+    assert!(
+        bad.is_empty(),
+        "the library uses the CLI:\n{}",
+        bad.join("\n")
+    );
+}
+
+/// The checker itself: it must see what it is meant to refuse.
+#[test]
+fn the_checker_sees_paths_and_lists() {
+    assert_eq!(crate_modules("use crate::io::c3d;"), ["io"]);
+    assert_eq!(crate_modules("use crate::{core, sim::x};"), ["core", "sim"]);
+    assert_eq!(
+        crate_modules("let r = crate::sim::dataset::Rng::new(crate::core::x);"),
+        ["sim", "core"]
+    );
+    assert!(crate_modules("use super::x;").is_empty());
+}
