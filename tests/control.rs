@@ -168,8 +168,8 @@ fn the_same_replay_twice_is_bit_identical() {
         assert_eq!(x, y);
     }
     assert_eq!(
-        robcap::pipeline::replay::ticks_csv(&a),
-        robcap::pipeline::replay::ticks_csv(&b)
+        robcap::pipeline::replay::ticks_csv(&a).unwrap(),
+        robcap::pipeline::replay::ticks_csv(&b).unwrap()
     );
 }
 

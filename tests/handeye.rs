@@ -154,7 +154,7 @@ fn robot_kinematics_alone_against_the_oab_method() {
 fn sample_files_round_trip_and_errors_name_the_line() {
     let r = rig();
     let rows = HandEyeSim::around_rig(&r, 0.1e-3, 14).samples(5, 15);
-    let back = parse_samples(&encode_samples(&rows)).unwrap();
+    let back = parse_samples(&encode_samples(&rows).unwrap()).unwrap();
     for ((q, m), (q2, m2)) in rows.iter().zip(&back) {
         for i in 0..6 {
             assert!((q[i] - q2[i]).abs() < 1e-7);
@@ -163,7 +163,7 @@ fn sample_files_round_trip_and_errors_name_the_line() {
             assert!((m[k] - m2[k]).norm() < 1e-6);
         }
     }
-    let text = encode_samples(&rows);
+    let text = encode_samples(&rows).unwrap();
     let mut lines: Vec<String> = text.lines().map(String::from).collect();
     lines[2] = lines[2].replacen(',', ",x", 1);
     let e = parse_samples(&lines.join("\n")).unwrap_err();

@@ -132,10 +132,10 @@ pub fn run(a: &Args) -> CliResult {
     let json = serde_json::to_string_pretty(&summary)
         .map_err(|e| crate::io::OutputError::new(&path, e))?;
     crate::io::write_output(&path, json.as_bytes())?;
-    crate::io::write_output(
-        &out_dir.join("ticks.csv"),
-        crate::pipeline::replay::ticks_csv(&follow).as_bytes(),
-    )?;
+    let ticks = out_dir.join("ticks.csv");
+    let text = crate::pipeline::replay::ticks_csv(&follow)
+        .map_err(|e| crate::io::OutputError::new(&ticks, e))?;
+    crate::io::write_output(&ticks, text.as_bytes())?;
     let plots = crate::pipeline::replay::plots(&out_dir, &rig, &follow, &still)?;
     println!("{}", crate::pipeline::replay::render(&summary, elapsed));
     println!(

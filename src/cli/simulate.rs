@@ -115,7 +115,9 @@ pub fn hand_eye(a: &HandEyeArgs) -> CliResult {
         a.seed,
     );
     let rows = sim.samples(a.samples, a.seed);
-    crate::io::write_output(&a.out, crate::io::handeye::encode_samples(&rows).as_bytes())?;
+    let text = crate::io::handeye::encode_samples(&rows)
+        .map_err(|e| crate::io::OutputError::new(&a.out, e))?;
+    crate::io::write_output(&a.out, text.as_bytes())?;
     let m = crate::config::rig::RawPose::from_isometry(&sim.t_e_m);
     let b = crate::config::rig::RawPose::from_isometry(&sim.t_f_b);
     println!("wrote {} samples to {}; the true mount is {:?} mm / {:?} deg, the true base {:?} mm / {:?} deg", a.samples, a.out.display(), m.translation_mm, m.rpy_deg, b.translation_mm, b.rpy_deg);

@@ -2,7 +2,6 @@
 //! Coordinates are in millimetres (the unit of C3D files and of lab spreadsheets), time in
 //! seconds; a missing sample is three empty cells. Residuals are not stored.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
@@ -29,44 +28,127 @@ pub enum CsvError {
     Unwritable { path: PathBuf, what: String },
 }
 
-/// Renders a recording as CSV text.
-pub fn encode_csv(rec: &Recording) -> Result<String, String> {
-    if let Some(l) = rec
-        .labels
-        .iter()
-        .find(|l| l.contains([',', '"', '\n', '\r']))
+/// A CSV table written through the csv crate: a header, then rows of cells (quoted where a
+/// cell needs it). Every CSV robcap writes goes through here.
+pub struct Table {
+    w: csv::Writer<Vec<u8>>,
+}
+
+impl Table {
+    pub fn new<I, T>(header: I) -> Result<Self, csv::Error>
+    where
+        I: IntoIterator<Item = T>,
+        T: AsRef<[u8]>,
     {
-        return Err(format!("label {l:?} contains a comma, quote or line break"));
+        let mut w = csv::WriterBuilder::new()
+            .terminator(csv::Terminator::Any(b'\n'))
+            .from_writer(Vec::new());
+        w.write_record(header)?;
+        Ok(Self { w })
     }
-    let mut s = String::from("frame,time");
-    for l in &rec.labels {
-        let _ = write!(s, ",{l}_x,{l}_y,{l}_z");
+
+    pub fn row<I, T>(&mut self, cells: I) -> Result<(), csv::Error>
+    where
+        I: IntoIterator<Item = T>,
+        T: AsRef<[u8]>,
+    {
+        self.w.write_record(cells)
     }
-    s.push('\n');
-    for f in 0..rec.n_frames() {
-        let _ = write!(
-            s,
-            "{},{}",
-            rec.first_frame as usize + f,
-            f as f64 / rec.rate_hz
-        );
-        for p in 0..rec.n_points() {
-            match rec.position(f, p) {
-                Some(v) => {
-                    let _ = write!(s, ",{},{},{}", m_to_mm(v.x), m_to_mm(v.y), m_to_mm(v.z));
+
+    pub fn finish(self) -> Result<String, csv::Error> {
+        let bytes = self
+            .w
+            .into_inner()
+            .map_err(|e| csv::Error::from(e.into_error()))?;
+        String::from_utf8(bytes).map_err(|e| csv::Error::from(std::io::Error::other(e)))
+    }
+}
+
+/// The records of CSV text with their 1-based line numbers, cells trimmed, blank lines and
+/// (if `comment` is given) comment lines skipped; a malformed record is an error naming its
+/// line.
+pub fn records(
+    text: &str,
+    comment: Option<u8>,
+) -> impl Iterator<Item = Result<(usize, csv::StringRecord), (usize, String)>> + '_ {
+    let mut r = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .comment(comment)
+        .from_reader(text.as_bytes());
+    let mut at = 0usize;
+    std::iter::from_fn(move || loop {
+        let mut rec = csv::StringRecord::new();
+        match r.read_record(&mut rec) {
+            Ok(false) => return None,
+            Ok(true) => {
+                at = rec
+                    .position()
+                    .map_or(at + 1, |p| record_line(text, p, comment));
+                if rec.iter().all(str::is_empty) {
+                    continue; // a line of blanks
                 }
-                None => s.push_str(",,,"),
+                return Some(Ok((at, rec)));
+            }
+            Err(e) => {
+                let line = e.position().map_or(at + 1, |p| p.line() as usize);
+                return Some(Err((line, e.to_string())));
             }
         }
-        s.push('\n');
+    })
+}
+
+/// The line a record really starts on: the csv crate's position points at the blank or
+/// comment lines it skipped before the record.
+fn record_line(text: &str, p: &csv::Position, comment: Option<u8>) -> usize {
+    let bytes = text.as_bytes();
+    let (mut at, mut line) = (p.byte() as usize, p.line() as usize);
+    while let Some(&b) = bytes.get(at) {
+        match b {
+            b'\n' => line += 1,
+            b'\r' => {}
+            c if Some(c) == comment => match bytes[at..].iter().position(|&b| b == b'\n') {
+                Some(k) => {
+                    at += k;
+                    line += 1;
+                }
+                None => break,
+            },
+            _ => break,
+        }
+        at += 1;
     }
-    Ok(s)
+    line
+}
+
+/// Renders a recording as CSV text.
+pub fn encode_csv(rec: &Recording) -> Result<String, csv::Error> {
+    let mut header = vec!["frame".to_string(), "time".to_string()];
+    for l in &rec.labels {
+        header.extend(["_x", "_y", "_z"].map(|a| format!("{l}{a}")));
+    }
+    let mut t = Table::new(&header)?;
+    let mut row: Vec<String> = Vec::with_capacity(header.len());
+    for f in 0..rec.n_frames() {
+        row.clear();
+        row.push((rec.first_frame as usize + f).to_string());
+        row.push((f as f64 / rec.rate_hz).to_string());
+        for p in 0..rec.n_points() {
+            match rec.position(f, p) {
+                Some(v) => row.extend([v.x, v.y, v.z].map(|c| m_to_mm(c).to_string())),
+                None => row.extend(["", "", ""].map(String::from)),
+            }
+        }
+        t.row(&row)?;
+    }
+    t.finish()
 }
 
 pub fn write_csv(path: &Path, rec: &Recording) -> Result<(), CsvError> {
-    let text = encode_csv(rec).map_err(|what| CsvError::Unwritable {
+    let text = encode_csv(rec).map_err(|e| CsvError::Unwritable {
         path: path.to_path_buf(),
-        what,
+        what: e.to_string(),
     })?;
     crate::io::write_atomically(path, text.as_bytes()).map_err(|source| CsvError::Io {
         path: path.to_path_buf(),
@@ -88,20 +170,17 @@ pub fn read_csv(path: &Path) -> Result<Recording, CsvError> {
 
 /// Parses CSV text; errors carry the 1-based line number.
 pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines
+    let mut lines = records(text, None);
+    let (hl, header) = lines
         .next()
-        .ok_or((1, "empty file, no header".to_string()))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+        .ok_or((1, "empty file, no header".to_string()))??;
+    let cols: Vec<&str> = header.iter().collect();
     if cols.len() < 2 || cols[0] != "frame" || cols[1] != "time" {
-        return Err((1, "header must start with frame,time".into()));
+        return Err((hl, "header must start with frame,time".into()));
     }
     if (cols.len() - 2) % 3 != 0 {
         return Err((
-            1,
+            hl,
             format!(
                 "{} marker columns is not a multiple of 3 (x, y, z per marker)",
                 cols.len() - 2
@@ -111,12 +190,12 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
     let mut labels = Vec::new();
     for (k, chunk) in cols[2..].chunks(3).enumerate() {
         let label = chunk[0].strip_suffix("_x").ok_or((
-            1,
+            hl,
             format!("column {} is {:?}, expected <label>_x", 3 + 3 * k, chunk[0]),
         ))?;
         for (axis, c) in ["_y", "_z"].iter().zip(&chunk[1..]) {
             if c.strip_suffix(axis) != Some(label) {
-                return Err((1, format!("column {c:?} should be {label}{axis}")));
+                return Err((hl, format!("column {c:?} should be {label}{axis}")));
             }
         }
         labels.push(label.to_string());
@@ -125,9 +204,11 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
     let mut samples = Vec::new();
     let mut times = Vec::new();
     let mut first_frame = None;
-    for (i, line) in lines {
-        let lineno = i + 1;
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+    let mut first_data_line = None;
+    for row in lines {
+        let (lineno, row) = row?;
+        first_data_line.get_or_insert(lineno);
+        let cells: Vec<&str> = row.iter().collect();
         if cells.len() != 2 + 3 * n {
             return Err((
                 lineno,
@@ -189,19 +270,25 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
             samples.push(sample);
         }
     }
+    let data_line = first_data_line.unwrap_or(hl + 1);
     let rate = match times.as_slice() {
-        [] | [_] => return Err((2, "fewer than two frames: the rate cannot be known".into())),
+        [] | [_] => {
+            return Err((
+                data_line,
+                "fewer than two frames: the rate cannot be known".into(),
+            ))
+        }
         [t0, .., tn] => {
             let dt = (tn - t0) / (times.len() - 1) as f64;
             if dt.is_nan() || dt <= 0.0 {
-                return Err((2, "time does not increase".into()));
+                return Err((data_line, "time does not increase".into()));
             }
             // A rate is a round number of Hz in practice; keep the precision the file gives.
             1.0 / dt
         }
     };
     let mut rec = Recording::from_samples(rate, labels, samples)
-        .ok_or((1, "inconsistent table".to_string()))?;
+        .ok_or((hl, "inconsistent table".to_string()))?;
     rec.first_frame = first_frame.unwrap_or(1);
     Ok(rec)
 }
@@ -221,6 +308,31 @@ mod tests {
         assert_eq!(parse_csv(bad).unwrap_err().0, 1);
         let bad = "frame,time,A_x,A_y,A_z\n1,0,NaN,2,3\n2,0.01,1,2,3\n";
         assert_eq!(parse_csv(bad).unwrap_err().0, 2);
+    }
+
+    #[test]
+    fn line_numbers_count_blank_and_comment_lines() {
+        let bad = "frame,time,A_x,A_y,A_z\n1,0,1,2,3\n\n\r\n2,0.01,1,,3\n";
+        assert_eq!(parse_csv(bad).unwrap_err().0, 5);
+        let lines: Vec<usize> = records("# c\nh\n\n# c\nx\n", Some(b'#'))
+            .map(|r| r.unwrap().0)
+            .collect();
+        assert_eq!(lines, [2, 5]);
+    }
+
+    #[test]
+    fn quoted_cells_and_labels_round_trip() {
+        let mut rec = Recording::new(100.0, vec!["a,b \"c\"".into()]);
+        let s = Some(Sample {
+            position: Vector3::new(1.0, 2.0, 3.0),
+            residual: 0.0,
+        });
+        rec.push_frame(&[s]);
+        rec.push_frame(&[None]);
+        let back = parse_csv(&encode_csv(&rec).unwrap()).unwrap();
+        assert_eq!(back.labels, rec.labels);
+        assert_eq!(back.position(0, 0), rec.position(0, 0));
+        assert_eq!(back.position(1, 0), None);
     }
 
     #[test]

@@ -4,7 +4,6 @@
 //! and the frame markers O, A, B as the fixed Mocap sees them, in mm in F:
 //! `a1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg,O_x,O_y,O_z,A_x,A_y,A_z,B_x,B_y,B_z`.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
@@ -37,22 +36,19 @@ pub enum SamplesError {
 /// One sample: joints (rad) and O, A, B (m, in F).
 pub type RawSample = (Joints, [Vector3<f64>; 3]);
 
+/// Parses a sample file (`#` starts a comment line); errors carry the 1-based line number.
 pub fn parse_samples(text: &str) -> Result<Vec<RawSample>, (usize, String)> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
-    let (hl, header) = lines.next().ok_or((1, "empty file".to_string()))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    if cols != HEADER {
-        return Err((hl + 1, format!("header must be {}", HEADER.join(","))));
+    let mut lines = super::csv::records(text, Some(b'#'));
+    let (hl, header) = lines.next().ok_or((1, "empty file".to_string()))??;
+    if header.iter().ne(HEADER) {
+        return Err((hl, format!("header must be {}", HEADER.join(","))));
     }
     let mut out = Vec::new();
-    for (i, line) in lines {
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+    for row in lines {
+        let (line, cells) = row?;
         if cells.len() != HEADER.len() {
             return Err((
-                i + 1,
+                line,
                 format!("{} cells, expected {}", cells.len(), HEADER.len()),
             ));
         }
@@ -60,9 +56,9 @@ pub fn parse_samples(text: &str) -> Result<Vec<RawSample>, (usize, String)> {
         for (k, (c, slot)) in cells.iter().zip(v.iter_mut()).enumerate() {
             *slot = c
                 .parse()
-                .map_err(|_| (i + 1, format!("{}: {c:?} is not a number", HEADER[k])))?;
+                .map_err(|_| (line, format!("{}: {c:?} is not a number", HEADER[k])))?;
             if !slot.is_finite() {
-                return Err((i + 1, format!("{}: {c} is not finite", HEADER[k])));
+                return Err((line, format!("{}: {c} is not finite", HEADER[k])));
             }
         }
         let q: Joints = std::array::from_fn(|j| v[j].to_radians());
@@ -84,23 +80,15 @@ pub fn read_samples(path: &Path) -> Result<Vec<RawSample>, SamplesError> {
     })
 }
 
-pub fn encode_samples(samples: &[RawSample]) -> String {
-    let mut s = HEADER.join(",");
-    s.push('\n');
+pub fn encode_samples(samples: &[RawSample]) -> Result<String, csv::Error> {
+    let mut t = super::csv::Table::new(HEADER)?;
     for (q, p) in samples {
-        let q: Vec<String> = q.iter().map(|v| format!("{:.6}", v.to_degrees())).collect();
-        let _ = write!(s, "{}", q.join(","));
+        let mut row: Vec<String> = q.iter().map(|v| format!("{:.6}", v.to_degrees())).collect();
         for v in p {
-            let _ = write!(
-                s,
-                ",{:.4},{:.4},{:.4}",
-                m_to_mm(v.x),
-                m_to_mm(v.y),
-                m_to_mm(v.z)
-            );
+            row.extend([v.x, v.y, v.z].map(|c| format!("{:.4}", m_to_mm(c))));
         }
-        s.push('\n');
+        t.row(&row)?;
     }
     debug_assert_eq!(N_JOINTS, 6);
-    s
+    t.finish()
 }

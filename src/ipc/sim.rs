@@ -12,7 +12,7 @@ use nalgebra::Point3;
 use serde::Serialize;
 
 use super::messages::*;
-use super::{clean_dead_nodes, latest, node, publisher, subscriber, IpcResult};
+use super::{clean_dead_nodes, latest, node, publisher, subscriber, IpcError, IpcResult};
 use crate::config::rig::Rig;
 use crate::sim::closed_loop::truth_at;
 use crate::sim::mocap::MocapSim;
@@ -105,7 +105,20 @@ pub fn run_mocap(
         (0usize, 0usize, 0usize, 0usize, 0usize, 0usize);
     let mut robot_seen = false;
     let mut errs: Vec<f64> = Vec::new();
-    let mut rows = String::from("t_s,marker_x_m,marker_y_m,marker_z_m,in_nominal,seen\n");
+    let table = |e: csv::Error| IpcError::Output {
+        path: truth_csv.clone().unwrap_or_default(),
+        source: std::io::Error::other(e),
+    };
+    let mut rows = crate::io::csv::Table::new([
+        "t_s",
+        "marker_x_m",
+        "marker_y_m",
+        "marker_z_m",
+        "in_nominal",
+        "seen",
+    ])
+    .map_err(table)?;
+    let mut row_error = None;
     let mut seq = 0u64;
     let centre = rig.mocap.nominal.centre();
     tracing::info!(
@@ -156,15 +169,16 @@ pub fn run_mocap(
                     f.positions_m[0] = [p.x, p.y, p.z];
                     f.valid[0] = 1;
                 }
-                rows.push_str(&format!(
-                    "{:.4},{:.5},{:.5},{:.5},{},{}\n",
-                    next_exposure,
-                    p_c.x,
-                    p_c.y,
-                    p_c.z,
-                    rig.mocap.nominal.contains(&p_c) as u8,
-                    obs.position.is_some() as u8
-                ));
+                if let Err(e) = rows.row([
+                    format!("{next_exposure:.4}"),
+                    format!("{:.5}", p_c.x),
+                    format!("{:.5}", p_c.y),
+                    format!("{:.5}", p_c.z),
+                    (rig.mocap.nominal.contains(&p_c) as u8).to_string(),
+                    (obs.position.is_some() as u8).to_string(),
+                ]) {
+                    row_error.get_or_insert(e);
+                }
             }
             seq += 1;
             f.sequence = seq;
@@ -189,8 +203,11 @@ pub fn run_mocap(
         centring_error_mm: crate::core::stats::percentiles(&mut errs),
         frames_without_robot: no_robot,
     };
-    if let Some(path) = truth_csv {
-        super::write_output(&path, rows.as_bytes())?;
+    if let Some(path) = &truth_csv {
+        if let Some(e) = row_error {
+            return Err(table(e));
+        }
+        super::write_output(path, rows.finish().map_err(table)?.as_bytes())?;
     }
     if let Some(path) = summary {
         super::write_json(&path, &s)?;

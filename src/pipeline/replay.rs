@@ -205,17 +205,23 @@ pub fn render(summary: &Summary, cpu_s: f64) -> String {
 }
 
 /// The per-tick CSV: time, state, true marker in C (mm), centring error (mm), set-point (deg).
-pub fn ticks_csv(r: &LoopResult) -> String {
-    let mut s = String::from(
-        "t_s,state,solver,marker_x_mm,marker_y_mm,marker_z_mm,in_nominal,centring_error_mm",
-    );
-    for i in 1..=N_JOINTS {
-        let _ = write!(s, ",a{i}_deg");
-    }
-    for i in 1..=N_JOINTS {
-        let _ = write!(s, ",a{i}_deg_s");
-    }
-    s.push('\n');
+pub fn ticks_csv(r: &LoopResult) -> Result<String, csv::Error> {
+    let mut header: Vec<String> = [
+        "t_s",
+        "state",
+        "solver",
+        "marker_x_mm",
+        "marker_y_mm",
+        "marker_z_mm",
+        "in_nominal",
+        "centring_error_mm",
+    ]
+    .map(String::from)
+    .to_vec();
+    header.extend((1..=N_JOINTS).map(|i| format!("a{i}_deg")));
+    header.extend((1..=N_JOINTS).map(|i| format!("a{i}_deg_s")));
+    let mut t = crate::io::csv::Table::new(&header)?;
+    let mut row: Vec<String> = Vec::with_capacity(header.len());
     for rec in &r.records {
         let solver = match rec.solver {
             SolverReport::None => "none",
@@ -223,30 +229,37 @@ pub fn ticks_csv(r: &LoopResult) -> String {
             SolverReport::Solved { .. } => "solved",
             SolverReport::Fallback => "fallback",
         };
-        let _ = write!(s, "{:.4},{},{solver}", rec.t, rec.state.name());
+        row.clear();
+        row.extend([
+            format!("{:.4}", rec.t),
+            rec.state.name().to_string(),
+            solver.to_string(),
+        ]);
         match rec.marker_c {
-            Some(p) => {
-                let _ = write!(
-                    s,
-                    ",{:.2},{:.2},{:.2},{},{:.2}",
-                    p.x * 1e3,
-                    p.y * 1e3,
-                    p.z * 1e3,
-                    rec.in_nominal as u8,
-                    rec.centring_error_m.unwrap_or(0.0) * 1e3
-                );
-            }
-            None => s.push_str(",,,,,"),
+            Some(p) => row.extend([
+                format!("{:.2}", p.x * 1e3),
+                format!("{:.2}", p.y * 1e3),
+                format!("{:.2}", p.z * 1e3),
+                (rec.in_nominal as u8).to_string(),
+                format!("{:.2}", rec.centring_error_m.unwrap_or(0.0) * 1e3),
+            ]),
+            None => row.extend(std::iter::repeat_n(String::new(), 5)),
         }
-        for v in rec.setpoint.q {
-            let _ = write!(s, ",{:.5}", v.to_degrees());
-        }
-        for v in rec.setpoint.qd {
-            let _ = write!(s, ",{:.5}", v.to_degrees());
-        }
-        s.push('\n');
+        row.extend(
+            rec.setpoint
+                .q
+                .iter()
+                .map(|v| format!("{:.5}", v.to_degrees())),
+        );
+        row.extend(
+            rec.setpoint
+                .qd
+                .iter()
+                .map(|v| format!("{:.5}", v.to_degrees())),
+        );
+        t.row(&row)?;
     }
-    s
+    t.finish()
 }
 
 /// The three plots a person looks at: the marker's path in C against the nominal box, the
