@@ -39,7 +39,7 @@ pub struct Args {
     pub calibration: Option<CalibrationArg>,
     /// Robust fitting: Huber IRLS with threshold K robust standard deviations (e.g. 1.345;
     /// 0 = not robust).
-    #[arg(long, value_name = "K")]
+    #[arg(long, value_name = "K", allow_negative_numbers = true)]
     pub huber: Option<f64>,
     /// Name of the acquisition to calibrate with (default: the first that is used).
     #[arg(long, value_name = "NAME")]

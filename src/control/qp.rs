@@ -55,9 +55,9 @@ pub struct QpProblem {
 pub enum QpPath {
     /// The unconstrained optimum satisfied every constraint.
     Unconstrained,
-    /// clarabel solved it in this many iterations.
+    /// The backend (active set or clarabel) solved it in this many iterations.
     Solved { iterations: u32 },
-    /// clarabel did not report success; the caller falls back to a safe command.
+    /// The backend did not report success; the caller falls back to a safe command.
     Failed { status: QpFailure },
 }
 

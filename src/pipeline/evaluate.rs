@@ -1,5 +1,5 @@
 //! The paper's offline evaluation (Section II-B to III), on loaded acquisitions. Pure: the
-//! caller loads files and writes outputs ([`super::run`]).
+//! caller loads files and writes outputs ([`super::run_evaluate`]).
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
