@@ -157,3 +157,67 @@ pub(super) fn evaluate_and_print(dataset: &Path, out: &Path, opts: &EvaluateOpti
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    fn flags(extra: &[&str]) -> Result<EvaluateOptions, CliError> {
+        let mut argv = vec!["robcap", "evaluate", "--dataset", "d", "--out", "o"];
+        argv.extend(extra);
+        match crate::cli::Cli::try_parse_from(argv).unwrap().command {
+            crate::cli::Command::Evaluate(a) => a.options(),
+            _ => unreachable!(),
+        }
+    }
+
+    fn file(text: &str) -> Result<EvaluateOptions, crate::config::ConfigError> {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("e.toml");
+        std::fs::write(&p, format!("[evaluate]\n{text}\n")).unwrap();
+        load_evaluate(&p, EvaluateOptions::default())
+    }
+
+    /// A flag and the same key in a file mean the same, and refuse the same values.
+    #[test]
+    fn flags_and_file_keys_agree() {
+        let same = [
+            (vec!["--huber", "0"], "huber_k = 0"),
+            (vec!["--huber", "1.345"], "huber_k = 1.345"),
+            (vec!["--smooth", "7"], "smooth_frames = 7"),
+            (
+                vec!["--calibration", "none", "--nc", "0"],
+                "calibration = \"none\"\nnc = 0",
+            ),
+            (
+                vec!["--calibration", "bilateral"],
+                "calibration = \"bilateral\"",
+            ),
+            (
+                vec!["--basis", "paper", "--plate", "nominal"],
+                "basis = \"paper\"\nplate = \"nominal\"",
+            ),
+            (
+                vec!["--selection", "first", "--min-presence", "0.5"],
+                "selection = \"first\"\nmin_presence = 0.5",
+            ),
+        ];
+        for (f, t) in same {
+            assert_eq!(flags(&f).unwrap(), file(t).unwrap(), "{f:?} vs {t:?}");
+        }
+        let refused = [
+            (vec!["--huber", "-1"], "huber_k = -1"),
+            (vec!["--nc", "0"], "nc = 0"),
+            (vec!["--min-presence", "1.5"], "min_presence = 1.5"),
+        ];
+        for (f, t) in refused {
+            let a = flags(&f).unwrap_err().to_string();
+            let b = file(t).unwrap_err().to_string();
+            assert!(a.starts_with(f[0]), "{a}");
+            assert!(b.contains(t.split(' ').next().unwrap()), "{b}");
+            // the same reason
+            assert_eq!(a.rsplit(": ").next(), b.rsplit(": ").next(), "{a} / {b}");
+        }
+    }
+}
