@@ -147,24 +147,21 @@ pub fn render(summary: &Summary, cpu_s: f64) -> String {
     let f = &summary.follow;
     let s = &summary.standing_still;
     let mut o = String::from("                         following   standing still\n");
-    let _ = writeln!(
-        o,
-        "inside nominal volume    {:>8.1} %   {:>8.1} %",
-        100.0 * f.in_nominal_fraction,
-        100.0 * s.in_nominal_fraction
-    );
-    let _ = writeln!(
-        o,
-        "inside operational       {:>8.1} %   {:>8.1} %",
-        100.0 * f.in_operational_fraction,
-        100.0 * s.in_operational_fraction
-    );
-    let _ = writeln!(
-        o,
-        "marker visible           {:>8.1} %   {:>8.1} %",
-        100.0 * f.visible_fraction,
-        100.0 * s.visible_fraction
-    );
+    for (name, get) in [
+        (
+            "inside nominal volume",
+            (|m| m.in_nominal_fraction) as fn(&Metrics) -> f64,
+        ),
+        ("inside operational", |m| m.in_operational_fraction),
+        ("marker visible", |m| m.visible_fraction),
+    ] {
+        let _ = writeln!(
+            o,
+            "{name:<24} {:>8.1} %   {:>8.1} %",
+            100.0 * get(f),
+            100.0 * get(s)
+        );
+    }
     let _ = writeln!(
         o,
         "centring error mean      {:>8.0} mm  {:>8.0} mm",
