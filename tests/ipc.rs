@@ -416,7 +416,8 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
         "a wrong-schema or stale message disturbed the loop\n{}",
         p.logs()
     );
-    // a NaN marker: a safe stop with a fault (within limits, checked by `watch`)
+    // a NaN marker, and a count no message holds: refused at the IPC edge and counted as
+    // ignored (audit M4); the loop goes on following the real Mocap
     let mut nan = MarkerFrame::empty();
     nan.sequence = u64::MAX / 2;
     nan.exposure_ns = monotonic_ns();
@@ -424,13 +425,37 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
     nan.valid[0] = 1;
     nan.positions_m[0] = [f64::NAN, 0.0, 4.0];
     mp.send_copy(nan).unwrap();
+    let mut wide = MarkerFrame::empty();
+    wide.exposure_ns = monotonic_ns() + 1;
+    wide.count = 17;
+    wide.valid[0] = 1;
+    wide.positions_m[0] = [0.0, 0.0, 4.0];
+    mp.send_copy(wide).unwrap();
+    states.clear();
+    watch(&prefix, Duration::from_millis(1000), |s| {
+        states.push(s.state)
+    });
+    assert!(
+        states.iter().all(|s| *s == 1),
+        "a refused frame disturbed the loop: {states:?}\n{}",
+        p.logs()
+    );
+    // a NaN joint state is the driver's fault: a safe stop with a fault (within limits,
+    // checked by `watch`)
+    jp.send_copy(JointState::new(
+        u64::MAX / 2,
+        monotonic_ns(),
+        [f64::NAN; 6],
+        [0.0; 6],
+    ))
+    .unwrap();
     states.clear();
     watch(&prefix, Duration::from_millis(1500), |s| {
         states.push(s.state)
     });
     assert!(
         states.contains(&3),
-        "no stop after a NaN marker\n{}",
+        "no stop after a NaN joint state\n{}",
         p.logs()
     );
     assert_eq!(states.last(), Some(&4), "{}", p.logs());
@@ -442,7 +467,7 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
         p.logs()
     );
     let s = read_summary(&p.dir.path().join("daemon.json"));
-    assert!(s["ignored_messages"].as_u64().unwrap() >= 2, "{s}");
+    assert!(s["ignored_messages"].as_u64().unwrap() >= 4, "{s}");
 }
 
 #[test]

@@ -38,6 +38,10 @@ pub struct Args {
     /// file, for `robcap replay --log` and `robcap export`.
     #[arg(long, value_name = "FILE")]
     pub log: Option<PathBuf>,
+    /// Replace an existing file at --log (by default the daemon refuses to start rather
+    /// than destroy a previous session).
+    #[arg(long, requires = "log")]
+    pub overwrite_log: bool,
 }
 
 pub fn run(a: &Args) -> CliResult {
@@ -73,6 +77,7 @@ pub fn run(a: &Args) -> CliResult {
         summary: a.summary.clone(),
         log: a.log.clone(),
         rig_path: a.config.clone(),
+        overwrite_log: a.overwrite_log,
     };
     let s = crate::ipc::daemon::run(&rig, &cfg, &opts)?;
     tracing::info!(

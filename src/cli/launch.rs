@@ -33,19 +33,15 @@ pub fn run(a: &Args) -> CliResult {
 
 /// Prints every process's exit; fails if the one that ended the launch failed.
 pub(super) fn report(o: &LaunchOutcome) -> CliResult {
-    for (name, code) in &o.codes {
-        println!(
-            "{name}: {}",
-            code.map_or("stopped by a signal".to_string(), |c| format!(
-                "exit code {c}"
-            ))
-        );
+    for (name, end) in &o.codes {
+        println!("{name}: {end}");
     }
-    match &o.first_exit {
-        Some((name, Some(c))) if *c != 0 => Err(CliError::ProcessFailed {
-            process: name.clone(),
-            code: *c,
-        }),
-        _ => Ok(()),
+    // every process must end cleanly: one that failed while being stopped, or was killed,
+    // fails the launch too (audit M13)
+    let failures = o.failures();
+    if failures.is_empty() {
+        Ok(())
+    } else {
+        Err(CliError::ProcessFailed { failures })
     }
 }

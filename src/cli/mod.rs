@@ -146,11 +146,20 @@ pub enum CliError {
         path: std::path::PathBuf,
         what: String,
     },
-    /// A process of a launch ended with a failure.
-    #[error("{process} failed with exit code {code}")]
-    ProcessFailed { process: String, code: i32 },
+    /// Processes of a launch that did not end cleanly.
+    #[error("{}", describe_failures(failures))]
+    ProcessFailed {
+        failures: Vec<(String, crate::ipc::launch::Ending)>,
+    },
     #[error("no acquisition was usable; see the rejections above")]
     NothingUsable,
+}
+
+fn describe_failures(f: &[(String, crate::ipc::launch::Ending)]) -> String {
+    f.iter()
+        .map(|(name, end)| format!("{name} failed: {end}"))
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 impl CliError {
@@ -169,7 +178,30 @@ impl CliError {
 
 pub type CliResult = Result<(), CliError>;
 
+/// stderr that never fails: a log line that cannot be written (a closed pipe, a dead
+/// launcher) is dropped, so logging can never panic or stop the daemon from bringing the arm
+/// to rest (audit H3).
+struct LossyStderr;
+
+impl std::io::Write for LossyStderr {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let _ = std::io::stderr().write_all(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        let _ = std::io::stderr().flush();
+        Ok(())
+    }
+}
+
 fn init_logging(verbose: u8, format: LogFormat) {
+    // iceoryx2 logs through tracing; its start-up notes ("no config file was loaded") only
+    // with -v.
+    iceoryx2::prelude::set_log_level(match verbose {
+        0 => iceoryx2::prelude::LogLevel::Error,
+        1 => iceoryx2::prelude::LogLevel::Info,
+        _ => iceoryx2::prelude::LogLevel::Debug,
+    });
     let level = match verbose {
         0 => "info",
         1 => "debug",
@@ -179,7 +211,7 @@ fn init_logging(verbose: u8, format: LogFormat) {
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+        .with_writer(|| LossyStderr)
         .with_ansi(
             format == LogFormat::Human && std::io::IsTerminal::is_terminal(&std::io::stderr()),
         )

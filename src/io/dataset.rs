@@ -77,6 +77,29 @@ pub struct AcquisitionSpec {
     pub truth: Option<PathBuf>,
 }
 
+#[cfg(test)]
+mod names {
+    /// Audit H1: names that would escape `--out` or collide are refused.
+    #[test]
+    fn h1_acquisition_names_are_plain_file_names() {
+        for bad in [
+            "",
+            "..",
+            "../../escaped",
+            "/abs/path/x",
+            "a/b",
+            "a\\b",
+            ".hidden",
+            "x\ny",
+        ] {
+            assert!(super::check_name(bad).is_err(), "{bad:?}");
+        }
+        for good in ["trial000", "sub 1 – walk", "Ω-3"] {
+            assert!(super::check_name(good).is_ok(), "{good:?}");
+        }
+    }
+}
+
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum DatasetError {
@@ -105,6 +128,30 @@ pub fn load_spec(dir: &Path) -> Result<DatasetSpec, DatasetError> {
     validate(dir, raw).map_err(|what| DatasetError::Invalid { path, what })
 }
 
+/// An acquisition's name becomes a file name under `--out` (`transformed/<name>.c3d`): it
+/// must be one plain path component, so no output can land outside `--out` (audit H1).
+fn check_name(name: &str) -> Result<(), String> {
+    let why = if name.is_empty() {
+        Some("is empty")
+    } else if name == "." || name == ".." || name.starts_with('.') {
+        Some("starts with a dot")
+    } else if name.contains(['/', '\\']) {
+        Some("contains a path separator")
+    } else if name.chars().any(|c| c.is_control()) {
+        Some("contains a control character")
+    } else if name.len() > 200 {
+        Some("is longer than 200 bytes")
+    } else {
+        None
+    };
+    match why {
+        Some(why) => Err(format!(
+            "acquisition name {name:?} {why}: a name must be a plain file name (it names the outputs under --out)"
+        )),
+        None => Ok(()),
+    }
+}
+
 fn validate(dir: &Path, raw: RawDataset) -> Result<DatasetSpec, String> {
     let frame_markers: [String; 3] = raw.frame_markers.clone().try_into().map_err(|_| {
         format!(
@@ -125,6 +172,9 @@ fn validate(dir: &Path, raw: RawDataset) -> Result<DatasetSpec, String> {
     }
     if raw.acquisition.is_empty() {
         return Err("no [[acquisition]] is listed".into());
+    }
+    for a in &raw.acquisition {
+        check_name(&a.name)?;
     }
     let mut names: Vec<&str> = raw.acquisition.iter().map(|a| a.name.as_str()).collect();
     names.sort();

@@ -7,7 +7,8 @@ pub mod dataset;
 pub mod handeye;
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::core::recording::Recording;
 
@@ -15,21 +16,95 @@ use crate::core::recording::Recording;
 /// subject of `robcap demo` and `robcap demo-evaluate`.
 pub const BUNDLED_RECORDING: &[u8] = include_bytes!("../../data/Vicon.c3d");
 
-/// Writes a file through a temporary sibling and a rename, so that a crash or a full disk
-/// never leaves a half-written output under the final name.
+/// A fresh temporary sibling of an output, renamed onto the output by [`TempFile::commit`]
+/// and removed if dropped uncommitted (a failed run leaves no `.partial` behind). It is
+/// created with `create_new` under a name unique to this process, so a symlink planted in
+/// the output folder is never followed (audit M5); the rename replaces, never follows, a
+/// link at the final name.
+#[derive(Debug)]
+pub struct TempFile {
+    /// Where to write (the temporary name).
+    pub path: PathBuf,
+    target: PathBuf,
+    file: Option<std::fs::File>,
+    committed: bool,
+}
+
+impl TempFile {
+    pub fn new(target: &Path) -> std::io::Result<Self> {
+        static COUNTER: AtomicU64 = AtomicU64::new(0);
+        let dir = target.parent().filter(|d| !d.as_os_str().is_empty());
+        if let Some(dir) = dir {
+            std::fs::create_dir_all(dir)?;
+        }
+        let name = target
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        // the output's name last: plot encoders choose the format by the extension
+        let tmp_name = format!(
+            ".partial.{}.{}.{name}",
+            std::process::id(),
+            COUNTER.fetch_add(1, Ordering::Relaxed)
+        );
+        let path = dir.map_or_else(|| PathBuf::from(&tmp_name), |d| d.join(&tmp_name));
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)?;
+        Ok(Self {
+            path,
+            target: target.to_path_buf(),
+            file: Some(file),
+            committed: false,
+        })
+    }
+
+    /// The open temporary file, to write into (`None` once handed to a plot backend).
+    pub fn file(&mut self) -> Option<&mut std::fs::File> {
+        self.file.as_mut()
+    }
+
+    /// Syncs the temporary file and renames it onto the target.
+    pub fn commit(mut self) -> std::io::Result<()> {
+        if let Some(f) = self.file.take() {
+            f.sync_all()?;
+        }
+        std::fs::rename(&self.path, &self.target)?;
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+/// Writes a file through a [`TempFile`] and a rename, so that a crash or a full disk never
+/// leaves a half-written output under the final name.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
-    }
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".partial");
-    let tmp = std::path::PathBuf::from(tmp);
-    {
-        let mut f = std::fs::File::create(&tmp)?;
+    let mut t = TempFile::new(path)?;
+    if let Some(f) = t.file() {
         f.write_all(bytes)?;
-        f.sync_all()?;
     }
-    std::fs::rename(&tmp, path)
+    t.commit()
+}
+
+/// Runs `draw` on a [`TempFile`] for `path` (a plot backend writes the temporary name) and
+/// renames the result into place; on failure nothing is left under either name.
+pub fn draw_atomically(
+    path: &Path,
+    draw: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<(), OutputError> {
+    let mut t = TempFile::new(path).map_err(|e| OutputError::new(path, e))?;
+    // plotters opens the path itself
+    t.file.take();
+    draw(&t.path).map_err(|e| OutputError::new(path, e))?;
+    t.commit().map_err(|e| OutputError::new(path, e))
 }
 
 /// An output (a plot, a dataset, a report) that could not be written, naming the file.

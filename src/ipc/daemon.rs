@@ -34,6 +34,8 @@ pub struct DaemonOptions {
     pub log: Option<PathBuf>,
     /// The rig file, recorded in the log's header.
     pub rig_path: PathBuf,
+    /// Replace an existing session log (otherwise the daemon refuses to start).
+    pub overwrite_log: bool,
 }
 
 fn state_code(s: State) -> u32 {
@@ -107,6 +109,8 @@ pub struct DaemonSummary {
     pub log_records_written: u64,
     /// Records the writer could not keep up with (or could not write): reported, never waited for.
     pub log_records_dropped: u64,
+    /// Why the session log stopped being written, if it did (a full disk).
+    pub log_error: Option<String>,
 }
 
 /// Runs the daemon until SIGINT/SIGTERM, then stops the arm and returns the summary.
@@ -138,7 +142,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
                 rig: opts.rig_path.clone(),
                 rate_hz: rig.mocap.rate_hz,
             };
-            let l = super::session::SessionLog::create(p, &header, 1 << 16)?;
+            let l = super::session::SessionLog::create(p, &header, 1 << 16, opts.overwrite_log)?;
             tracing::info!(path = %p.display(), "recording the session");
             Some(l)
         }
@@ -165,6 +169,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         (0u64, 0u64, 0u64, 0u64, 0u64);
     let mut seq = 0u64;
     let mut last_state = State::Idle;
+    let mut log_failure_reported = false;
     let mut next_deadline = monotonic_ns();
     let mut frames = [MarkerFrame::empty(); MAX_MARKERS];
     let mut batch = [MarkerSample {
@@ -202,7 +207,12 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         let mut nf = 0;
         while let Ok(Some(s)) = marker_sub.receive() {
             let f = *s;
-            if f.schema != SCHEMA_VERSION || f.exposure_ns <= last_marker_exposure {
+            // A frame is taken only whole and sane: a count a message cannot hold or a
+            // non-finite position of a valid marker is the peer's error (audit M4).
+            let sane = (f.count as usize) <= MAX_MARKERS
+                && (0..(f.count as usize).min(MAX_MARKERS))
+                    .all(|k| f.valid[k] != 1 || f.positions_m[k].iter().all(|v| v.is_finite()));
+            if f.schema != SCHEMA_VERSION || !sane || f.exposure_ns <= last_marker_exposure {
                 ignored += 1;
                 continue;
             }
@@ -262,6 +272,10 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
             }
         }
         if let Some(l) = &log {
+            if !log_failure_reported && l.failed() {
+                log_failure_reported = true;
+                tracing::error!(path = %l.path.display(), "the session log cannot be written (disk full?): recording stopped, the arm keeps being driven; the summary says how much was kept");
+            }
             let mut markers = [(0.0, [0.0; 3]); MAX_MARKERS];
             for (m, b) in markers.iter_mut().zip(&batch[..n]) {
                 *m = (
@@ -368,7 +382,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
                 "cannot attach the {} ms interval",
                 rig.cycle_s * 1e3
             )))?;
-        let result = waitset.wait_and_process(|id| {
+        let result = super::run_waitset(&waitset, |id| {
             if id.has_event_from(&guard) {
                 commands(&mut enable);
                 let r = tick(enable, &mut ctl);
@@ -397,27 +411,26 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     }
     tracing::info!("arm at rest; daemon exits");
 
-    let (written, dropped) = match log {
+    let (written, dropped, log_error) = match log {
         Some(l) => {
             let path = l.path.clone();
-            match l.finish() {
-                Ok((w, d)) => {
-                    if d > 0 {
-                        tracing::warn!(
-                            dropped = d,
-                            "the session log fell behind: {d} records were dropped"
-                        );
-                    }
-                    tracing::info!(path = %path.display(), records = w, "session log closed");
-                    (w, d)
-                }
-                Err(e) => {
-                    tracing::error!("{e}");
-                    (0, 0)
+            let end = l.finish();
+            if end.dropped > 0 {
+                tracing::warn!(
+                    dropped = end.dropped,
+                    "the session log fell behind or failed: {} records were dropped",
+                    end.dropped
+                );
+            }
+            match &end.error {
+                Some(e) => tracing::error!("{e}"),
+                None => {
+                    tracing::info!(path = %path.display(), records = end.written, "session log closed")
                 }
             }
+            (end.written, end.dropped, end.error.map(|e| e.to_string()))
         }
-        None => (0, 0),
+        None => (0, 0, None),
     };
     let ticks: u64 = states.iter().sum();
     let summary = DaemonSummary {
@@ -448,6 +461,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         realtime_refusals: refusals,
         log_records_written: written,
         log_records_dropped: dropped,
+        log_error,
     };
     if let Some(path) = &opts.summary {
         super::write_json(path, &summary)?;

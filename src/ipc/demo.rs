@@ -163,8 +163,8 @@ fn plot(out: &Path, rig: &Rig) -> IpcResult<PathBuf> {
     let rows = read_truth(&out.join("mocap_truth.csv"))?;
     let path = out.join("demo_marker_path.png");
     let centre = rig.mocap.nominal.centre();
-    let draw = || -> Result<(), Box<dyn std::error::Error>> {
-        let root = BitMapBackend::new(&path, (1200, 600)).into_drawing_area();
+    let draw = |tmp: &Path| -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::new(tmp, (1200, 600)).into_drawing_area();
         root.fill(&WHITE)?;
         let (left, right) = root.split_horizontally(600);
         let mut top = ChartBuilder::on(&left)
@@ -223,9 +223,11 @@ fn plot(out: &Path, rig: &Rig) -> IpcResult<PathBuf> {
         root.present()?;
         Ok(())
     };
-    draw().map_err(|e| IpcError::Output {
-        path: path.clone(),
-        source: std::io::Error::other(e.to_string()),
+    crate::io::draw_atomically(&path, |tmp| draw(tmp).map_err(|e| e.to_string())).map_err(|e| {
+        IpcError::Output {
+            path: path.clone(),
+            source: std::io::Error::other(e.what),
+        }
     })?;
     Ok(path)
 }

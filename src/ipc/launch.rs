@@ -3,7 +3,7 @@
 //! after a grace period) on Ctrl-C or as soon as one of them exits.
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -26,13 +26,45 @@ pub enum LaunchError {
     Exe(std::io::Error),
 }
 
+/// How one process ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ending {
+    Code(i32),
+    Signal(i32),
+}
+
+impl Ending {
+    fn of(s: std::process::ExitStatus) -> Self {
+        use std::os::unix::process::ExitStatusExt;
+        match (s.code(), s.signal()) {
+            (Some(c), _) => Ending::Code(c),
+            (None, Some(sig)) => Ending::Signal(sig),
+            (None, None) => Ending::Signal(0),
+        }
+    }
+
+    /// Exit code 0, or death by the SIGINT the launcher sends to stop a process.
+    pub fn is_clean(self) -> bool {
+        matches!(self, Ending::Code(0) | Ending::Signal(libc::SIGINT))
+    }
+}
+
+impl std::fmt::Display for Ending {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            Ending::Code(c) => write!(f, "exit code {c}"),
+            Ending::Signal(s) => write!(f, "killed by signal {s}"),
+        }
+    }
+}
+
 /// How the launch ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LaunchOutcome {
     /// The process whose exit ended the launch (None: Ctrl-C).
     pub first_exit: Option<(String, Option<i32>)>,
-    /// Every process's exit code (None: killed by a signal).
-    pub codes: Vec<(String, Option<i32>)>,
+    /// How every process ended.
+    pub codes: Vec<(String, Ending)>,
 }
 
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
@@ -63,25 +95,58 @@ fn substitute(s: &str, vars: &BTreeMap<String, String>) -> Result<String, String
     Ok(out)
 }
 
-fn signal_all(children: &mut [(String, Child)], sig: libc::c_int) {
-    for (_, c) in children.iter_mut() {
+/// Sleeps up to `d`, returning early (true) on Ctrl-C or when a started process has exited.
+fn wait_or_event(d: Duration, children: &mut [(String, Child)]) -> bool {
+    let until = Instant::now() + d;
+    loop {
+        if INTERRUPTED.load(Ordering::SeqCst)
+            || children
+                .iter_mut()
+                .any(|(_, c)| !matches!(c.try_wait(), Ok(None)))
+        {
+            return true;
+        }
+        if Instant::now() >= until {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Stops the running processes in reverse start order, each before the next (SIGINT, then
+/// SIGKILL after `grace`), so that the daemon brings the arm to rest while the driver still
+/// runs.
+fn stop_all(children: &mut [(String, Child)], grace: Duration) {
+    for (name, c) in children.iter_mut().rev() {
         if matches!(c.try_wait(), Ok(None)) {
             // SAFETY: sending a signal to our own child process.
-            unsafe { libc::kill(c.id() as libc::pid_t, sig) };
+            unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGINT) };
+            let deadline = Instant::now() + grace;
+            while Instant::now() < deadline && matches!(c.try_wait(), Ok(None)) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            if matches!(c.try_wait(), Ok(None)) {
+                tracing::warn!(process = %name, "did not stop within {:?}: killed", grace);
+                let _ = c.kill();
+            }
         }
     }
 }
 
-/// Runs a launch file; returns when every process has ended.
+/// Runs a launch file; returns when every process has ended. Ctrl-C (or SIGTERM, SIGHUP)
+/// during the start starts nothing more (audit M13); a process that cannot be started stops
+/// the ones already running the same graceful way.
 pub fn run(
     file: &LaunchFile,
     vars: &BTreeMap<String, String>,
     grace: Duration,
 ) -> Result<LaunchOutcome, LaunchError> {
+    INTERRUPTED.store(false, Ordering::SeqCst);
     // SAFETY: installing a handler that only stores to an atomic.
     unsafe {
-        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
-        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+        for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
+            libc::signal(sig, on_signal as *const () as libc::sighandler_t);
+        }
     }
     let exe = std::env::current_exe().map_err(LaunchError::Exe)?;
     let mut children: Vec<(String, Child)> = Vec::new();
@@ -92,6 +157,10 @@ pub fn run(
         .max()
         .unwrap_or(0);
     for p in &file.processes {
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            tracing::info!(process = %p.name, "interrupted during the start: not started");
+            break;
+        }
         let args = p
             .args
             .iter()
@@ -104,27 +173,41 @@ pub fn run(
                 };
                 Ok((args, program))
             });
-        let (args, program) = args.map_err(|what| {
-            signal_all(&mut children, libc::SIGKILL);
-            LaunchError::Variable {
-                process: p.name.clone(),
-                what,
+        let (args, program) = match args {
+            Ok(a) => a,
+            Err(what) => {
+                stop_all(&mut children, grace);
+                return Err(LaunchError::Variable {
+                    process: p.name.clone(),
+                    what,
+                });
             }
-        })?;
-        let mut child = Command::new(&program)
-            .args(&args)
+        };
+        let mut cmd = Command::new(&program);
+        cmd.args(&args)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
-            .stdin(Stdio::null())
-            .spawn()
-            .map_err(|source| {
-                signal_all(&mut children, libc::SIGKILL);
-                LaunchError::Spawn {
+            .stdin(Stdio::null());
+        // If the launcher dies (SIGKILL), its processes are told to stop rather than being
+        // orphaned.
+        // SAFETY: prctl is async-signal-safe and touches only the child's own state.
+        unsafe {
+            std::os::unix::process::CommandExt::pre_exec(&mut cmd, || {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        let mut child = match cmd.spawn() {
+            Ok(c) => c,
+            Err(source) => {
+                stop_all(&mut children, grace);
+                return Err(LaunchError::Spawn {
                     process: p.name.clone(),
                     program: program.clone(),
                     source,
-                }
-            })?;
+                });
+            }
+        };
         for stream in [
             child
                 .stdout
@@ -141,14 +224,15 @@ pub fn run(
             let prefix = format!("[{:<width$}] ", p.name);
             std::thread::spawn(move || {
                 for line in BufReader::new(stream).lines().map_while(Result::ok) {
-                    println!("{prefix}{line}");
+                    // a closed stdout must not kill the launcher (and orphan the others)
+                    let _ = writeln!(std::io::stdout().lock(), "{prefix}{line}");
                 }
             });
         }
         tracing::info!(process = %p.name, pid = child.id(), "started {} {}", program, args.join(" "));
         children.push((p.name.clone(), child));
-        if p.delay_ms > 0 {
-            std::thread::sleep(Duration::from_millis(p.delay_ms));
+        if wait_or_event(Duration::from_millis(p.delay_ms), &mut children) {
+            break;
         }
     }
     let mut first_exit = None;
@@ -167,26 +251,24 @@ pub fn run(
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    // Stop in reverse start order, each before the next, so that the daemon brings the arm
-    // to rest while the driver still runs.
-    for k in (0..children.len()).rev() {
-        let (name, c) = &mut children[k];
-        if matches!(c.try_wait(), Ok(None)) {
-            // SAFETY: sending a signal to our own child process.
-            unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGINT) };
-            let deadline = Instant::now() + grace;
-            while Instant::now() < deadline && matches!(c.try_wait(), Ok(None)) {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            if matches!(c.try_wait(), Ok(None)) {
-                tracing::warn!(process = %name, "did not stop within {:?}: killed", grace);
-                let _ = c.kill();
-            }
-        }
-    }
+    stop_all(&mut children, grace);
     let codes = children
         .iter_mut()
-        .map(|(n, c)| (n.clone(), c.wait().ok().and_then(|s| s.code())))
+        .map(|(n, c)| {
+            let end = c.wait().map_or(Ending::Signal(0), Ending::of);
+            (n.clone(), end)
+        })
         .collect();
     Ok(LaunchOutcome { first_exit, codes })
+}
+
+impl LaunchOutcome {
+    /// The processes that did not end cleanly.
+    pub fn failures(&self) -> Vec<(String, Ending)> {
+        self.codes
+            .iter()
+            .filter(|(_, c)| !c.is_clean())
+            .cloned()
+            .collect()
+    }
 }

@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::{WaitSetRunError, WaitSetRunResult};
 
 /// What went wrong at the IPC edge, naming the node, service or file at fault.
 #[derive(Debug, thiserror::Error)]
@@ -144,6 +145,31 @@ pub fn latest<T: Debug + ZeroCopySend + Copy + 'static>(
         last = Some(*s);
     }
     last
+}
+
+/// Runs a WaitSet until a termination request (SIGINT, SIGTERM) or the callback stops it.
+/// An interrupted wait (SIGCONT after a SIGSTOP, any other signal) is not a request to stop:
+/// the loop goes on (audit H2). SIGHUP is ignored, so closing a terminal does not kill the
+/// process without bringing the arm to rest.
+pub fn run_waitset(
+    waitset: &WaitSet<ipc::Service>,
+    mut callback: impl FnMut(WaitSetAttachmentId<ipc::Service>) -> CallbackProgression,
+) -> Result<WaitSetRunResult, WaitSetRunError> {
+    ignore_hangup();
+    loop {
+        match waitset.wait_and_process(&mut callback) {
+            Ok(WaitSetRunResult::Interrupt) => continue,
+            other => return other,
+        }
+    }
+}
+
+/// SIGHUP (a closed terminal, a killed launcher) must not end a process that drives an arm.
+pub fn ignore_hangup() {
+    // SAFETY: setting a signal's disposition to SIG_IGN.
+    unsafe {
+        libc::signal(libc::SIGHUP, libc::SIG_IGN);
+    }
 }
 
 /// Sends an operator command (enable or disable) to the daemon on `prefix`'s services.

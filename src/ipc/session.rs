@@ -41,6 +41,8 @@ pub enum SessionError {
     },
     #[error("the session-log writer thread panicked")]
     WriterPanicked,
+    #[error("{}: a file is already there; pass --overwrite-log to replace it", path.display())]
+    Exists { path: PathBuf },
     /// Not a session log, or a header or record that does not decode.
     #[error("{}: {what}", path.display())]
     Format { path: PathBuf, what: String },
@@ -243,13 +245,35 @@ fn decode(c: &mut Cursor) -> Option<Record> {
 pub struct SessionLog {
     tx: Option<Sender<Record>>,
     dropped: Arc<AtomicU64>,
+    /// Records the OS has accepted (flushed), for a truthful summary after a failure.
+    flushed: Arc<AtomicU64>,
+    failed: Arc<std::sync::atomic::AtomicBool>,
     writer: Option<std::thread::JoinHandle<Result<u64, SessionError>>>,
     pub path: PathBuf,
 }
 
+/// How a session log ended: records on disk, records dropped, and the write error if any.
+#[derive(Debug)]
+pub struct LogEnd {
+    pub written: u64,
+    pub dropped: u64,
+    pub error: Option<SessionError>,
+}
+
+/// The writer flushes at least this often, so a SIGKILL or a power cut loses at most about
+/// this much of the session (audit H4).
+const FLUSH_EVERY: std::time::Duration = std::time::Duration::from_millis(250);
+
 impl SessionLog {
-    /// Creates the file and starts the writer thread; `capacity` records may wait.
-    pub fn create(path: &Path, header: &Header, capacity: usize) -> Result<Self, SessionError> {
+    /// Creates the file and starts the writer thread; `capacity` records may wait. An
+    /// existing file is refused unless `overwrite` (then it is replaced, never followed if it
+    /// is a link: audit M5, M6).
+    pub fn create(
+        path: &Path,
+        header: &Header,
+        capacity: usize,
+        overwrite: bool,
+    ) -> Result<Self, SessionError> {
         let io = |what: &'static str| {
             move |source| SessionError::Io {
                 path: path.to_path_buf(),
@@ -260,45 +284,73 @@ impl SessionLog {
         if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(d).map_err(io("cannot create its folder"))?;
         }
-        let file = std::fs::File::create(path).map_err(io("cannot create the session log"))?;
-        let mut w = BufWriter::with_capacity(1 << 20, file);
+        if std::fs::symlink_metadata(path).is_ok() {
+            if !overwrite {
+                return Err(SessionError::Exists {
+                    path: path.to_path_buf(),
+                });
+            }
+            std::fs::remove_file(path).map_err(io("cannot replace the existing file"))?;
+        }
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(io("cannot create the session log"))?;
+        let mut w = BufWriter::with_capacity(1 << 16, file);
         let head = serde_json::to_string(header)
             .map_err(|e| io("cannot encode the header")(std::io::Error::other(e)))?;
         w.write_all(MAGIC)
             .and_then(|_| w.write_all(head.as_bytes()))
             .and_then(|_| w.write_all(b"\n"))
+            .and_then(|_| w.flush())
             .map_err(io("cannot write the header"))?;
         let (tx, rx) = bounded::<Record>(capacity);
         let dropped = Arc::new(AtomicU64::new(0));
-        let shown = path.to_path_buf();
+        let flushed = Arc::new(AtomicU64::new(0));
+        let failed = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (shown, flushed_w, failed_w) = (path.to_path_buf(), flushed.clone(), failed.clone());
         let writer = std::thread::Builder::new()
             .name("session-log".into())
             .spawn(move || {
                 let mut buf = Vec::with_capacity(1024);
-                let mut written = 0u64;
-                for r in rx {
-                    buf.clear();
-                    encode(&r, &mut buf);
-                    if let Err(source) = w.write_all(&buf) {
-                        return Err(SessionError::WriteFailed {
-                            path: shown,
-                            written,
-                            source,
-                        });
+                let (mut written, mut last_flush) = (0u64, std::time::Instant::now());
+                let fail = |source, written| {
+                    failed_w.store(true, Ordering::Relaxed);
+                    SessionError::WriteFailed {
+                        path: shown.clone(),
+                        written,
+                        source,
                     }
-                    written += 1;
+                };
+                loop {
+                    let r = rx.recv_timeout(FLUSH_EVERY);
+                    if let Ok(r) = &r {
+                        buf.clear();
+                        encode(r, &mut buf);
+                        w.write_all(&buf)
+                            .map_err(|e| fail(e, flushed_w.load(Ordering::Relaxed)))?;
+                        written += 1;
+                    }
+                    let closed =
+                        matches!(r, Err(crossbeam_channel::RecvTimeoutError::Disconnected));
+                    if closed || last_flush.elapsed() >= FLUSH_EVERY {
+                        w.flush()
+                            .map_err(|e| fail(e, flushed_w.load(Ordering::Relaxed)))?;
+                        flushed_w.store(written, Ordering::Relaxed);
+                        last_flush = std::time::Instant::now();
+                    }
+                    if closed {
+                        return Ok(written);
+                    }
                 }
-                w.flush().map_err(|source| SessionError::WriteFailed {
-                    path: shown.clone(),
-                    written,
-                    source,
-                })?;
-                Ok(written)
             })
             .map_err(io("cannot start the session-log writer"))?;
         Ok(Self {
             tx: Some(tx),
             dropped,
+            flushed,
+            failed,
             writer: Some(writer),
             path: path.to_path_buf(),
         })
@@ -317,19 +369,47 @@ impl SessionLog {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Flushes and closes; returns (records written, records dropped).
-    pub fn finish(mut self) -> Result<(u64, u64), SessionError> {
+    /// Whether the writer has failed (a full disk): the daemon reports it at once (audit M8).
+    pub fn failed(&self) -> bool {
+        self.failed.load(Ordering::Relaxed)
+    }
+
+    /// Flushes and closes.
+    pub fn finish(mut self) -> LogEnd {
         self.tx = None;
-        let written = match self.writer.take().map(|h| h.join()) {
-            Some(Ok(r)) => r?,
-            _ => return Err(SessionError::WriterPanicked),
+        let r = match self.writer.take().map(|h| h.join()) {
+            Some(Ok(r)) => r,
+            _ => Err(SessionError::WriterPanicked),
         };
-        Ok((written, self.dropped()))
+        let dropped = self.dropped();
+        match r {
+            Ok(written) => LogEnd {
+                written,
+                dropped,
+                error: None,
+            },
+            Err(e) => LogEnd {
+                written: self.flushed.load(Ordering::Relaxed),
+                dropped,
+                error: Some(e),
+            },
+        }
     }
 }
 
-/// Reads a whole session log.
-pub fn read(path: &Path) -> Result<(Header, Vec<Record>), SessionError> {
+/// A session log as read: its header, every whole record, and what was cut off the end.
+#[derive(Debug)]
+pub struct SessionFile {
+    pub header: Header,
+    pub records: Vec<Record>,
+    /// Bytes after the last whole record (a log cut by a kill or a full disk), and why.
+    pub cut: Option<(usize, String)>,
+}
+
+/// Reads a session log: the header is checked (schema, rate, cycle, follow settings), and a
+/// log that ends inside a record (a kill, a full disk) or at an unknown record is read up to
+/// its last whole record, with what was cut in [`SessionFile::cut`] (audit H5, M15).
+pub fn read(path: &Path) -> Result<SessionFile, SessionError> {
     let mut bytes = Vec::new();
     std::fs::File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
@@ -342,6 +422,11 @@ pub fn read(path: &Path) -> Result<(Header, Vec<Record>), SessionError> {
         path: path.to_path_buf(),
         what,
     };
+    if bytes.is_empty() {
+        return Err(format(
+            "the file is empty: the daemon was stopped before it wrote the log's header".into(),
+        ));
+    }
     if !bytes.starts_with(MAGIC) {
         return Err(format("not a robcap session log".into()));
     }
@@ -352,26 +437,61 @@ pub fn read(path: &Path) -> Result<(Header, Vec<Record>), SessionError> {
         .ok_or_else(|| format("truncated header".into()))?;
     let header: Header =
         serde_json::from_slice(&rest[..nl]).map_err(|e| format(format!("header: {e}")))?;
-    let mut c = Cursor {
-        b: &rest[nl + 1..],
-        at: 0,
-    };
+    if header.schema != super::messages::SCHEMA_VERSION {
+        return Err(format(format!(
+            "header: schema {} (this robcap reads schema {})",
+            header.schema,
+            super::messages::SCHEMA_VERSION
+        )));
+    }
+    if !(header.rate_hz.is_finite() && header.rate_hz > 0.0 && header.rate_hz <= 100_000.0) {
+        return Err(format(format!(
+            "header: rate_hz = {} is not a Mocap rate",
+            header.rate_hz
+        )));
+    }
+    if !(header.cycle_s.is_finite() && (1e-3..=0.1).contains(&header.cycle_s)) {
+        return Err(format(format!(
+            "header: cycle_s = {} is not a robot cycle (1 to 100 ms)",
+            header.cycle_s
+        )));
+    }
+    let body = &rest[nl + 1..];
+    let mut c = Cursor { b: body, at: 0 };
     let mut records = Vec::new();
+    let mut cut = None;
     while c.at < c.b.len() {
         let start = c.at;
         match decode(&mut c) {
             Some(r) => records.push(r),
             None => {
-                return Err(format(format!(
-                    "record {} at byte {} is truncated or unknown ({} records read before it)",
-                    records.len() + 1,
-                    MAGIC.len() + nl + 1 + start,
-                    records.len()
-                )))
+                cut = Some((
+                    body.len() - start,
+                    format!(
+                        "record {} at byte {} is truncated or unknown; {} whole records were read before it",
+                        records.len() + 1,
+                        MAGIC.len() + nl + 1 + start,
+                        records.len()
+                    ),
+                ));
+                break;
             }
         }
     }
-    Ok((header, records))
+    Ok(SessionFile {
+        header,
+        records,
+        cut,
+    })
+}
+
+fn warn_cut(path: &Path, cut: &Option<(usize, String)>) {
+    if let Some((bytes, why)) = cut {
+        tracing::warn!(
+            "{}: the last {bytes} bytes were not read: {why}",
+            path.display()
+        );
+    }
 }
 
 /// What [`replay`] checked.
@@ -384,7 +504,18 @@ pub struct Replayed {
 /// Feeds every logged tick back through a controller built from the log's settings on `rig`
 /// and checks that each set-point is the logged one, bit for bit.
 pub fn replay(path: &Path, rig: &crate::config::rig::Rig) -> Result<Replayed, SessionError> {
-    let (header, records) = read(path)?;
+    let SessionFile {
+        header,
+        records,
+        cut,
+    } = read(path)?;
+    warn_cut(path, &cut);
+    if !records.iter().any(|r| matches!(r, Record::Tick(_))) {
+        return Err(SessionError::Format {
+            path: path.to_path_buf(),
+            what: "the log holds no tick: nothing to replay".into(),
+        });
+    }
     if rig.cycle_s != header.cycle_s {
         return Err(SessionError::CycleDiffers {
             path: path.to_path_buf(),
@@ -431,7 +562,12 @@ pub fn replay(path: &Path, rig: &crate::config::rig::Rig) -> Result<Replayed, Se
 /// Mocap's rate; a marker not seen in a frame is missing).
 pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, SessionError> {
     use crate::core::recording::{Recording, Sample};
-    let (header, records) = read(path)?;
+    let SessionFile {
+        header,
+        records,
+        cut,
+    } = read(path)?;
+    warn_cut(path, &cut);
     let count = records
         .iter()
         .filter_map(|r| match r {

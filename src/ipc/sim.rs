@@ -44,7 +44,7 @@ pub fn run_driver(rig: &Rig, prefix: &str, servo_lag_s: f64) -> IpcResult<()> {
     let guard = waitset
         .attach_interval(Duration::from_secs_f64(cycle_s))
         .map_err(super::iox("WaitSet interval"))?;
-    let r = waitset.wait_and_process(|id| {
+    let r = super::run_waitset(&waitset, |id| {
         if id.has_event_from(&guard) {
             if let Some(sp) = latest(&setpoint_sub) {
                 let finite = sp.positions_rad.iter().all(|v| v.is_finite());
@@ -134,7 +134,7 @@ pub fn run_mocap(
         .attach_interval(Duration::from_secs_f64(period.min(0.004)))
         .map_err(super::iox("WaitSet interval"))?;
     let mut next_exposure = 0.0;
-    let r = waitset.wait_and_process(|id| {
+    let r = super::run_waitset(&waitset, |id| {
         if !id.has_event_from(&guard) {
             return CallbackProgression::Continue;
         }

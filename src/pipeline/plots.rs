@@ -35,7 +35,7 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
 /// Fig. 3: one marker's x, y, z (mm) over time, fixed Mocap vs RobCap before and after
 /// calibration.
 pub fn overlay(path: &Path, o: &Overlay, marker: &str) -> Result<(), crate::io::OutputError> {
-    overlay_inner(path, o, marker).map_err(|e| crate::io::OutputError::new(path, e))
+    crate::io::draw_atomically(path, |tmp| overlay_inner(tmp, o, marker))
 }
 
 fn overlay_inner(path: &Path, o: &Overlay, marker: &str) -> Result<(), String> {
@@ -108,7 +108,7 @@ fn overlay_inner(path: &Path, o: &Overlay, marker: &str) -> Result<(), String> {
 
 /// Fig. 4: 3D error (mean ± std, and max) against NC.
 pub fn nc_sweep(path: &Path, sweep: &[SweepPoint]) -> Result<(), crate::io::OutputError> {
-    nc_sweep_inner(path, sweep).map_err(|e| crate::io::OutputError::new(path, e))
+    crate::io::draw_atomically(path, |tmp| nc_sweep_inner(tmp, sweep))
 }
 
 fn nc_sweep_inner(path: &Path, sweep: &[SweepPoint]) -> Result<(), String> {

@@ -282,8 +282,9 @@ fn plots_inner(
     let mut out = Vec::new();
 
     let path = dir.join("marker_path.png");
+    let tmp = crate::io::TempFile::new(&path).map_err(|e| e.to_string())?;
     {
-        let root = BitMapBackend::new(&path, (900, 900)).into_drawing_area();
+        let root = BitMapBackend::new(&tmp.path, (900, 900)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
         let mut chart = ChartBuilder::on(&root)
             .caption("Marker in the camera frame (top view)", ("sans-serif", 22))
@@ -347,11 +348,13 @@ fn plots_inner(
             .map_err(e)?;
         root.present().map_err(e)?;
     }
+    tmp.commit().map_err(|e| e.to_string())?;
     out.push(path);
 
     let path = dir.join("centring_error.png");
+    let tmp = crate::io::TempFile::new(&path).map_err(|e| e.to_string())?;
     {
-        let root = BitMapBackend::new(&path, (1100, 500)).into_drawing_area();
+        let root = BitMapBackend::new(&tmp.path, (1100, 500)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
         let t_max = follow.records.last().map_or(1.0, |r| r.t).max(0.01);
         let y_max = follow
@@ -401,11 +404,13 @@ fn plots_inner(
             .map_err(e)?;
         root.present().map_err(e)?;
     }
+    tmp.commit().map_err(|e| e.to_string())?;
     out.push(path);
 
     let path = dir.join("joints.png");
+    let tmp = crate::io::TempFile::new(&path).map_err(|e| e.to_string())?;
     {
-        let root = BitMapBackend::new(&path, (1200, 900)).into_drawing_area();
+        let root = BitMapBackend::new(&tmp.path, (1200, 900)).into_drawing_area();
         root.fill(&WHITE).map_err(e)?;
         let t_max = follow.records.last().map_or(1.0, |r| r.t).max(0.01);
         for (i, panel) in root.split_evenly((3, 2)).iter().enumerate() {
@@ -447,6 +452,7 @@ fn plots_inner(
         }
         root.present().map_err(e)?;
     }
+    tmp.commit().map_err(|e| e.to_string())?;
     out.push(path);
     Ok(out)
 }

@@ -414,7 +414,8 @@ fn views_inner(
         let path = dir.join(format!("volume_{name}.png"));
         let lo = |k: usize| g.origin[k];
         let hi = |k: usize| g.origin[k] + g.dims[k] as f64 * g.voxel_m;
-        let root = BitMapBackend::new(&path, (1000, 900)).into_drawing_area();
+        let tmp = crate::io::TempFile::new(&path).map_err(|e| e.to_string())?;
+        let root = BitMapBackend::new(&tmp.path, (1000, 900)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
         let title = format!(
             "{} view — swept nominal {:.0} m³ (dark), operational {:.0} m³ (light); level ±{}°",

@@ -1,0 +1,399 @@
+//! Regression tests for the hostile-input audit (`shared/reports/hostile-input-audit-2026-12.txt`):
+//! each test names the audit's ID. Every case must end in a clear error or the right result:
+//! no panic, no hang, no file outside `--out`, no partial file under a final name.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn robcap(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// A command that must fail cleanly: exit code 1 (not a panic's 101), a message containing
+/// `needle`.
+fn refused(args: &[&str], needle: &str) -> String {
+    let o = robcap(args);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{args:?}: {t}");
+    assert!(!t.contains("panicked"), "{args:?}: {t}");
+    assert!(t.contains(needle), "{args:?}: expected {needle:?} in: {t}");
+    t
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Files under `dir` (recursively), relative.
+fn tree(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn small_dataset(dir: &Path) -> PathBuf {
+    let ds = dir.join("ds");
+    let o = robcap(&["simulate-dataset", "--out", s(&ds), "--acquisitions", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    ds
+}
+
+#[test]
+fn h1_acquisition_names_cannot_escape_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = small_dataset(dir.path());
+    let spec = std::fs::read_to_string(ds.join("dataset.toml")).unwrap();
+    for bad in ["../../escaped", "/abs/escaped", "a/b", "", ".."] {
+        assert!(spec.contains("name = \"trial001\""));
+        let t = spec.replacen("name = \"trial001\"", &format!("name = {bad:?}"), 1);
+        std::fs::write(ds.join("dataset.toml"), &t).unwrap();
+        let out = dir.path().join("out");
+        refused(
+            &["evaluate", "--dataset", s(&ds), "--out", s(&out)],
+            "acquisition name",
+        );
+        assert!(!dir.path().join("escaped.c3d").exists());
+        assert!(!out.exists() || tree(&out).is_empty(), "{:?}", tree(&out));
+    }
+}
+
+#[test]
+fn m5_m7_outputs_never_follow_a_planted_link_and_leave_no_partial_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = small_dataset(dir.path());
+    let out = dir.path().join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let victim = dir.path().join("victim.txt");
+    std::fs::write(&victim, "keep me").unwrap();
+    // links at the final names and at the old temporary names
+    for name in [
+        "report.json.partial",
+        "fig3_overlay.svg",
+        "fig4_nc_sweep.svg.partial",
+    ] {
+        std::os::unix::fs::symlink(&victim, out.join(name)).unwrap();
+    }
+    let o = robcap(&["evaluate", "--dataset", s(&ds), "--out", s(&out)]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep me");
+    // the final-name link was replaced by the real plot, not written through
+    assert!(!out.join("fig3_overlay.svg").is_symlink());
+    assert!(std::fs::read_to_string(out.join("fig3_overlay.svg"))
+        .unwrap()
+        .contains("<svg"));
+    // no temporary file of ours is left
+    let left: Vec<_> = tree(&out)
+        .into_iter()
+        .filter(|p| {
+            p.to_string_lossy().contains(".partial")
+                && !p.to_string_lossy().ends_with(".json.partial")
+                && !p.to_string_lossy().ends_with(".svg.partial")
+        })
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
+fn m7_a_failed_write_leaves_no_temporary_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let target = dir.path().join("sub").join("x.json");
+    // the target is a folder: the rename fails after the temporary file was written
+    std::fs::create_dir_all(&target).unwrap();
+    std::fs::write(target.join("inside"), "").unwrap();
+    assert!(robcap::io::write_atomically(&target, b"{}").is_err());
+    let names: Vec<_> = std::fs::read_dir(dir.path().join("sub"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, ["x.json"], "{names:?}");
+}
+
+fn launch_file(dir: &Path, body: &str) -> PathBuf {
+    let p = dir.join("l.toml");
+    std::fs::write(&p, body).unwrap();
+    p
+}
+
+#[test]
+fn m13_ctrl_c_during_the_start_starts_nothing_more() {
+    let dir = tempfile::tempdir().unwrap();
+    let marker = dir.path().join("started");
+    let f = launch_file(
+        dir.path(),
+        &format!(
+            r#"
+[[process]]
+name = "p1"
+program = "sleep"
+args = ["30"]
+delay_ms = 3000
+[[process]]
+name = "p2"
+program = "touch"
+args = ["{}"]
+"#,
+            marker.display()
+        ),
+    );
+    let start = Instant::now();
+    let mut c = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(["launch", s(&f)])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: signalling our own child
+    unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGINT) };
+    let status = c.wait().unwrap();
+    assert!(
+        start.elapsed() < Duration::from_secs(3),
+        "{:?}",
+        start.elapsed()
+    );
+    assert!(!marker.exists(), "p2 was started after Ctrl-C");
+    // p1 died of the SIGINT that stopped it: a clean stop
+    assert_eq!(status.code(), Some(0));
+}
+
+#[test]
+fn m13_the_exit_code_reflects_every_process() {
+    let dir = tempfile::tempdir().unwrap();
+    // b exits 0 at once; a fails (exit 3) while being stopped
+    let f = launch_file(
+        dir.path(),
+        r#"
+[[process]]
+name = "a"
+program = "sh"
+args = ["-c", "trap 'exit 3' INT; sleep 30 & wait"]
+delay_ms = 300
+[[process]]
+name = "b"
+program = "true"
+args = []
+"#,
+    );
+    refused(&["launch", s(&f)], "a failed: exit code 3");
+    // a missing program: the running ones are stopped, the message names it
+    let f = launch_file(
+        dir.path(),
+        r#"
+[[process]]
+name = "a"
+program = "sleep"
+args = ["30"]
+[[process]]
+name = "ghost"
+program = "/nonexistent/program"
+args = []
+"#,
+    );
+    let start = Instant::now();
+    refused(
+        &["launch", s(&f)],
+        "process ghost: cannot start /nonexistent/program",
+    );
+    assert!(start.elapsed() < Duration::from_secs(10));
+}
+
+mod logs {
+    use super::*;
+    use robcap::control::{FollowConfig, RobotState, SetPoint};
+    use robcap::ipc::messages::MAX_MARKERS;
+    use robcap::ipc::session::{read, Header, MarkersLog, Record, SessionLog, TickLog};
+
+    fn header() -> Header {
+        Header {
+            schema: robcap::ipc::messages::SCHEMA_VERSION,
+            follow: FollowConfig::default(),
+            cycle_s: 0.004,
+            rig: "config/rig.toml".into(),
+            rate_hz: 100.0,
+        }
+    }
+
+    fn tick(k: usize) -> Record {
+        Record::Tick(TickLog {
+            now_s: k as f64 * 0.004,
+            enable: false,
+            robot: Some(RobotState {
+                stamp_s: k as f64 * 0.004,
+                q: [0.0; 6],
+                qd: [0.0; 6],
+            }),
+            n_markers: 0,
+            markers: [(0.0, [0.0; 3]); MAX_MARKERS],
+            setpoint: SetPoint::default(),
+            state: 0,
+        })
+    }
+
+    fn markers(count: usize) -> Record {
+        Record::Markers(MarkersLog {
+            exposure_s: 0.0,
+            count,
+            positions_m: [[1.0, 2.0, 3.0]; MAX_MARKERS],
+            valid: [1; MAX_MARKERS],
+        })
+    }
+
+    fn write(path: &Path, records: &[Record]) {
+        let l = SessionLog::create(path, &header(), 1024, false).unwrap();
+        for r in records {
+            l.record(*r);
+        }
+        let end = l.finish();
+        assert!(end.error.is_none() && end.dropped == 0, "{end:?}");
+    }
+
+    #[test]
+    fn h5_a_log_cut_inside_a_record_is_read_to_its_last_whole_record() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.log");
+        let records: Vec<Record> = (0..50).map(tick).chain([markers(2)]).collect();
+        write(&p, &records);
+        let full = std::fs::read(&p).unwrap();
+        let whole = read(&p).unwrap();
+        assert_eq!(whole.records.len(), 51);
+        assert!(whole.cut.is_none());
+        for cut in [1usize, 7, 100] {
+            std::fs::write(&p, &full[..full.len() - cut]).unwrap();
+            let f = read(&p).unwrap();
+            assert_eq!(f.records.len(), 50, "cut {cut}");
+            assert!(f
+                .cut
+                .as_ref()
+                .is_some_and(|(n, _)| *n > 0 && *n < full.len()));
+            // export keeps what is whole
+            let out = dir.path().join("x.csv");
+            let o = robcap(&["export", s(&p), "--out", s(&out)]);
+            // the only marker frame was cut: a clear refusal, not a panic
+            assert!(!text(&o).contains("panicked"), "{}", text(&o));
+        }
+        // a bad tag in the middle: the records before it are kept
+        let one = dir.path().join("one.log");
+        write(&one, &[tick(0)]);
+        let two = dir.path().join("two.log");
+        write(&two, &[tick(0), tick(1)]);
+        let size = std::fs::metadata(&two).unwrap().len() - std::fs::metadata(&one).unwrap().len();
+        let body = std::fs::metadata(&one).unwrap().len() - size;
+        let mut bad = full.clone();
+        bad[(body + 20 * size) as usize] = 0xEE;
+        std::fs::write(&p, &bad).unwrap();
+        let f = read(&p).unwrap();
+        assert_eq!(f.records.len(), 20);
+        assert!(
+            f.cut.as_ref().unwrap().1.contains("record 21"),
+            "{:?}",
+            f.cut
+        );
+    }
+
+    #[test]
+    fn m4_marker_counts_beyond_a_message_do_not_panic_export() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.log");
+        write(
+            &p,
+            &[tick(0), markers(17), markers(usize::MAX >> 1), markers(3)],
+        );
+        let out = dir.path().join("x.csv");
+        let o = robcap(&["export", s(&p), "--out", s(&out)]);
+        assert!(o.status.success(), "{}", text(&o));
+        let csv = std::fs::read_to_string(&out).unwrap();
+        assert!(csv.lines().next().unwrap().contains("M15_x"));
+    }
+
+    #[test]
+    fn m15_the_header_is_checked_and_an_empty_log_is_not_a_success() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.log");
+        write(&p, &[]);
+        refused(&["replay", "--log", s(&p)], "no tick");
+        let good = std::fs::read_to_string(&p).unwrap();
+        for (from, to, needle) in [
+            ("\"schema\":1", "\"schema\":999", "schema 999"),
+            ("\"rate_hz\":100.0", "\"rate_hz\":0.0", "rate_hz = 0"),
+            ("\"rate_hz\":100.0", "\"rate_hz\":-100.0", "rate_hz = -100"),
+            ("\"cycle_s\":0.004", "\"cycle_s\":1e-9", "cycle_s"),
+            (
+                "\"velocity_scale\":0.95",
+                "\"velocity_scale\":7.0",
+                "velocity_scale",
+            ),
+        ] {
+            assert!(good.contains(from), "{from} not in {good}");
+            std::fs::write(&p, good.replacen(from, to, 1)).unwrap();
+            refused(
+                &["export", s(&p), "--out", s(&dir.path().join("y.csv"))],
+                needle,
+            );
+        }
+        std::fs::write(&p, "").unwrap();
+        refused(
+            &["export", s(&p), "--out", s(&dir.path().join("y.csv"))],
+            "empty",
+        );
+    }
+
+    #[test]
+    fn m6_an_existing_log_is_not_overwritten_unless_asked() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.log");
+        std::fs::write(&p, "a previous session").unwrap();
+        let e = SessionLog::create(&p, &header(), 16, false).err().unwrap();
+        assert!(e.to_string().contains("--overwrite-log"), "{e}");
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "a previous session");
+        // a planted link is replaced, never written through (M5c)
+        let victim = dir.path().join("victim");
+        std::fs::write(&victim, "keep").unwrap();
+        let link = dir.path().join("link.log");
+        std::os::unix::fs::symlink(&victim, &link).unwrap();
+        assert!(SessionLog::create(&link, &header(), 16, false).is_err());
+        let l = SessionLog::create(&link, &header(), 16, true).unwrap();
+        l.finish();
+        assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep");
+        assert!(!link.is_symlink());
+    }
+
+    #[test]
+    fn h4_the_log_reaches_the_disk_while_the_session_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.log");
+        let l = SessionLog::create(&p, &header(), 1024, false).unwrap();
+        // the header is on disk at once
+        assert!(read(&p).is_ok());
+        for k in 0..10 {
+            l.record(tick(k));
+        }
+        std::thread::sleep(Duration::from_millis(800));
+        // without finishing (as if killed now), the records are on disk
+        assert_eq!(read(&p).unwrap().records.len(), 10);
+        l.finish();
+    }
+}
