@@ -441,10 +441,11 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
         p.logs()
     );
     // a NaN joint state is the driver's fault: a safe stop with a fault (within limits,
-    // checked by `watch`)
+    // checked by `watch`); stamped ahead so that no state of the real driver supersedes it
+    // within the tick that drains it
     jp.send_copy(JointState::new(
         u64::MAX / 2,
-        monotonic_ns(),
+        monotonic_ns() + 1_000_000_000,
         [f64::NAN; 6],
         [0.0; 6],
     ))
