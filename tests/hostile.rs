@@ -397,3 +397,83 @@ mod logs {
         l.finish();
     }
 }
+
+fn wait_exit(c: &mut std::process::Child, limit: Duration) -> Option<i32> {
+    let until = Instant::now() + limit;
+    while Instant::now() < until {
+        if let Some(s) = c.try_wait().unwrap() {
+            return s.code();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = c.kill();
+    None
+}
+
+fn signal(c: &std::process::Child, sig: libc::c_int) {
+    // SAFETY: signalling our own child
+    unsafe { libc::kill(c.id() as libc::pid_t, sig) };
+}
+
+#[test]
+fn h2_a_freeze_is_not_a_stop_and_sighup_is_not_fatal() {
+    let prefix = format!("robcap-h2-{}", std::process::id());
+    for args in [
+        vec!["sim-driver", "--services", &prefix],
+        vec!["daemon", "--services", &prefix],
+    ] {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_robcap"))
+            .args(&args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(700));
+        for pause_ms in [50, 200, 600] {
+            signal(&c, libc::SIGSTOP);
+            std::thread::sleep(Duration::from_millis(pause_ms));
+            signal(&c, libc::SIGCONT);
+            std::thread::sleep(Duration::from_millis(300));
+            assert!(
+                c.try_wait().unwrap().is_none(),
+                "{args:?} exited after a {pause_ms} ms freeze"
+            );
+        }
+        signal(&c, libc::SIGHUP);
+        std::thread::sleep(Duration::from_millis(300));
+        assert!(c.try_wait().unwrap().is_none(), "{args:?} died of SIGHUP");
+        signal(&c, libc::SIGINT);
+        assert_eq!(
+            wait_exit(&mut c, Duration::from_secs(20)),
+            Some(0),
+            "{args:?}"
+        );
+    }
+}
+
+#[test]
+fn h3_a_broken_stderr_neither_panics_nor_skips_the_stop() {
+    let prefix = format!("robcap-h3-{}", std::process::id());
+    let mut c = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(["daemon", "--services", &prefix, "-v"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // close the reading end: every later log line meets a broken pipe
+    drop(c.stderr.take());
+    std::thread::sleep(Duration::from_millis(500));
+    for cmd in ["enable", "disable", "enable"] {
+        let o = robcap(&["command", cmd, "--services", &prefix]);
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        c.try_wait().unwrap().is_none(),
+        "the daemon died on a broken stderr"
+    );
+    signal(&c, libc::SIGINT);
+    assert_eq!(wait_exit(&mut c, Duration::from_secs(20)), Some(0));
+}
