@@ -8,6 +8,9 @@ use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 use robcap::io::c3d::parse_c3d;
 
+mod common;
+use common::crafted::{file, V};
+
 fn bundled_seed() -> Vec<Vec<u8>> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     vec![std::fs::read(root.join("data/Vicon.c3d")).unwrap()]
@@ -72,6 +75,21 @@ fn apply(bytes: &[u8], muts: &[Mutation]) -> Vec<u8> {
 #[test]
 fn mutated_bundled_file_never_panics() {
     fuzz(&bundled_seed(), 1000);
+}
+
+/// The audit's crafted cases as seeds: lying counts, offsets and types, then mutated.
+#[test]
+fn mutated_crafted_files_never_panic() {
+    let seeds = vec![
+        file(&[], 3),
+        file(&[("USED", V::F32(1e30))], 3),
+        file(&[("USED", V::I16(0)), ("DATA_START", V::I16(299))], 299),
+        file(&[("USED", V::I16(0)), ("FRAMES", V::F32(3e38))], 3),
+        file(&[("DATA_START", V::I16(0))], 3),
+        file(&[("FRAMES", V::F32(1e12))], 3),
+        file(&[("SCALE", V::F32(0.1))], 3),
+    ];
+    fuzz(&seeds, 2000);
 }
 
 #[test]

@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+
 fn robcap(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_robcap"))
         .args(args)
@@ -476,4 +478,85 @@ fn h3_a_broken_stderr_neither_panics_nor_skips_the_stop() {
     );
     signal(&c, libc::SIGINT);
     assert_eq!(wait_exit(&mut c, Duration::from_secs(20)), Some(0));
+}
+
+/// Crafted C3D files like the audit's (see `common::crafted`).
+mod crafted {
+    use super::*;
+    use robcap::io::c3d::parse_c3d;
+
+    use common::crafted::{file, V};
+
+    fn decode(
+        b: &[u8],
+    ) -> Result<
+        (
+            robcap::core::recording::Recording,
+            robcap::io::c3d::ReadNotes,
+        ),
+        String,
+    > {
+        // a hang would time the test out; an allocation abort or a panic would fail it
+        std::panic::catch_unwind(|| parse_c3d(b))
+            .map_err(|_| "panicked".to_string())?
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn the_base_file_reads() {
+        let (r, notes) = decode(&file(&[], 3)).unwrap();
+        assert_eq!((r.n_frames(), r.n_points()), (10, 1));
+        assert!(notes.warnings.is_empty());
+        assert!(
+            (r.position(0, 0).unwrap() - nalgebra::Vector3::new(1e-3, 2e-3, 3e-3)).norm() < 1e-12
+        );
+    }
+
+    #[test]
+    fn m1_a_lying_point_count_is_refused_before_allocating() {
+        for used in [1e30f32, 5e7, 3e8, -1.0, f32::NAN, 1.5] {
+            let e = decode(&file(&[("USED", V::F32(used))], 3)).unwrap_err();
+            assert!(e.contains("USED") || e.contains("too short"), "{used}: {e}");
+        }
+        // a plausible count the file cannot hold: refused by size, at once
+        let e = decode(&file(&[("USED", V::I16(30000))], 3)).unwrap_err();
+        assert!(
+            e.contains("too short") || e.contains("complete frames"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn m2_m3_no_points_with_data_past_the_end_or_endless_frames() {
+        let e = decode(&file(
+            &[("USED", V::I16(0)), ("DATA_START", V::I16(299))],
+            299,
+        ));
+        assert!(e.is_err(), "{e:?}");
+        for frames in [3e38f32, 2e9, f32::INFINITY] {
+            let start = Instant::now();
+            let r = decode(&file(&[("USED", V::I16(0)), ("FRAMES", V::F32(frames))], 3));
+            assert!(start.elapsed() < Duration::from_secs(2), "{frames}");
+            if let Ok((r, _)) = r {
+                assert_eq!(r.n_points(), 0);
+            }
+        }
+    }
+
+    #[test]
+    fn data_start_zero_is_read_from_the_header_as_ezc3d_does() {
+        let (r, notes) = decode(&file(&[("DATA_START", V::I16(0))], 3)).unwrap();
+        assert_eq!(r.n_frames(), 10);
+        assert!(
+            notes
+                .warnings
+                .iter()
+                .any(|w| w.contains("POINT:DATA_START")),
+            "{:?}",
+            notes.warnings
+        );
+        // with no usable header word it is still refused, naming the parameter
+        let e = decode(&file(&[("DATA_START", V::I16(0))], 0)).unwrap_err();
+        assert!(e.contains("DATA_START"), "{e}");
+    }
 }

@@ -92,6 +92,8 @@ pub struct ReadNotes {
     pub non_finite_samples: usize,
     /// Labels that the file did not provide and were named `POINT<n>`.
     pub synthesized_labels: usize,
+    /// Contradictions the reader resolved as ezc3d does, each naming the parameter.
+    pub warnings: Vec<String>,
 }
 
 /// Reads a C3D file's point data into a recording in metres.
@@ -100,10 +102,14 @@ pub fn read_c3d(path: &Path) -> Result<(Recording, ReadNotes), C3dError> {
         path: path.to_path_buf(),
         source,
     })?;
-    parse_c3d(&bytes).map_err(|problem| C3dError::Format {
+    let (rec, notes) = parse_c3d(&bytes).map_err(|problem| C3dError::Format {
         path: path.to_path_buf(),
         problem,
-    })
+    })?;
+    for w in &notes.warnings {
+        tracing::warn!("{}: {w}", path.display());
+    }
+    Ok((rec, notes))
 }
 
 struct Reader<'a> {
@@ -366,12 +372,35 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
     let header_data_start = r.u16_at(16, "header")? as usize;
     let header_rate = r.f32_at(20, "header")? as f64;
 
-    let n_points =
-        param_number(&params, proc, "POINT", "USED")?.map_or(header_points, |v| v as usize);
+    // Every count and offset from the file is a whole number ≥ 0 before it is used, and is
+    // bounded by the file's size before anything is allocated or looped over.
+    let count = |name: &'static str, v: f64| -> Result<usize, C3dProblem> {
+        if v.is_finite() && v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f64 {
+            Ok(v as usize)
+        } else {
+            Err(bad_param("POINT", name, format!("is {v}, not a count")))
+        }
+    };
+    let mut warnings = Vec::new();
+    let n_points = match param_number(&params, proc, "POINT", "USED")? {
+        Some(v) => count("USED", v)?,
+        None => header_points,
+    };
     let scale = param_number(&params, proc, "POINT", "SCALE")?.unwrap_or(header_scale);
     let rate = param_number(&params, proc, "POINT", "RATE")?.unwrap_or(header_rate);
-    let data_start = param_number(&params, proc, "POINT", "DATA_START")?
-        .map_or(header_data_start, |v| v as usize);
+    let data_start = match param_number(&params, proc, "POINT", "DATA_START")? {
+        Some(v) => match count("DATA_START", v)? {
+            // ezc3d and py-c3d read such files from the header's data-start word
+            0 if header_data_start > 0 => {
+                warnings.push(format!(
+                    "POINT:DATA_START is 0; the data were read from block {header_data_start}, as the header says"
+                ));
+                header_data_start
+            }
+            d => d,
+        },
+        None => header_data_start,
+    };
     if !scale.is_finite() || scale == 0.0 {
         return Err(bad_param(
             "POINT",
@@ -395,7 +424,7 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
     };
     // Files longer than 65535 frames keep the true count in POINT:FRAMES.
     let n_frames = match param_number(&params, proc, "POINT", "FRAMES")? {
-        Some(f) if f > n_frames as f64 && f.is_finite() => f as usize,
+        Some(f) if f > n_frames as f64 && f.is_finite() => count("FRAMES", f.floor())?,
         _ => n_frames,
     };
     if data_start == 0 {
@@ -417,7 +446,49 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
         )
     })?;
 
-    let mut labels = Vec::with_capacity(n_points);
+    let float = scale < 0.0;
+    let word = if float { 4 } else { 2 };
+    let overflow = || {
+        C3dProblem::Inconsistent(format!(
+            "{n_frames} frames of {n_points} points and {analog_per_frame} analog values overflow"
+        ))
+    };
+    let per_frame = n_points
+        .checked_mul(4)
+        .and_then(|v| v.checked_add(analog_per_frame))
+        .and_then(|v| v.checked_mul(word))
+        .ok_or_else(overflow)?;
+    let offset = (data_start - 1).checked_mul(BLOCK).ok_or_else(overflow)?;
+    let needed = per_frame.checked_mul(n_frames).ok_or_else(overflow)?;
+    let available = bytes.len().saturating_sub(offset);
+    if offset > bytes.len() || needed > available {
+        return Err(C3dProblem::Truncated {
+            what: format!(
+                "{n_frames} frames of {n_points} points and {analog_per_frame} analog values (only {} complete frames are present)",
+                available / per_frame.max(1)
+            ),
+            offset: offset as u64,
+            needed: needed as u64,
+            len: bytes.len() as u64,
+        });
+    }
+    // Frames without data hold nothing to read: a huge frame count there is not a reason to
+    // loop (audit M3).
+    let n_frames = if per_frame == 0 {
+        if n_frames > (last_frame.saturating_sub(first_frame) + 1) as usize {
+            warnings.push(format!(
+                "POINT:FRAMES says {n_frames} frames of no data; read as the header's {}",
+                last_frame - first_frame + 1
+            ));
+        }
+        (last_frame - first_frame + 1) as usize
+    } else {
+        n_frames
+    };
+
+    // The labels only now: n_points × 8 bytes ≤ the file (checked above), so their
+    // allocation is one the file justifies (audit M1).
+    let mut labels = Vec::with_capacity(n_points.min(bytes.len()));
     for name in ["LABELS", "LABELS2", "LABELS3", "LABELS4"] {
         if let Some(l) = param_strings(&params, "POINT", name)? {
             labels.extend(l);
@@ -429,26 +500,6 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
         labels.push(format!("POINT{}", i + 1));
     }
 
-    let float = scale < 0.0;
-    let word = if float { 4 } else { 2 };
-    let per_frame = (n_points * 4 + analog_per_frame) * word;
-    let offset = (data_start - 1) * BLOCK;
-    let needed = per_frame.checked_mul(n_frames).ok_or_else(|| {
-        C3dProblem::Inconsistent(format!("{n_frames} frames × {per_frame} bytes overflows"))
-    })?;
-    let available = bytes.len().saturating_sub(offset);
-    if needed > available {
-        return Err(C3dProblem::Truncated {
-            what: format!(
-                "{n_frames} frames of {n_points} points and {analog_per_frame} analog values (only {} complete frames are present)",
-                available / per_frame.max(1)
-            ),
-            offset: offset as u64,
-            needed: needed as u64,
-            len: bytes.len() as u64,
-        });
-    }
-
     let abs_scale = scale.abs();
     let mut notes = ReadNotes {
         processor: Some(proc),
@@ -456,9 +507,10 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
         units: units_raw,
         non_finite_samples: 0,
         synthesized_labels: synthesized,
+        warnings,
     };
     let mut samples = Vec::with_capacity(n_frames * n_points);
-    for f in 0..n_frames {
+    for f in 0..if n_points == 0 { 0 } else { n_frames } {
         let frame = &bytes[offset + f * per_frame..offset + (f + 1) * per_frame];
         for p in 0..n_points {
             let (xyz, res_word) = if float {
