@@ -560,3 +560,93 @@ mod crafted {
         assert!(e.contains("DATA_START"), "{e}");
     }
 }
+
+mod writers {
+    use super::*;
+    use robcap::core::recording::{Recording, Sample};
+    use robcap::io::c3d::{encode_c3d, parse_c3d};
+    use robcap::io::csv::{encode_csv, parse_csv};
+
+    fn rec(points: &[Option<[f64; 3]>]) -> Recording {
+        let mut r = Recording::new(100.0, vec!["A".into()]);
+        for p in points {
+            r.push_frame(&[p.map(|p| Sample {
+                position: nalgebra::Vector3::from(p),
+                residual: 0.0,
+            })]);
+        }
+        r
+    }
+
+    #[test]
+    fn m9_a_parameter_over_the_format_limit_is_an_error_before_writing() {
+        let labels: Vec<String> = (0..200).map(|k| format!("{k:0>205}")).collect();
+        let mut r = Recording::new(100.0, labels);
+        r.push_frame(&vec![None; 200]);
+        let e = encode_c3d(&r).unwrap_err();
+        assert!(e.contains("32767"), "{e}");
+    }
+
+    #[test]
+    fn m10_values_that_do_not_fit_are_errors_and_the_origin_stays_a_sample() {
+        // beyond f32 (1e39 mm = 1e36 m)
+        let e = encode_c3d(&rec(&[Some([1e36, 1e36, 1e36]), Some([1.0, 2.0, 3.0])])).unwrap_err();
+        assert!(
+            e.contains("marker A in frame 1") && e.contains("does not fit"),
+            "{e}"
+        );
+        // a real sample exactly at the origin survives C3D and CSV round trips
+        let r = rec(&[Some([0.0, 0.0, 0.0]), None, Some([1.0, 0.0, 0.0])]);
+        let (back, _) = parse_c3d(&encode_c3d(&r).unwrap()).unwrap();
+        assert_eq!(back.position(0, 0), Some(nalgebra::Vector3::zeros()));
+        assert_eq!(back.position(1, 0), None);
+        let back = parse_csv(&encode_csv(&back).unwrap()).unwrap();
+        assert_eq!(back.position(0, 0), Some(nalgebra::Vector3::zeros()));
+    }
+
+    #[test]
+    fn l2_the_first_frame_is_kept_and_bad_timing_is_refused() {
+        let mut r = rec(&[Some([1.0, 2.0, 3.0]), Some([1.0, 2.0, 3.0])]);
+        r.first_frame = 100;
+        let (back, _) = parse_c3d(&encode_c3d(&r).unwrap()).unwrap();
+        assert_eq!(back.first_frame, 100);
+        for (csv, needle) in [
+            (
+                "frame,time,A_x,A_y,A_z\n1,0,1,2,3\n2,5,1,2,3\n3,0.02,1,2,3\n",
+                "does not increase",
+            ),
+            (
+                "frame,time,A_x,A_y,A_z\n4294967295,0,1,2,3\n0,0.01,1,2,3\n",
+                "past 4294967295",
+            ),
+            ("frame,time,A_x,A_y,A_z\n1,0,1,2,3\n2,1e-300,1,2,3\n", "Hz"),
+            ("frame,time,A_x,A_y,A_z\n1,0,1,2,3\n2,1e300,1,2,3\n", "Hz"),
+        ] {
+            let e = parse_csv(csv).unwrap_err();
+            assert!(e.1.contains(needle), "{csv:?}: {e:?}");
+        }
+        // a UTF-8 byte-order mark is not part of the header
+        assert!(parse_csv("\u{feff}frame,time,A_x,A_y,A_z\n1,0,1,2,3\n2,0.01,1,2,3\n").is_ok());
+    }
+
+    #[test]
+    fn l1_non_finite_coordinates_are_never_written() {
+        let r = rec(&[Some([f64::NAN, 0.0, 1.0]), Some([1.0, 2.0, 3.0])]);
+        let csv = encode_csv(&r).unwrap();
+        assert!(!csv.contains("NaN"), "{csv}");
+        assert!(parse_csv(&csv).is_ok());
+    }
+
+    #[test]
+    fn l3_write_errors_say_write_and_name_the_file_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path().join("adir.csv");
+        std::fs::create_dir_all(d.join("x")).unwrap();
+        let t = refused(&["convert", "data/Vicon.c3d", s(&d)], "cannot write");
+        assert!(!t.contains("cannot read"), "{t}");
+        let d = dir.path().join("adir.c3d");
+        std::fs::create_dir_all(d.join("x")).unwrap();
+        let t = refused(&["convert", "data/Vicon.c3d", s(&d)], "cannot write");
+        assert_eq!(t.matches("adir.c3d").count(), 1, "{t}");
+    }
+}

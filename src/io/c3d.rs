@@ -530,7 +530,7 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
             let sample = if !v.iter().all(|c| c.is_finite()) || !res_word.is_finite() {
                 notes.non_finite_samples += 1;
                 None
-            } else if res_word < 0.0 || v == Vector3::zeros() {
+            } else if res_word < 0.0 || is_unset(&xyz, float) {
                 None
             } else {
                 // The low byte of the residual word is the residual in units of |scale|.
@@ -549,8 +549,23 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
     Ok((rec, notes))
 }
 
+/// Old writers mark a missing sample by zero coordinates (residual 0): all three +0.0 (or
+/// int16 0). robcap's writer stores a real sample at the origin with z = −0.0, which other
+/// readers read as 0 and this test tells apart.
+fn is_unset(xyz: &[f64; 3], float: bool) -> bool {
+    if float {
+        xyz.iter().all(|c| c.to_bits() == 0)
+    } else {
+        xyz.iter().all(|c| *c == 0.0)
+    }
+}
+
 // ---------------------------------------------------------------------------------------
-// Writer: Intel, float storage, millimetres, residual -1 for a missing sample.
+// Writer: Intel, float storage, millimetres, residual -1 for a missing sample; a present
+// sample exactly at the origin is written (0, 0, −0.0) so that it stays present (see
+// `is_unset`). Everything that does not fit the format (more than 255 points, a parameter
+// over 32767 bytes, a coordinate beyond f32, a first frame past 65535) is an error before
+// anything is written.
 
 /// Residual resolution of written files: the residual word stores multiples of |SCALE| mm.
 const WRITE_SCALE: f32 = -0.01;
@@ -641,6 +656,21 @@ pub fn encode_c3d(rec: &Recording) -> Result<Vec<u8>, String> {
     if !(rec.rate_hz.is_finite() && rec.rate_hz > 0.0) {
         return Err(format!("rate {} Hz is not a positive number", rec.rate_hz));
     }
+    let last_frame = rec.first_frame as u64 + n_frames as u64 - 1;
+    if rec.first_frame == 0 || last_frame > 65535 {
+        return Err(format!(
+            "frames {}..{last_frame}; C3D headers number frames 1 to 65535",
+            rec.first_frame
+        ));
+    }
+    // A parameter's offset to the next item is an int16: each item must stay under 32767
+    // bytes (the labels are the only one that can grow).
+    let label_bytes = n_points * rec.labels.iter().map(|l| l.len()).max().unwrap_or(0).max(1);
+    if label_bytes > 32000 {
+        return Err(format!(
+            "the point labels take {label_bytes} bytes; a C3D parameter holds at most 32767 (shorten the labels, or write CSV)"
+        ));
+    }
     let labels: Vec<String> = rec.labels.clone();
     let descriptions: Vec<String> = labels.iter().map(|_| String::new()).collect();
     let rate = rec.rate_hz as f32;
@@ -694,10 +724,10 @@ pub fn encode_c3d(rec: &Recording) -> Result<Vec<u8>, String> {
     pw.param(
         3,
         "ACTUAL_START_FIELD",
-        Value::I16(&[1, 0], vec![2]),
+        Value::I16(&[rec.first_frame as u16 as i16, 0], vec![2]),
         "first frame",
     );
-    let end = [n_frames as u16 as i16, (n_frames >> 16) as i16];
+    let end = [last_frame as u16 as i16, (last_frame >> 16) as i16];
     pw.param(
         3,
         "ACTUAL_END_FIELD",
@@ -729,8 +759,8 @@ pub fn encode_c3d(rec: &Recording) -> Result<Vec<u8>, String> {
     out[1] = 0x50;
     out[2..4].copy_from_slice(&(n_points as u16).to_le_bytes());
     out[4..6].copy_from_slice(&0u16.to_le_bytes());
-    out[6..8].copy_from_slice(&1u16.to_le_bytes());
-    out[8..10].copy_from_slice(&(n_frames as u16).to_le_bytes());
+    out[6..8].copy_from_slice(&(rec.first_frame as u16).to_le_bytes());
+    out[8..10].copy_from_slice(&(last_frame as u16).to_le_bytes());
     out[10..12].copy_from_slice(&0u16.to_le_bytes());
     out[12..16].copy_from_slice(&WRITE_SCALE.to_le_bytes());
     out[16..18].copy_from_slice(&(data_start as u16).to_le_bytes());
@@ -743,14 +773,32 @@ pub fn encode_c3d(rec: &Recording) -> Result<Vec<u8>, String> {
     for f in 0..n_frames {
         for p in 0..n_points {
             let (xyz, res) = match rec.sample(f, p) {
-                Some(s) if s.position.iter().all(|c| c.is_finite()) => {
+                Some(s) => {
                     let mm = s.position * 1000.0;
+                    let xyz = [mm.x as f32, mm.y as f32, mm.z as f32];
+                    if let Some(c) = mm
+                        .iter()
+                        .zip(&xyz)
+                        .find(|(m, x)| !(x.is_finite() && m.is_finite()))
+                    {
+                        return Err(format!(
+                            "marker {} in frame {}: coordinate {} mm does not fit a C3D float",
+                            rec.labels[p],
+                            rec.first_frame as usize + f,
+                            c.0
+                        ));
+                    }
                     let r = (s.residual * 1000.0 / res_unit_mm)
                         .round()
                         .clamp(0.0, 255.0);
-                    ([mm.x as f32, mm.y as f32, mm.z as f32], r as f32)
+                    let xyz = if xyz.iter().all(|c| *c == 0.0) {
+                        [0.0, 0.0, -0.0]
+                    } else {
+                        xyz
+                    };
+                    (xyz, r as f32)
                 }
-                _ => ([0.0f32; 3], -1.0f32),
+                None => ([0.0f32; 3], -1.0f32),
             };
             for v in xyz.iter().chain(std::iter::once(&res)) {
                 out.extend_from_slice(&v.to_le_bytes());

@@ -18,6 +18,11 @@ pub enum CsvError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}, line {line}: {what}")]
     Format {
         path: PathBuf,
@@ -136,8 +141,11 @@ pub fn encode_csv(rec: &Recording) -> Result<String, csv::Error> {
         row.push((f as f64 / rec.rate_hz).to_string());
         for p in 0..rec.n_points() {
             match rec.position(f, p) {
-                Some(v) => row.extend([v.x, v.y, v.z].map(|c| m_to_mm(c).to_string())),
-                None => row.extend(["", "", ""].map(String::from)),
+                Some(v) if v.iter().all(|c| c.is_finite()) => {
+                    row.extend([v.x, v.y, v.z].map(|c| m_to_mm(c).to_string()))
+                }
+                // a non-finite coordinate is not a sample: written missing, as it reads back
+                Some(_) | None => row.extend(["", "", ""].map(String::from)),
             }
         }
         t.row(&row)?;
@@ -150,7 +158,7 @@ pub fn write_csv(path: &Path, rec: &Recording) -> Result<(), CsvError> {
         path: path.to_path_buf(),
         what: e.to_string(),
     })?;
-    crate::io::write_atomically(path, text.as_bytes()).map_err(|source| CsvError::Io {
+    crate::io::write_atomically(path, text.as_bytes()).map_err(|source| CsvError::Write {
         path: path.to_path_buf(),
         source,
     })
@@ -170,6 +178,8 @@ pub fn read_csv(path: &Path) -> Result<Recording, CsvError> {
 
 /// Parses CSV text; errors carry the 1-based line number.
 pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
+    // spreadsheets often save UTF-8 with a byte-order mark
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = records(text, None);
     let (hl, header) = lines
         .next()
@@ -221,7 +231,14 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
                 format!("frame {:?} is not a whole number", cells[0]),
             )
         })?;
-        let expected = first_frame.map(|f0: u32| f0 + times.len() as u32);
+        let expected = first_frame.map(|f0: u32| f0.checked_add(times.len() as u32));
+        let expected = match expected {
+            Some(None) => {
+                return Err((lineno, "frame numbers run past 4294967295".into()));
+            }
+            Some(Some(e)) => Some(e),
+            None => None,
+        };
         if let Some(e) = expected {
             if frame != e {
                 return Err((
@@ -236,6 +253,14 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
             .map_err(|_| (lineno, format!("time {:?} is not a number", cells[1])))?;
         if !t.is_finite() {
             return Err((lineno, format!("time {t} is not finite")));
+        }
+        if let Some(prev) = times.last() {
+            if t <= *prev {
+                return Err((
+                    lineno,
+                    format!("time {t} does not increase (previous {prev})"),
+                ));
+            }
         }
         times.push(t);
         for (k, xyz) in cells[2..].chunks(3).enumerate() {
@@ -284,7 +309,14 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
                 return Err((data_line, "time does not increase".into()));
             }
             // A rate is a round number of Hz in practice; keep the precision the file gives.
-            1.0 / dt
+            let rate = 1.0 / dt;
+            if !(rate.is_finite() && (1e-3..=1e6).contains(&rate)) {
+                return Err((
+                    data_line,
+                    format!("a rate of {rate} Hz is not a recording's"),
+                ));
+            }
+            rate
         }
     };
     let mut rec = Recording::from_samples(rate, labels, samples)

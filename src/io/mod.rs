@@ -124,6 +124,18 @@ impl OutputError {
     }
 }
 
+impl From<c3d::C3dError> for OutputError {
+    /// The file once, with what went wrong (not the C3D error's own path again).
+    fn from(e: c3d::C3dError) -> Self {
+        match e {
+            c3d::C3dError::Write { path, source } => OutputError::new(&path, source),
+            c3d::C3dError::Unwritable { path, what } => OutputError { path, what },
+            c3d::C3dError::Io { path, source } => OutputError::new(&path, source),
+            c3d::C3dError::Format { path, problem } => OutputError::new(&path, problem),
+        }
+    }
+}
+
 /// [`write_atomically`] with the error naming the file.
 pub fn write_output(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
     write_atomically(path, bytes).map_err(|e| OutputError::new(path, e))

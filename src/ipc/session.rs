@@ -588,7 +588,8 @@ pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, Se
     for r in &records {
         if let Record::Markers(m) = r {
             for (k, slot) in frame.iter_mut().enumerate() {
-                *slot = (k < m.count && m.valid[k] == 1).then(|| Sample {
+                let finite = m.positions_m[k].iter().all(|v| v.is_finite());
+                *slot = (k < m.count && m.valid[k] == 1 && finite).then(|| Sample {
                     position: Vector3::from(m.positions_m[k]),
                     residual: 0.0,
                 });

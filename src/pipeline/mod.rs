@@ -83,7 +83,7 @@ pub fn run_evaluate(
     for p in &ev.prepared {
         let path = out.join("transformed").join(format!("{}.c3d", p.name));
         crate::io::c3d::write_c3d(&path, &ev.transformed(p, &spec.tracked))
-            .map_err(|e| crate::io::OutputError::new(&path, e))?;
+            .map_err(crate::io::OutputError::from)?;
         files.push(path);
     }
     if let Some(o) = ev.overlay(opts.calibrate_with.as_deref()) {

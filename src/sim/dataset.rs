@@ -416,7 +416,7 @@ pub fn write_dataset(dir: &Path, cfg: &SimConfig) -> Result<usize, crate::io::Ou
             let path = dir.join(&file);
             crate::io::c3d::write_c3d(&path, rec)
                 .map(|_| file)
-                .map_err(|e| crate::io::OutputError::new(&path, e))
+                .map_err(crate::io::OutputError::from)
         });
         let [mobile, fixed, truth] = files;
         raw.acquisition.push(RawAcquisition {
