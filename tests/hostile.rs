@@ -650,3 +650,158 @@ mod writers {
         assert_eq!(t.matches("adir.c3d").count(), 1, "{t}");
     }
 }
+
+/// Audit M11: numbers in the rig, robot and Mocap files are finite and in range, and the
+/// error names the file, table, key and value.
+#[test]
+fn m11_config_numbers_are_checked_when_loaded() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    let read = |f: &str| std::fs::read_to_string(root.join(f)).unwrap();
+    let cases: &[(&str, &str, &str, &str)] = &[
+        // (file, original, replacement, expected in the message)
+        (
+            "rig.toml",
+            "translation_mm = [0.0, 0.0, 150.0]",
+            "translation_mm = [nan, 0.0, 150.0]",
+            "[mount] translation_mm = [NaN",
+        ),
+        (
+            "rig.toml",
+            "rpy_deg = [0.0, 0.0, 90.0]",
+            "rpy_deg = [inf, 0.0, 90.0]",
+            "[mount] rpy_deg = [inf",
+        ),
+        (
+            "rig.toml",
+            "[base]\ntranslation_mm = [0.0, 0.0, 0.0]",
+            "[base]\ntranslation_mm = [1e300, 0.0, 0.0]",
+            "[base] translation_mm",
+        ),
+        (
+            "rig.toml",
+            "floor_z_m = 0.0",
+            "floor_z_m = nan",
+            "floor_z_m = NaN",
+        ),
+        (
+            "rig.toml",
+            "floor_z_m = 0.0",
+            "floor_z_m = 100.0",
+            "floor_z_m = 100",
+        ),
+        (
+            "rig.toml",
+            "start_joints_deg = [0.0,",
+            "start_joints_deg = [nan,",
+            "joint 1 is not a finite angle",
+        ),
+        (
+            "rig.toml",
+            "cycle_ms = 4.0",
+            "cycle_ms = 0.000001",
+            "cycle_ms = 0.000001",
+        ),
+        (
+            "robots/kr500_r2830.toml",
+            "d_mm = 1045.0",
+            "d_mm = nan",
+            "[joint A1] dh.d_mm = NaN",
+        ),
+        (
+            "robots/kr500_r2830.toml",
+            "alpha_deg = -90.0",
+            "alpha_deg = inf",
+            "[joint A2] dh.alpha_deg = inf",
+        ),
+        (
+            "robots/kr500_r2830.toml",
+            "a_mm = 500.0",
+            "a_mm = 1e300",
+            "[joint A2] dh.a_mm",
+        ),
+        (
+            "robots/kr500_r2830.toml",
+            "name = \"A2\"",
+            "name = \"A1\"",
+            "two joints have this name",
+        ),
+        (
+            "robots/kr500_r2830.toml",
+            "min_deg = -185.0, max_deg = 185.0",
+            "min_deg = -3.2, max_deg = 3.2",
+            "were these radians",
+        ),
+        (
+            "mocap/cx1.toml",
+            "latency_ms = 10.0",
+            "latency_ms = -10.0",
+            "latency_ms = -10",
+        ),
+        (
+            "mocap/cx1.toml",
+            "latency_ms = 10.0",
+            "latency_ms = nan",
+            "latency_ms = NaN",
+        ),
+        (
+            "mocap/cx1.toml",
+            "lateral_mm = 0.05",
+            "lateral_mm = nan",
+            "[noise] lateral_mm = NaN",
+        ),
+        (
+            "mocap/cx1.toml",
+            "depth_exponent = 2.0",
+            "depth_exponent = nan",
+            "[noise] depth_exponent = NaN",
+        ),
+        (
+            "mocap/cx1.toml",
+            "occlusion_rate_hz = 0.05",
+            "occlusion_rate_hz = inf",
+            "[dropouts] occlusion_rate_hz = inf",
+        ),
+        (
+            "mocap/cx1.toml",
+            "occlusion_mean_ms = 150.0",
+            "occlusion_mean_ms = nan",
+            "[dropouts] occlusion_mean_ms = NaN",
+        ),
+        (
+            "mocap/cx1.toml",
+            "max_markers = 56",
+            "max_markers = 0",
+            "max_markers = 0",
+        ),
+    ];
+    for (file, from, to, needle) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["rig.toml", "robots/kr500_r2830.toml", "mocap/cx1.toml"] {
+            let p = dir.path().join(f);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            let mut t = read(f);
+            if f == *file {
+                assert!(t.contains(from), "{from:?} not in {f}");
+                t = t.replacen(from, to, 1);
+            }
+            std::fs::write(&p, t).unwrap();
+        }
+        let rig = dir.path().join("rig.toml");
+        let out = dir.path().join("out");
+        let t = refused(
+            &[
+                "replay",
+                "--synthetic",
+                "walk",
+                "--duration",
+                "0.5",
+                "--config",
+                s(&rig),
+                "--out",
+                s(&out),
+            ],
+            needle,
+        );
+        assert!(t.contains(file.rsplit('/').next().unwrap()), "{t}");
+    }
+}

@@ -68,11 +68,15 @@ struct RawDistortion {
 fn volume(v: RawVolume) -> Result<Volume, String> {
     match v {
         RawVolume::Box { center_m, size_m } => {
-            if size_m.iter().any(|s| !(s.is_finite() && *s > 0.0))
-                || center_m.iter().any(|c| !c.is_finite())
+            if size_m
+                .iter()
+                .any(|s| !(s.is_finite() && *s > 0.0 && *s <= 100.0))
+                || center_m
+                    .iter()
+                    .any(|c| !(c.is_finite() && c.abs() <= 100.0))
             {
                 return Err(format!(
-                    "box size {size_m:?} must be positive and its centre finite"
+                    "box size {size_m:?} must be positive and its centre {center_m:?} finite (both within 100 m)"
                 ));
             }
             Ok(Volume::Box {
@@ -89,6 +93,7 @@ fn volume(v: RawVolume) -> Result<Volume, String> {
             let ok_angle = |a: f64| a > 0.0 && a < 89.0;
             if !(near_m >= 0.0
                 && far_m > near_m
+                && far_m <= 100.0
                 && ok_angle(half_angle_x_deg)
                 && ok_angle(half_angle_y_deg))
             {
@@ -140,21 +145,36 @@ pub fn load_mocap(path: &Path) -> Result<MocapModel, ConfigError> {
             Err(invalid(table, key, &v, "must be a positive number"))
         }
     };
-    let nonneg = |table: &str, key: &str, v: f64| {
-        if v.is_finite() && v >= 0.0 {
+    let within = |table: &str, key: &str, v: f64, lo: f64, hi: f64| {
+        if v.is_finite() && (lo..=hi).contains(&v) {
             Ok(v)
         } else {
-            Err(invalid(table, key, &v, "must be a finite number ≥ 0"))
+            Err(invalid(
+                table,
+                key,
+                &v,
+                &format!("must be a number in [{lo}, {hi}]"),
+            ))
         }
     };
     let n = raw.noise;
     let noise = NoiseModel {
-        lateral_m: mm_to_m(nonneg("noise", "lateral_mm", n.lateral_mm)?),
-        depth_m: mm_to_m(nonneg("noise", "depth_mm", n.depth_mm)?),
+        lateral_m: mm_to_m(within("noise", "lateral_mm", n.lateral_mm, 0.0, 1000.0)?),
+        depth_m: mm_to_m(within("noise", "depth_mm", n.depth_mm, 0.0, 1000.0)?),
         reference_m: positive("noise", "reference_m", n.reference_m)?,
-        lateral_exponent: n.lateral_exponent,
-        depth_exponent: n.depth_exponent,
+        lateral_exponent: within("noise", "lateral_exponent", n.lateral_exponent, 0.0, 4.0)?,
+        depth_exponent: within("noise", "depth_exponent", n.depth_exponent, 0.0, 4.0)?,
     };
+    let latency_ms = within("", "latency_ms", raw.latency_ms, 0.0, 1000.0)?;
+    if !(1..=1000).contains(&raw.max_markers) {
+        return Err(invalid(
+            "",
+            "max_markers",
+            &raw.max_markers,
+            "must be 1 to 1000",
+        ));
+    }
+    within("", "rate_hz", raw.rate_hz, 0.001, 100_000.0)?;
     let d = raw.dropouts;
     if !(0.0..1.0).contains(&d.probability) {
         return Err(invalid(
@@ -164,8 +184,20 @@ pub fn load_mocap(path: &Path) -> Result<MocapModel, ConfigError> {
             "must be in [0, 1)",
         ));
     }
-    nonneg("dropouts", "occlusion_rate_hz", d.occlusion_rate_hz)?;
-    nonneg("dropouts", "occlusion_mean_ms", d.occlusion_mean_ms)?;
+    within(
+        "dropouts",
+        "occlusion_rate_hz",
+        d.occlusion_rate_hz,
+        0.0,
+        1000.0,
+    )?;
+    within(
+        "dropouts",
+        "occlusion_mean_ms",
+        d.occlusion_mean_ms,
+        0.0,
+        1e6,
+    )?;
     let distortion = match raw.distortion {
         None => AffineMap::identity(),
         Some(x) => AffineMap::new(
@@ -188,7 +220,7 @@ pub fn load_mocap(path: &Path) -> Result<MocapModel, ConfigError> {
         noise,
         rate_hz: positive("", "rate_hz", raw.rate_hz)?,
         max_markers: raw.max_markers,
-        latency_s: raw.latency_ms.max(0.0) * 1e-3,
+        latency_s: latency_ms * 1e-3,
         dropout_probability: d.probability,
         occlusion: OcclusionModel {
             rate_hz: d.occlusion_rate_hz,

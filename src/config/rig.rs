@@ -24,6 +24,37 @@ pub struct RawPose {
 }
 
 impl RawPose {
+    /// Finite, within 100 m of its parent frame (audit M11).
+    pub fn check(&self, path: &Path, table: &str) -> Result<(), ConfigError> {
+        if !self
+            .translation_mm
+            .iter()
+            .all(|v| v.is_finite() && v.abs() <= 1e5)
+        {
+            return Err(ConfigError::invalid(
+                path,
+                table,
+                "translation_mm",
+                format!("{:?}", self.translation_mm),
+                "each a finite length within ±100 000 mm",
+            ));
+        }
+        if !self
+            .rpy_deg
+            .iter()
+            .all(|v| v.is_finite() && v.abs() <= 360.0)
+        {
+            return Err(ConfigError::invalid(
+                path,
+                table,
+                "rpy_deg",
+                format!("{:?}", self.rpy_deg),
+                "each a finite angle within ±360°",
+            ));
+        }
+        Ok(())
+    }
+
     pub fn isometry(&self) -> Isometry3<f64> {
         let t = self.translation_mm.map(mm_to_m);
         let [r, p, y] = self.rpy_deg.map(f64::to_radians);
@@ -114,14 +145,25 @@ pub fn load_rig(path: &Path) -> Result<Rig, ConfigError> {
             "a robot interpolation cycle between 1 and 100 ms (RSI: 4 or 12)",
         ));
     }
-    let floor_ok = raw.floor_z_m.is_finite();
-    if !floor_ok {
+    if !(raw.floor_z_m.is_finite() && raw.floor_z_m.abs() <= 10.0) {
         return Err(ConfigError::invalid(
             path,
             "",
             "floor_z_m",
             raw.floor_z_m,
-            "must be finite",
+            "a height within ±10 m of the fixed frame",
+        ));
+    }
+    for (table, pose) in [("mount", &raw.mount), ("base", &raw.base)] {
+        pose.check(path, table)?;
+    }
+    if let Some(j) = raw.start_joints_deg.iter().position(|v| !v.is_finite()) {
+        return Err(ConfigError::invalid(
+            path,
+            "",
+            "start_joints_deg",
+            format!("{:?}", raw.start_joints_deg),
+            format!("joint {} is not a finite angle", j + 1),
         ));
     }
     let dir = path.parent().unwrap_or(Path::new("."));

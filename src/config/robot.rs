@@ -74,6 +74,17 @@ pub fn load_robot(path: &Path) -> Result<Chain, ConfigError> {
             format!("robcap models {N_JOINTS}-axis arms"),
         ));
     }
+    let mut names: Vec<&str> = raw.joints.iter().map(|j| j.name.as_str()).collect();
+    names.sort_unstable();
+    if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+        return Err(ConfigError::invalid(
+            path,
+            format!("joint {}", w[0]),
+            "name",
+            w[0],
+            "two joints have this name",
+        ));
+    }
     match &raw.urdf {
         None => {
             let mut joints = Vec::with_capacity(N_JOINTS);
@@ -89,6 +100,16 @@ pub fn load_robot(path: &Path) -> Result<Chain, ConfigError> {
                         "every joint needs a dh row when the file names no urdf",
                     )
                 })?;
+                for (key, v, max) in [
+                    ("dh.alpha_deg", dh.alpha_deg, 360.0),
+                    ("dh.a_mm", dh.a_mm, 1e5),
+                    ("dh.d_mm", dh.d_mm, 1e5),
+                    ("dh.theta_offset_deg", dh.theta_offset_deg, 360.0),
+                ] {
+                    if !(v.is_finite() && v.abs() <= max) {
+                        return Err(bad(key, &v, &format!("must be finite, within ±{max}")));
+                    }
+                }
                 let sign = j.sign.unwrap_or(1.0);
                 if sign != 1.0 && sign != -1.0 {
                     return Err(bad("sign", &sign, "must be 1 or -1"));
@@ -169,13 +190,30 @@ fn limits(raw: &RawLimits, urdf: Option<(f64, f64, f64)>) -> Result<JointLimits,
             ),
         ));
     }
-    for (key, v, shown) in [
-        ("vel_deg_s", vel, vel.to_degrees()),
-        ("acc_rad_s2", l.acc_rad_s2, l.acc_rad_s2),
-        ("jerk_rad_s3", l.jerk_rad_s3, l.jerk_rad_s3),
+    // Limits that all fit within ±2π "degrees" are what limits written in radians look like.
+    if min.to_degrees().abs().max(max.to_degrees().abs()) <= std::f64::consts::TAU + 1e-6 {
+        return Err((
+            "max_deg",
+            format!("{:.3}", max.to_degrees()),
+            format!(
+                "a joint range of {:.2}° ({:.3}..{:.3}); limits are in degrees — were these radians?",
+                (max - min).to_degrees(),
+                min.to_degrees(),
+                max.to_degrees()
+            ),
+        ));
+    }
+    for (key, v, shown, top) in [
+        ("vel_deg_s", vel, vel.to_degrees(), 2000.0),
+        ("acc_rad_s2", l.acc_rad_s2, l.acc_rad_s2, 1000.0),
+        ("jerk_rad_s3", l.jerk_rad_s3, l.jerk_rad_s3, 1e5),
     ] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err((key, shown.to_string(), "must be a positive number".into()));
+        if !(v.is_finite() && v > 0.0 && shown <= top) {
+            return Err((
+                key,
+                shown.to_string(),
+                format!("must be a number in (0, {top}]"),
+            ));
         }
     }
     Ok(l)

@@ -103,16 +103,6 @@ pub struct InvalidSetting {
     pub what: String,
 }
 
-impl InvalidSetting {
-    fn new(key: &'static str, value: f64, what: &str) -> Self {
-        Self {
-            key,
-            value: value.to_string(),
-            what: what.to_string(),
-        }
-    }
-}
-
 /// Validated follow settings; read them through `Deref` (`cfg.gain`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "FollowSettings", into = "FollowSettings")]
@@ -156,58 +146,97 @@ impl TryFrom<FollowSettings> for FollowConfig {
 impl FollowSettings {
     /// Checks every value: the only way to a [`FollowConfig`].
     pub fn validate(self) -> Result<FollowConfig, InvalidSetting> {
-        let pos = |k: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(InvalidSetting::new(k, v, "must be a positive number"))
+        // (key, value, lowest, highest, whether the lowest is allowed): every value finite and
+        // inside a range a real rig can use (`config/follow.toml` states them).
+        let g = self.gain;
+        let d = self.dead_band_m;
+        let ranges: [(&'static str, f64, f64, f64, bool); 29] = [
+            ("effect_latency_s", self.effect_latency_s, 0.0, 1.0, true),
+            ("gain", g[0], 0.0, 100.0, true),
+            ("gain", g[1], 0.0, 100.0, true),
+            ("gain", g[2], 0.0, 100.0, true),
+            (
+                "max_cartesian_accel",
+                self.max_cartesian_accel,
+                0.0,
+                100.0,
+                false,
+            ),
+            ("feed_forward", self.feed_forward, 0.0, 2.0, true),
+            ("dead_band_m", d[0], 0.0, 5.0, true),
+            ("dead_band_m", d[1], 0.0, 5.0, true),
+            ("dead_band_m", d[2], 0.0, 5.0, true),
+            ("orientation_gain", self.orientation_gain, 0.0, 100.0, true),
+            (
+                "weight_translation",
+                self.weight_translation,
+                0.0,
+                1e6,
+                false,
+            ),
+            (
+                "weight_orientation",
+                self.weight_orientation,
+                0.0,
+                1e6,
+                true,
+            ),
+            ("damping", self.damping, 0.0, 1e3, false),
+            ("posture_weight", self.posture_weight, 0.0, 1e3, true),
+            ("posture_gain", self.posture_gain, 0.0, 100.0, true),
+            ("velocity_scale", self.velocity_scale, 0.0, 1.0, false),
+            (
+                "acceleration_scale",
+                self.acceleration_scale,
+                0.0,
+                1.0,
+                false,
+            ),
+            (
+                "acceleration_horizon_s",
+                self.acceleration_horizon_s,
+                0.0,
+                10.0,
+                false,
+            ),
+            ("limit_margin_rad", self.limit_margin_rad, 0.0, 0.5, true),
+            ("min_separation_m", self.min_separation_m, 0.0, 10.0, true),
+            ("separation_gain", self.separation_gain, 0.0, 100.0, false),
+            ("marker_timeout_s", self.marker_timeout_s, 0.0, 10.0, false),
+            ("robot_timeout_s", self.robot_timeout_s, 0.001, 1.0, true),
+            ("process_noise", self.process_noise, 0.0, 1e6, false),
+            (
+                "measurement_noise_m",
+                self.measurement_noise_m,
+                0.0,
+                1.0,
+                false,
+            ),
+            ("gate_sigma", self.gate_sigma, 0.0, 100.0, false),
+            ("gate_min_m", self.gate_min_m, 0.0, 10.0, true),
+            ("max_marker_speed", self.max_marker_speed, 0.0, 100.0, false),
+            ("max_rejections", self.max_rejections as f64, 1.0, 1e6, true),
+        ];
+        for (key, v, lo, hi, lo_ok) in ranges {
+            let above = if lo_ok { v >= lo } else { v > lo };
+            if !(v.is_finite() && above && v <= hi) {
+                let what = match key {
+                    "velocity_scale" | "acceleration_scale" => {
+                        "must be in (0, 1]: the controller may not plan beyond the robot's limits"
+                            .to_string()
+                    }
+                    _ => format!(
+                        "must be a number in {}{lo}, {hi}]",
+                        if lo_ok { "[" } else { "(" }
+                    ),
+                };
+                return Err(InvalidSetting {
+                    key,
+                    value: v.to_string(),
+                    what,
+                });
             }
-        };
-        let nonneg = |k: &'static str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(InvalidSetting::new(k, v, "must be ≥ 0"))
-            }
-        };
-        nonneg("effect_latency_s", self.effect_latency_s)?;
-        for g in self.gain {
-            nonneg("gain", g)?;
         }
-        for d in self.dead_band_m {
-            nonneg("dead_band_m", d)?;
-        }
-        nonneg("feed_forward", self.feed_forward)?;
-        pos("max_cartesian_accel", self.max_cartesian_accel)?;
-        nonneg("orientation_gain", self.orientation_gain)?;
-        pos("weight_translation", self.weight_translation)?;
-        nonneg("weight_orientation", self.weight_orientation)?;
-        pos("damping", self.damping)?;
-        nonneg("posture_weight", self.posture_weight)?;
-        nonneg("posture_gain", self.posture_gain)?;
-        for (k, v) in [
-            ("velocity_scale", self.velocity_scale),
-            ("acceleration_scale", self.acceleration_scale),
-        ] {
-            if !(v > 0.0 && v <= 1.0) {
-                return Err(InvalidSetting::new(
-                    k,
-                    v,
-                    "must be in (0, 1]: the controller may not plan beyond the robot's limits",
-                ));
-            }
-        }
-        pos("acceleration_horizon_s", self.acceleration_horizon_s)?;
-        nonneg("limit_margin_rad", self.limit_margin_rad)?;
-        nonneg("min_separation_m", self.min_separation_m)?;
-        pos("separation_gain", self.separation_gain)?;
-        pos("marker_timeout_s", self.marker_timeout_s)?;
-        pos("robot_timeout_s", self.robot_timeout_s)?;
-        pos("process_noise", self.process_noise)?;
-        pos("measurement_noise_m", self.measurement_noise_m)?;
-        pos("gate_sigma", self.gate_sigma)?;
-        nonneg("gate_min_m", self.gate_min_m)?;
-        pos("max_marker_speed", self.max_marker_speed)?;
         Ok(FollowConfig(self))
     }
 }
