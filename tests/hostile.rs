@@ -805,3 +805,127 @@ fn m11_config_numbers_are_checked_when_loaded() {
         assert!(t.contains(file.rsplit('/').next().unwrap()), "{t}");
     }
 }
+
+/// Audit M12, M14, L8, L9: sizes and numbers from flags are bounded and finite before any
+/// work; `--place-at X,Y,Z` works as documented.
+#[test]
+fn m12_m14_l8_flags_are_bounded_and_finite() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let o = s(&out);
+    let walk = ["replay", "--synthetic", "walk", "--out", o];
+    let with = |extra: &[&'static str]| -> Vec<&str> {
+        walk.iter().copied().chain(extra.iter().copied()).collect()
+    };
+    for (extra, needle) in [
+        (vec!["--duration", "1e9"], "--duration 1000000000"),
+        (vec!["--duration", "1e-9"], "shorter than two samples"),
+        (vec!["--duration", "nan"], "--duration NaN"),
+        (vec!["--place-at", "nan,0,0"], "--place-at"),
+        (vec!["--place-at", "1e30,0,0"], "--place-at"),
+        (vec!["--place-at", "1,2"], "--place-at"),
+        (vec!["--yaw-deg", "nan"], "--yaw-deg NaN"),
+        (vec!["--servo-lag-ms", "inf"], "--servo-lag-ms inf"),
+    ] {
+        refused(&with(&extra), needle);
+    }
+    // the documented form works
+    let v = concat!(env!("CARGO_MANIFEST_DIR"), "/data/Vicon.c3d");
+    let ok = robcap(&[
+        "replay",
+        "--trajectory",
+        v,
+        "--marker",
+        "Daphnee:WRIST",
+        "--place-at",
+        "6,0,-0.5",
+        "--yaw-deg",
+        "-30",
+        "--out",
+        o,
+    ]);
+    assert!(ok.status.success(), "{}", text(&ok));
+    assert!(
+        text(&ok).contains("placed at (6.00, 0.00, -0.50)"),
+        "{}",
+        text(&ok)
+    );
+    let ds = dir.path().join("ds");
+    let d = s(&ds);
+    for (args, needle) in [
+        (
+            vec!["simulate-dataset", "--out", d, "--frames", "1000000000"],
+            "--frames",
+        ),
+        (
+            vec![
+                "simulate-dataset",
+                "--out",
+                d,
+                "--frames",
+                "0",
+                "--acquisitions",
+                "1",
+            ],
+            "--frames 0",
+        ),
+        (
+            vec!["simulate-dataset", "--out", d, "--plate-angle", "nan"],
+            "--plate-angle NaN",
+        ),
+        (
+            vec!["simulate-hand-eye", "--out", d, "--noise-mm", "-1"],
+            "--noise-mm -1",
+        ),
+        (
+            vec!["simulate-hand-eye", "--out", d, "--noise-mm", "nan"],
+            "--noise-mm NaN",
+        ),
+        (
+            vec!["volume", "--out", d, "--tolerance", "nan"],
+            "--tolerance NaN",
+        ),
+        (
+            vec!["volume", "--out", d, "--heading-deg", "-5"],
+            "--heading-deg -5",
+        ),
+        (
+            vec!["volume", "--out", d, "--voxel", "0.02"],
+            "--voxel 0.02",
+        ),
+        (
+            vec!["volume", "--out", d, "--batch", "1000000000"],
+            "--batch",
+        ),
+        (
+            vec!["evaluate", "--dataset", d, "--out", d, "--nc", "1000000000"],
+            "--nc 1000000000",
+        ),
+    ] {
+        refused(&args, needle);
+    }
+    assert!(!ds.exists(), "a refused command wrote {}", ds.display());
+}
+
+/// Audit L6: a nominal plate of absurd size is refused with the reason.
+#[test]
+fn l6_an_absurd_nominal_plate_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = small_dataset(dir.path());
+    let spec = std::fs::read_to_string(ds.join("dataset.toml")).unwrap();
+    let t = spec.replacen("A = [\n    100.0", "A = [\n    1e300", 1);
+    assert_ne!(t, spec, "{spec}");
+    std::fs::write(ds.join("dataset.toml"), t).unwrap();
+    refused(
+        &[
+            "evaluate",
+            "--dataset",
+            s(&ds),
+            "--out",
+            s(&dir.path().join("o")),
+            "--plate",
+            "nominal",
+        ],
+        "[plate] A",
+    );
+}

@@ -44,15 +44,15 @@ pub struct Args {
     /// Name of the acquisition to calibrate with (default: the first that is used).
     #[arg(long, value_name = "NAME")]
     pub calibrate_with: Option<String>,
-    /// Number of calibration frames (each gives one point per tracked marker); 0 only with
-    /// --calibration none.
+    /// Number of calibration frames (each gives one point per tracked marker), at most
+    /// 1 000 000; 0 only with --calibration none.
     #[arg(long)]
     pub nc: Option<usize>,
     /// Which frames of the calibration acquisition to use.
     #[arg(long, value_enum)]
     pub selection: Option<SelectionArg>,
     /// Detection filter: minimum fraction of frames a needed marker must be present in.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub min_presence: Option<f64>,
 }
 

@@ -32,8 +32,8 @@ pub struct Args {
     /// A synthetic subject instead of a recording.
     #[arg(long, value_enum)]
     pub synthetic: Option<SyntheticArg>,
-    /// Duration of a synthetic subject (s).
-    #[arg(long, default_value_t = 30.0)]
+    /// Duration of a synthetic subject (s), at most 3600.
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub duration: f64,
     /// Rig file (its cycle_ms is the tick).
     #[arg(long, default_value = "config/rig.toml")]
@@ -49,13 +49,18 @@ pub struct Args {
     pub up: UpArg,
     /// Put the first valid sample here (x,y,z in m, fixed frame) instead of at the centre of
     /// the nominal volume with the bar at its start pose.
-    #[arg(long, value_delimiter = ',', num_args = 3, value_name = "X,Y,Z")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "X,Y,Z",
+        allow_negative_numbers = true
+    )]
     pub place_at: Option<Vec<f64>>,
     /// Turn the recording about the vertical before placing it (deg).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub yaw_deg: f64,
     /// The simulated robot's servo lag (ms).
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub servo_lag_ms: f64,
     /// Seed of the Mocap simulation (and of a synthetic subject).
     #[arg(long, default_value_t = 1)]
@@ -77,18 +82,49 @@ pub fn run(a: &Args) -> CliResult {
         ));
     };
     let cfg = load_follow_or_default(a.follow.as_deref())?;
-    if !(a.servo_lag_ms.is_finite() && a.servo_lag_ms >= 0.0) {
+    if !(a.servo_lag_ms.is_finite() && (0.0..=10_000.0).contains(&a.servo_lag_ms)) {
         return Err(CliError::flag(
             "--servo-lag-ms",
             a.servo_lag_ms,
-            "must be ≥ 0",
+            "must be in [0, 10000]",
         ));
     }
-    let place_at = a.place_at.as_deref().map(|v| [v[0], v[1], v[2]]);
+    if !(a.yaw_deg.is_finite() && a.yaw_deg.abs() <= 360.0) {
+        return Err(CliError::flag(
+            "--yaw-deg",
+            a.yaw_deg,
+            "an angle within ±360°",
+        ));
+    }
+    let place_at = match a.place_at.as_deref() {
+        None => None,
+        Some(&[x, y, z]) if [x, y, z].iter().all(|v| v.is_finite() && v.abs() <= 100.0) => {
+            Some([x, y, z])
+        }
+        Some(v) => {
+            return Err(CliError::flag(
+                "--place-at",
+                format!("{v:?}"),
+                "three finite coordinates within 100 m, written X,Y,Z",
+            ))
+        }
+    };
     let (traj, source) = match (&a.trajectory, a.synthetic) {
         (_, Some(kind)) => {
-            if !(a.duration.is_finite() && a.duration > 0.0) {
-                return Err(CliError::flag("--duration", a.duration, "must be positive"));
+            // a simulated second costs about 200 kB of records: an hour is the bound
+            if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
+                return Err(CliError::flag(
+                    "--duration",
+                    a.duration,
+                    "must be in (0, 3600] s",
+                ));
+            }
+            if a.duration * 250.0 < 2.0 {
+                return Err(CliError::flag(
+                    "--duration",
+                    a.duration,
+                    "is shorter than two samples at 250 Hz",
+                ));
             }
             let t = match kind {
                 SyntheticArg::Walk => long_walk(250.0, a.duration, a.seed),

@@ -13,7 +13,7 @@ pub struct DriverArgs {
     #[arg(long, default_value = "robcap")]
     pub services: String,
     /// Servo lag (ms).
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub servo_lag_ms: f64,
 }
 
@@ -47,7 +47,7 @@ pub struct MocapArgs {
 
 pub fn driver(a: &DriverArgs) -> CliResult {
     let rig = crate::config::rig::load_rig(&a.config)?;
-    if !(a.servo_lag_ms.is_finite() && a.servo_lag_ms >= 0.0) {
+    if !(a.servo_lag_ms.is_finite() && (0.0..=10_000.0).contains(&a.servo_lag_ms)) {
         return Err(super::CliError::flag(
             "--servo-lag-ms",
             a.servo_lag_ms,

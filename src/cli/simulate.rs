@@ -13,7 +13,7 @@ pub struct DatasetArgs {
     /// Number of acquisitions.
     #[arg(long, default_value_t = 12)]
     pub acquisitions: usize,
-    /// Frames per acquisition (synthetic subject).
+    /// Frames per acquisition (synthetic subject), 2 to 1 000 000.
     #[arg(long, default_value_t = 1000)]
     pub frames: usize,
     /// Random seed.
@@ -30,7 +30,7 @@ pub struct DatasetArgs {
     )]
     pub markers: Vec<String>,
     /// The plate's true angle AOB (degrees); dataset.toml says 90.
-    #[arg(long, default_value_t = 90.3)]
+    #[arg(long, default_value_t = 90.3, allow_negative_numbers = true)]
     pub plate_angle: f64,
 }
 
@@ -46,7 +46,7 @@ pub struct HandEyeArgs {
     #[arg(long, default_value_t = 30)]
     pub samples: usize,
     /// Standard deviation of the fixed Mocap's marker coordinates (mm).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, allow_negative_numbers = true)]
     pub noise_mm: f64,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
@@ -54,6 +54,23 @@ pub struct HandEyeArgs {
 }
 
 pub fn dataset(a: &DatasetArgs) -> CliResult {
+    if !(1..=10_000).contains(&a.acquisitions) {
+        return Err(CliError::flag(
+            "--acquisitions",
+            a.acquisitions,
+            "must be 1 to 10000",
+        ));
+    }
+    if !(2..=1_000_000).contains(&a.frames) {
+        return Err(CliError::flag("--frames", a.frames, "must be 2 to 1000000"));
+    }
+    if !(a.plate_angle.is_finite() && a.plate_angle > 10.0 && a.plate_angle < 170.0) {
+        return Err(CliError::flag(
+            "--plate-angle",
+            a.plate_angle,
+            "an angle in (10, 170)°",
+        ));
+    }
     let subject = match &a.subject {
         None => Subject::Synthetic {
             frames: a.frames,
@@ -61,13 +78,6 @@ pub fn dataset(a: &DatasetArgs) -> CliResult {
         },
         Some(path) => recording_subject(path, &a.markers)?,
     };
-    if a.acquisitions == 0 {
-        return Err(CliError::flag(
-            "--acquisitions",
-            0,
-            "a dataset needs at least one",
-        ));
-    }
     let cfg = SimConfig {
         acquisitions: a.acquisitions,
         seed: a.seed,
@@ -108,6 +118,20 @@ fn recording_subject(path: &Path, markers: &[String]) -> Result<Subject, CliErro
 }
 
 pub fn hand_eye(a: &HandEyeArgs) -> CliResult {
+    if !(a.noise_mm.is_finite() && (0.0..=100.0).contains(&a.noise_mm)) {
+        return Err(CliError::flag(
+            "--noise-mm",
+            a.noise_mm,
+            "must be in [0, 100]",
+        ));
+    }
+    if !(1..=100_000).contains(&a.samples) {
+        return Err(CliError::flag(
+            "--samples",
+            a.samples,
+            "must be 1 to 100000",
+        ));
+    }
     let rig = crate::config::rig::load_rig(&a.config)?;
     let sim = crate::sim::handeye::HandEyeSim::around_rig(
         &rig,

@@ -14,13 +14,13 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Keep the bar's up axis within this many degrees of the vertical.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub level_deg: f64,
     /// Keep the bar facing the base's +x axis within this many degrees (default: any heading).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub heading_deg: Option<f64>,
-    /// Voxel edge (m).
-    #[arg(long, default_value_t = 0.25)]
+    /// Voxel edge (m), 0.05 to 5.
+    #[arg(long, default_value_t = 0.25, allow_negative_numbers = true)]
     pub voxel: f64,
     /// Samples per batch; batches go on until one adds less than --tolerance.
     #[arg(long, default_value_t = 4000)]
@@ -29,7 +29,7 @@ pub struct Args {
     #[arg(long, default_value_t = 64000)]
     pub max_samples: usize,
     /// Relative growth of a batch below which the volume counts as converged.
-    #[arg(long, default_value_t = 0.005)]
+    #[arg(long, default_value_t = 0.005, allow_negative_numbers = true)]
     pub tolerance: f64,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
@@ -38,8 +38,28 @@ pub struct Args {
 
 pub fn run(a: &Args) -> CliResult {
     let rig = crate::config::rig::load_rig(&a.config)?;
-    if !(a.voxel.is_finite() && a.voxel >= 0.02) {
-        return Err(CliError::flag("--voxel", a.voxel, "use at least 0.02 m"));
+    // finer than 5 cm the grid of the arm's reach outgrows memory and time
+    if !(a.voxel.is_finite() && (0.05..=5.0).contains(&a.voxel)) {
+        return Err(CliError::flag("--voxel", a.voxel, "must be in [0.05, 5] m"));
+    }
+    if let Some(h) = a.heading_deg {
+        if !(h.is_finite() && (0.0..=180.0).contains(&h)) {
+            return Err(CliError::flag("--heading-deg", h, "an angle in [0, 180]"));
+        }
+    }
+    if !(a.tolerance.is_finite() && a.tolerance > 0.0 && a.tolerance < 1.0) {
+        return Err(CliError::flag(
+            "--tolerance",
+            a.tolerance,
+            "a fraction in (0, 1)",
+        ));
+    }
+    if a.batch > 1_000_000 || a.max_samples > 100_000_000 {
+        return Err(CliError::flag(
+            "--batch",
+            a.batch,
+            "at most 1000000 per batch and 100000000 in all (--max-samples)",
+        ));
     }
     if !(0.0..=90.0).contains(&a.level_deg) {
         return Err(CliError::flag(

@@ -114,6 +114,9 @@ impl EvaluateSettings {
             o.calibrate_with = r.calibrate_with;
         }
         if let Some(nc) = r.nc {
+            if nc > 1_000_000 {
+                return Err(bad("nc", nc, "at most 1000000 calibration frames"));
+            }
             o.nc = nc;
         }
         if o.nc == 0 && o.model.is_some() {

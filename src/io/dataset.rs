@@ -184,6 +184,13 @@ fn validate(dir: &Path, raw: RawDataset) -> Result<DatasetSpec, String> {
     let nominal_plate = match &raw.plate {
         None => None,
         Some(p) => {
+            for (k, c) in [("O", p.o), ("A", p.a), ("B", p.b)] {
+                if !c.iter().all(|v| v.is_finite() && v.abs() <= 10_000.0) {
+                    return Err(format!(
+                        "[plate] {k} = {c:?}: each coordinate a finite length within ±10 000 mm"
+                    ));
+                }
+            }
             let v = |c: [f64; 3]| Vector3::new(mm_to_m(c[0]), mm_to_m(c[1]), mm_to_m(c[2]));
             Some(
                 PlateGeometry::from_points(&v(p.o), &v(p.a), &v(p.b))
