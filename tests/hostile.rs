@@ -929,3 +929,42 @@ fn l6_an_absurd_nominal_plate_is_refused() {
         "[plate] A",
     );
 }
+
+/// Audit H6: ROBCAP_IPC_ROOT moves every process's iceoryx2 root (so a rig can keep it in a
+/// folder only its user can write), and processes with the same root talk.
+#[test]
+fn h6_the_iceoryx2_root_is_robcaps_own() {
+    let root = tempfile::tempdir().unwrap();
+    let r = format!("{}/iox", root.path().display());
+    let prefix = format!("robcap-h6-{}", std::process::id());
+    let mut daemon = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(["daemon", "--services", &prefix])
+        .env("ROBCAP_IPC_ROOT", &r)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    let entries = tree(Path::new(&r));
+    assert!(
+        entries
+            .iter()
+            .any(|p| p.to_string_lossy().contains("services")),
+        "no service files under {r}: {entries:?}"
+    );
+    // a second daemon with the same root sees the first and is refused
+    let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(["daemon", "--services", &prefix])
+        .env("ROBCAP_IPC_ROOT", &r)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(
+        text(&o).contains("another daemon already drives"),
+        "{}",
+        text(&o)
+    );
+    signal(&daemon, libc::SIGINT);
+    assert_eq!(wait_exit(&mut daemon, Duration::from_secs(20)), Some(0));
+}

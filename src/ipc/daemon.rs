@@ -119,11 +119,17 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     clean_dead_nodes();
     let names = ServiceNames::new(&opts.prefix);
     let node = node("robcap-daemon")?;
-    // The set-point service admits one publisher: a second daemon fails here.
+    // The set-point service admits one publisher: a second daemon fails here. Only a full
+    // publisher slot means that; any other failure (a name too long, a permission) is
+    // reported as what it is.
     let setpoint_pub = publisher::<SetPointMsg>(&node, &names.setpoint, 1).map_err(|e| {
-        IpcError::SecondDaemon {
-            service: names.setpoint.clone(),
-            detail: e.to_string(),
+        if e.to_string().contains("ExceedsMaxSupportedPublishers") {
+            IpcError::SecondDaemon {
+                service: names.setpoint.clone(),
+                detail: e.to_string(),
+            }
+        } else {
+            e
         }
     })?;
     let status_pub = publisher::<Status>(&node, &names.status, 1)?;

@@ -72,12 +72,75 @@ pub(crate) fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> IpcResu
 /// Removes what dead processes left in shared memory (a killed peer's ports), so that a
 /// restarted peer can take their place.
 pub fn clean_dead_nodes() {
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let Ok(config) = ipc_config() else {
+        return;
+    };
+    let _ = Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Dead(view) = state {
             let _ = view.try_remove_stale_resources();
         }
         CallbackProgression::Continue
     });
+}
+
+/// The environment variable naming robcap's iceoryx2 root folder.
+pub const ROOT_ENV: &str = "ROBCAP_IPC_ROOT";
+
+/// robcap's iceoryx2 configuration, the same in every robcap process: built here (never
+/// read from an iceoryx2 config file in the working directory, which would let the folder a
+/// process starts in move its shared memory), with its root folder from `ROBCAP_IPC_ROOT`
+/// when set — on the rig a folder only the daemon's user can write, such as the systemd
+/// unit's `/run/robcap/iceoryx2/`, so that no other user can take a service (audit H6) —
+/// and iceoryx2's default `/tmp/iceoryx2/` otherwise. See docs/ipc.md.
+pub fn ipc_config() -> IpcResult<&'static Config> {
+    static CONFIG: std::sync::OnceLock<Result<Config, String>> = std::sync::OnceLock::new();
+    CONFIG
+        .get_or_init(|| {
+            let mut c = Config::default();
+            if let Ok(root) = std::env::var(ROOT_ENV) {
+                let root = if root.ends_with('/') {
+                    root
+                } else {
+                    format!("{root}/")
+                };
+                let path = iceoryx2::prelude::Path::new(root.as_bytes())
+                    .map_err(|e| format!("{ROOT_ENV}={root}: not a usable folder ({e:?})"))?;
+                c.global.set_root_path(&path);
+            }
+            Ok(c)
+        })
+        .as_ref()
+        .map_err(|what| IpcError::Iceoryx {
+            what: "iceoryx2 configuration".into(),
+            detail: what.clone(),
+        })
+}
+
+/// The iceoryx2 root folder in use.
+pub fn ipc_root() -> PathBuf {
+    ipc_config().map_or_else(
+        |_| PathBuf::from("/tmp/iceoryx2"),
+        |c| PathBuf::from(c.global.root_path().to_string()),
+    )
+}
+
+/// Why a node may fail: a root folder this user cannot write (another user's processes
+/// created it).
+fn permission_hint() -> String {
+    let root = ipc_root();
+    let Ok(c) = std::ffi::CString::new(root.as_os_str().as_encoded_bytes()) else {
+        return String::new();
+    };
+    // SAFETY: access(2) on a NUL-terminated path.
+    let writable = unsafe { libc::access(c.as_ptr(), libc::W_OK) } == 0;
+    if root.exists() && !writable {
+        format!(
+            " — this user cannot write the iceoryx2 root {} (another user's processes own it); run as that user, or give this rig its own folder with {ROOT_ENV} (docs/ipc.md)",
+            root.display()
+        )
+    } else {
+        String::new()
+    }
 }
 
 pub fn node(name: &str) -> IpcResult<Node<ipc::Service>> {
@@ -86,9 +149,13 @@ pub fn node(name: &str) -> IpcResult<Node<ipc::Service>> {
         .map_err(iox(format!("node name {name:?}")))?;
     NodeBuilder::new()
         .name(&n)
+        .config(ipc_config()?)
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
-        .map_err(iox(format!("cannot create the iceoryx2 node {name}")))
+        .map_err(|e| IpcError::Iceoryx {
+            what: format!("cannot create the iceoryx2 node {name}"),
+            detail: format!("{e:?}{}", permission_hint()),
+        })
 }
 
 /// Opens (or creates) a publish–subscribe service with the settings every robcap process
