@@ -968,3 +968,67 @@ fn h6_the_iceoryx2_root_is_robcaps_own() {
     signal(&daemon, libc::SIGINT);
     assert_eq!(wait_exit(&mut daemon, Duration::from_secs(20)), Some(0));
 }
+
+/// Audit L3: an --out that is a file, or a --summary that cannot be written, is said at the
+/// start; a replay of a log finds the rig the log names.
+#[test]
+fn l3_output_paths_are_checked_before_the_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("a_file");
+    std::fs::write(&file, "").unwrap();
+    let ds = small_dataset(dir.path());
+    let start = Instant::now();
+    refused(
+        &["evaluate", "--dataset", s(&ds), "--out", s(&file)],
+        "is a file, not a folder",
+    );
+    refused(
+        &["replay", "--synthetic", "walk", "--out", s(&file)],
+        "is a file, not a folder",
+    );
+    refused(&["volume", "--out", s(&file)], "is a file, not a folder");
+    let sum = file.join("sum.json");
+    refused(
+        &["daemon", "--services", "robcap-l3", "--summary", s(&sum)],
+        "--summary",
+    );
+    assert!(start.elapsed() < Duration::from_secs(20));
+}
+
+/// Audit L7: a second evaluation into the same folder leaves only its own outputs.
+#[test]
+fn l7_a_rerun_removes_the_outputs_it_did_not_write() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = small_dataset(dir.path());
+    let out = dir.path().join("out");
+    let o = robcap(&["evaluate", "--dataset", s(&ds), "--out", s(&out)]);
+    assert!(o.status.success(), "{}", text(&o));
+    std::fs::write(out.join("transformed/gone.c3d"), b"old").unwrap();
+    std::fs::write(out.join("notes.txt"), b"the user's").unwrap();
+    let o = robcap(&[
+        "evaluate",
+        "--dataset",
+        s(&ds),
+        "--out",
+        s(&out),
+        "--calibration",
+        "none",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(!out.join("transformed/gone.c3d").exists());
+    assert!(
+        out.join("notes.txt").exists(),
+        "a file robcap does not write was removed"
+    );
+}
+
+/// Audit L10: a recording too long for C3D says to write CSV.
+#[test]
+fn l10_too_many_frames_for_c3d_suggests_csv() {
+    let mut r = robcap::core::recording::Recording::new(100.0, vec!["A".into()]);
+    for _ in 0..65536 {
+        r.push_frame(&[None]);
+    }
+    let e = robcap::io::c3d::encode_c3d(&r).unwrap_err();
+    assert!(e.contains(".csv"), "{e}");
+}

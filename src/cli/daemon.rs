@@ -46,6 +46,9 @@ pub struct Args {
 
 pub fn run(a: &Args) -> CliResult {
     let rig = crate::config::rig::load_rig(&a.config)?;
+    if let Some(p) = &a.summary {
+        super::check_out_file("--summary", p)?;
+    }
     let cfg = crate::config::follow::load_follow_or_default(a.follow.as_deref())?;
     if let Some(c) = a.cpu {
         let n = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -76,7 +79,8 @@ pub fn run(a: &Args) -> CliResult {
         lock_memory: a.lock_memory,
         summary: a.summary.clone(),
         log: a.log.clone(),
-        rig_path: a.config.clone(),
+        // absolute, so that `replay --log` finds it from any folder
+        rig_path: std::fs::canonicalize(&a.config).unwrap_or_else(|_| a.config.clone()),
         overwrite_log: a.overwrite_log,
     };
     let s = crate::ipc::daemon::run(&rig, &cfg, &opts)?;

@@ -143,6 +143,7 @@ impl Args {
 
 pub fn run(a: &Args) -> CliResult {
     let opts = a.options()?;
+    super::check_out_dir("--out", &a.out)?;
     evaluate_and_print(&a.dataset, &a.out, &opts)
 }
 

@@ -178,6 +178,26 @@ impl CliError {
 
 pub type CliResult = Result<(), CliError>;
 
+/// An output folder must be a folder (or not exist yet): said before any work is done.
+pub(crate) fn check_out_dir(flag: &'static str, dir: &std::path::Path) -> CliResult {
+    if dir.exists() && !dir.is_dir() {
+        return Err(CliError::flag(
+            flag,
+            dir.display(),
+            "is a file, not a folder for the outputs",
+        ));
+    }
+    Ok(())
+}
+
+/// An output file must be creatable: checked at the start (by creating and removing a
+/// temporary sibling), not when the work is done.
+pub(crate) fn check_out_file(flag: &'static str, path: &std::path::Path) -> CliResult {
+    crate::io::TempFile::new(path)
+        .map(drop)
+        .map_err(|e| CliError::flag(flag, path.display(), format!("cannot be written: {e}")))
+}
+
 /// stderr that never fails: a log line that cannot be written (a closed pipe, a dead
 /// launcher) is dropped, so logging can never panic or stop the daemon from bringing the arm
 /// to rest (audit H3).
@@ -225,6 +245,12 @@ fn init_logging(verbose: u8, format: LogFormat) {
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> CliResult {
     init_logging(cli.verbose, cli.log_format);
+    // A file-size limit (ulimit -f) must be a write error naming the file, not a silent
+    // death by SIGXFSZ that leaves a temporary file behind (audit M7).
+    // SAFETY: setting a signal's disposition to SIG_IGN.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
     match cli.command {
         Command::Evaluate(a) => evaluate::run(&a),
         Command::SimulateDataset(a) => simulate::dataset(&a),

@@ -35,9 +35,10 @@ pub struct Args {
     /// Duration of a synthetic subject (s), at most 3600.
     #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub duration: f64,
-    /// Rig file (its cycle_ms is the tick).
-    #[arg(long, default_value = "config/rig.toml")]
-    pub config: PathBuf,
+    /// Rig file (its cycle_ms is the tick). Default: config/rig.toml; with --log, the rig the
+    /// log's header names.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Follow-controller settings (default: the built-in values of config/follow.toml).
     #[arg(long, value_name = "FILE")]
     pub follow: Option<PathBuf>,
@@ -68,12 +69,21 @@ pub struct Args {
 }
 
 pub fn run(a: &Args) -> CliResult {
-    let rig = crate::config::rig::load_rig(&a.config)?;
     if let Some(log) = &a.log {
+        let rig_path = match &a.config {
+            Some(p) => p.clone(),
+            None => crate::ipc::session::read(log)?.header.rig,
+        };
+        let rig = crate::config::rig::load_rig(&rig_path)?;
         let r = crate::ipc::session::replay(log, &rig)?;
         println!("{}: {} ticks replayed through the controller, every set-point identical bit for bit ({} marker frames)", log.display(), r.ticks, r.marker_frames);
         return Ok(());
     }
+    let rig = crate::config::rig::load_rig(
+        a.config
+            .as_deref()
+            .unwrap_or(std::path::Path::new("config/rig.toml")),
+    )?;
     let Some(out_dir) = a.out.clone() else {
         return Err(CliError::flag(
             "--out",
@@ -81,6 +91,7 @@ pub fn run(a: &Args) -> CliResult {
             "is required without --log",
         ));
     };
+    super::check_out_dir("--out", &out_dir)?;
     let cfg = load_follow_or_default(a.follow.as_deref())?;
     if !(a.servo_lag_ms.is_finite() && (0.0..=10_000.0).contains(&a.servo_lag_ms)) {
         return Err(CliError::flag(

@@ -60,6 +60,11 @@ pub fn driver(a: &DriverArgs) -> CliResult {
 
 pub fn mocap(a: &MocapArgs) -> CliResult {
     let rig = crate::config::rig::load_rig(&a.config)?;
+    for (flag, p) in [("--summary", &a.summary), ("--truth-csv", &a.truth_csv)] {
+        if let Some(p) = p {
+            super::check_out_file(flag, p)?;
+        }
+    }
     let traj =
         crate::sim::subject::load_placed(&rig, &a.trajectory, &a.marker, a.up.into(), None, 0.0)?;
     let s = crate::ipc::sim::run_mocap(

@@ -37,6 +37,7 @@ pub struct Args {
 }
 
 pub fn run(a: &Args) -> CliResult {
+    super::check_out_dir("--out", &a.out)?;
     let rig = crate::config::rig::load_rig(&a.config)?;
     // finer than 5 cm the grid of the arm's reach outgrows memory and time
     if !(a.voxel.is_finite() && (0.05..=5.0).contains(&a.voxel)) {

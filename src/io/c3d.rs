@@ -648,7 +648,9 @@ pub fn encode_c3d(rec: &Recording) -> Result<Vec<u8>, String> {
         return Err(format!("{n_points} points; this writer stores at most 255"));
     }
     if n_frames == 0 || n_frames > 65535 {
-        return Err(format!("{n_frames} frames; C3D headers hold 1 to 65535"));
+        return Err(format!(
+            "{n_frames} frames; C3D headers hold 1 to 65535 (write .csv for longer recordings)"
+        ));
     }
     if let Some(l) = rec.labels.iter().find(|l| l.len() > 255 || !l.is_ascii()) {
         return Err(format!("label {l:?} is not ASCII or longer than 255 bytes"));

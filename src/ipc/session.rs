@@ -47,9 +47,10 @@ pub enum SessionError {
     #[error("{}: {what}", path.display())]
     Format { path: PathBuf, what: String },
     /// The controller replayed from the log did not reproduce a logged set-point.
-    #[error("{}: tick {tick} (t = {now_s:.6} s) differs: logged {logged:?}, replayed {replayed:?}", path.display())]
+    #[error("{}: tick {tick} (t = {now_s:.6} s) differs: logged {logged:?}, replayed {replayed:?} (replayed with the rig {}; is it the one the session ran with?)", path.display(), rig.display())]
     Mismatch {
         path: PathBuf,
+        rig: PathBuf,
         tick: usize,
         now_s: f64,
         logged: Box<SetPoint>,
@@ -544,6 +545,7 @@ pub fn replay(path: &Path, rig: &crate::config::rig::Rig) -> Result<Replayed, Se
                 if rep.setpoint != t.setpoint {
                     return Err(SessionError::Mismatch {
                         path: path.to_path_buf(),
+                        rig: rig.path.clone(),
                         tick: done.ticks + 1,
                         now_s: t.now_s,
                         logged: Box::new(t.setpoint),

@@ -96,9 +96,37 @@ pub fn run_evaluate(
         plots::nc_sweep(&path, &ev.report.nc_sweep)?;
         files.push(path);
     }
+    remove_stale(out, &files);
     Ok(EvaluateOutput {
         evaluation: ev,
         table,
         files,
     })
+}
+
+/// Outputs of an earlier run into the same folder that this run did not write again (an
+/// acquisition since removed, a plot not drawn this time) are removed, so that the folder
+/// holds one run's outputs (audit L7). Only robcap's own output names are touched.
+fn remove_stale(out: &Path, written: &[PathBuf]) {
+    let mut candidates: Vec<PathBuf> = ["fig3_overlay.svg", "fig4_nc_sweep.svg"]
+        .iter()
+        .map(|n| out.join(n))
+        .collect();
+    if let Ok(dir) = std::fs::read_dir(out.join("transformed")) {
+        candidates.extend(
+            dir.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "c3d")),
+        );
+    }
+    for p in candidates {
+        if p.is_file() && !written.contains(&p) {
+            match std::fs::remove_file(&p) {
+                Ok(()) => tracing::info!("removed {} (left by an earlier run)", p.display()),
+                Err(e) => tracing::warn!(
+                    "{}: left by an earlier run, cannot remove: {e}",
+                    p.display()
+                ),
+            }
+        }
+    }
 }
