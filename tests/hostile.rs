@@ -229,7 +229,7 @@ mod logs {
     use robcap::ipc::messages::MAX_MARKERS;
     use robcap::ipc::session::{read, Header, MarkersLog, Record, SessionLog, TickLog};
 
-    fn header() -> Header {
+    pub fn header() -> Header {
         Header {
             schema: robcap::ipc::messages::SCHEMA_VERSION,
             follow: FollowConfig::default(),
@@ -239,7 +239,7 @@ mod logs {
         }
     }
 
-    fn tick(k: usize) -> Record {
+    pub fn tick(k: usize) -> Record {
         Record::Tick(TickLog {
             now_s: k as f64 * 0.004,
             enable: false,
@@ -1031,4 +1031,64 @@ fn l10_too_many_frames_for_c3d_suggests_csv() {
     }
     let e = robcap::io::c3d::encode_c3d(&r).unwrap_err();
     assert!(e.contains(".csv"), "{e}");
+}
+
+/// Audit M8: a session log whose disk fills is reported while the session runs (the daemon
+/// polls `failed()` each tick and logs it once) and the count of records kept is truthful.
+#[test]
+fn m8_a_failing_log_is_reported_and_counted_truthfully() {
+    use robcap::ipc::session::SessionLog;
+    /// A disk that holds `room` bytes, then answers ENOSPC.
+    struct Disk {
+        room: usize,
+        bytes: std::sync::Arc<std::sync::Mutex<Vec<u8>>>,
+    }
+    impl std::io::Write for Disk {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            let mut v = self.bytes.lock().unwrap();
+            if v.len() + b.len() > self.room {
+                return Err(std::io::Error::from_raw_os_error(libc::ENOSPC));
+            }
+            v.extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let bytes = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let disk = Disk {
+        room: 200_000,
+        bytes: bytes.clone(),
+    };
+    let p = Path::new("full-disk.log");
+    let l = SessionLog::over(disk, p, &logs::header(), 1 << 16).unwrap();
+    let mut sent = 0;
+    let start = Instant::now();
+    while !l.failed() && start.elapsed() < Duration::from_secs(10) {
+        for k in 0..100 {
+            l.record(logs::tick(sent + k));
+        }
+        sent += 100;
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(l.failed(), "the failure was not seen while the session ran");
+    let end = l.finish();
+    let e = end.error.expect("the error is reported").to_string();
+    assert!(
+        e.contains("full-disk.log") && e.contains("disk full"),
+        "{e}"
+    );
+    // what the summary will say is what the sink holds: whole records, none invented
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("kept.log");
+    std::fs::write(&f, &*bytes.lock().unwrap()).unwrap();
+    let kept = robcap::ipc::session::read(&f).unwrap();
+    assert!(
+        end.written > 0 && end.written as usize <= kept.records.len(),
+        "{} vs {}",
+        end.written,
+        kept.records.len()
+    );
+    assert!(end.dropped + end.written < sent as u64 + 1);
 }

@@ -8,7 +8,7 @@
 //! `robcap replay --log` feeds the tick records back through the controller and reproduces
 //! the set-points bit for bit; `robcap export` turns the marker records into C3D or CSV.
 
-use std::io::{BufWriter, Read, Write};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -298,7 +298,25 @@ impl SessionLog {
             .create_new(true)
             .open(path)
             .map_err(io("cannot create the session log"))?;
-        let mut w = BufWriter::with_capacity(1 << 16, file);
+        Self::over(file, path, header, capacity)
+    }
+
+    /// A session log written to any sink (`path` names it in messages): what `create` does
+    /// after opening the file, and how tests give it a disk that fills.
+    pub fn over(
+        sink: impl Write + Send + 'static,
+        path: &Path,
+        header: &Header,
+        capacity: usize,
+    ) -> Result<Self, SessionError> {
+        let io = |what: &'static str| {
+            move |source| SessionError::Io {
+                path: path.to_path_buf(),
+                what,
+                source,
+            }
+        };
+        let mut w = sink;
         let head = serde_json::to_string(header)
             .map_err(|e| io("cannot encode the header")(std::io::Error::other(e)))?;
         w.write_all(MAGIC)
@@ -314,35 +332,37 @@ impl SessionLog {
         let writer = std::thread::Builder::new()
             .name("session-log".into())
             .spawn(move || {
-                let mut buf = Vec::with_capacity(1024);
-                let (mut written, mut last_flush) = (0u64, std::time::Instant::now());
-                let fail = |source, written| {
-                    failed_w.store(true, Ordering::Relaxed);
-                    SessionError::WriteFailed {
-                        path: shown.clone(),
-                        written,
-                        source,
-                    }
-                };
+                // Records collect in `pending` and go to the sink whole, at least every
+                // FLUSH_EVERY and at most 64 KiB at a time, so that the count of records on
+                // disk is known exactly when a write fails.
+                let mut pending = Vec::with_capacity(1 << 16);
+                let (mut in_pending, mut flushed) = (0u64, 0u64);
+                let mut last_flush = std::time::Instant::now();
                 loop {
                     let r = rx.recv_timeout(FLUSH_EVERY);
                     if let Ok(r) = &r {
-                        buf.clear();
-                        encode(r, &mut buf);
-                        w.write_all(&buf)
-                            .map_err(|e| fail(e, flushed_w.load(Ordering::Relaxed)))?;
-                        written += 1;
+                        encode(r, &mut pending);
+                        in_pending += 1;
                     }
                     let closed =
                         matches!(r, Err(crossbeam_channel::RecvTimeoutError::Disconnected));
-                    if closed || last_flush.elapsed() >= FLUSH_EVERY {
-                        w.flush()
-                            .map_err(|e| fail(e, flushed_w.load(Ordering::Relaxed)))?;
-                        flushed_w.store(written, Ordering::Relaxed);
+                    if closed || pending.len() >= 1 << 16 || last_flush.elapsed() >= FLUSH_EVERY {
+                        if let Err(source) = w.write_all(&pending).and_then(|_| w.flush()) {
+                            failed_w.store(true, Ordering::Relaxed);
+                            return Err(SessionError::WriteFailed {
+                                path: shown,
+                                written: flushed,
+                                source,
+                            });
+                        }
+                        flushed += in_pending;
+                        flushed_w.store(flushed, Ordering::Relaxed);
+                        pending.clear();
+                        in_pending = 0;
                         last_flush = std::time::Instant::now();
                     }
                     if closed {
-                        return Ok(written);
+                        return Ok(flushed);
                     }
                 }
             })
