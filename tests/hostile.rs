@@ -1092,3 +1092,12 @@ fn m8_a_failing_log_is_reported_and_counted_truthfully() {
     );
     assert!(end.dropped + end.written < sent as u64 + 1);
 }
+
+/// Audit L2: what convert leaves out is said.
+#[test]
+fn l2_convert_says_analog_data_is_not_converted() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = robcap(&["convert", "data/Vicon.c3d", s(&dir.path().join("v.c3d"))]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("analog samples per frame"), "{}", text(&o));
+}

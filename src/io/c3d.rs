@@ -94,6 +94,8 @@ pub struct ReadNotes {
     pub synthesized_labels: usize,
     /// Contradictions the reader resolved as ezc3d does, each naming the parameter.
     pub warnings: Vec<String>,
+    /// Analog samples per frame in the file, which the reader skips.
+    pub analog_per_frame: usize,
 }
 
 /// Reads a C3D file's point data into a recording in metres.
@@ -508,6 +510,7 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
         non_finite_samples: 0,
         synthesized_labels: synthesized,
         warnings,
+        analog_per_frame,
     };
     let mut samples = Vec::with_capacity(n_frames * n_points);
     for f in 0..if n_points == 0 { 0 } else { n_frames } {
