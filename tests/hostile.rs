@@ -1099,5 +1099,56 @@ fn l2_convert_says_analog_data_is_not_converted() {
     let dir = tempfile::tempdir().unwrap();
     let o = robcap(&["convert", "data/Vicon.c3d", s(&dir.path().join("v.c3d"))]);
     assert!(o.status.success(), "{}", text(&o));
-    assert!(text(&o).contains("analog samples per frame"), "{}", text(&o));
+    assert!(
+        text(&o).contains("analog samples per frame"),
+        "{}",
+        text(&o)
+    );
+}
+
+/// Audit H3 (second part): a SIGKILLed launcher does not leave its processes orphaned.
+#[test]
+fn h3_a_killed_launcher_takes_its_processes_with_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let pidfile = dir.path().join("pid");
+    let f = launch_file(
+        dir.path(),
+        &format!(
+            r#"
+[[process]]
+name = "long"
+program = "sh"
+args = ["-c", "echo $$ > {}; exec sleep 60"]
+"#,
+            pidfile.display()
+        ),
+    );
+    let mut c = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(["launch", s(&f)])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let until = Instant::now() + Duration::from_secs(5);
+    while !pidfile.exists() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    let pid: i32 = std::fs::read_to_string(&pidfile)
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    c.kill().unwrap();
+    c.wait().unwrap();
+    let until = Instant::now() + Duration::from_secs(5);
+    // SAFETY: kill(pid, 0) only checks that the process exists
+    while unsafe { libc::kill(pid, 0) } == 0 && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_ne!(
+        unsafe { libc::kill(pid, 0) },
+        0,
+        "process {pid} outlived its launcher"
+    );
 }

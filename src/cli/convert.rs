@@ -14,8 +14,12 @@ pub struct Args {
 
 pub fn run(a: &Args) -> CliResult {
     let rec = crate::io::read_recording(&a.input)?;
-    if a.input.extension().is_some_and(|e| e.eq_ignore_ascii_case("c3d")) {
-        let (_, notes) = crate::io::c3d::read_c3d(&a.input).map_err(crate::io::RecordingFileError::from)?;
+    if a.input
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("c3d"))
+    {
+        let (_, notes) =
+            crate::io::c3d::read_c3d(&a.input).map_err(crate::io::RecordingFileError::from)?;
         if notes.analog_per_frame > 0 {
             println!(
                 "note: {} analog samples per frame (and any groups beyond POINT) are not converted: robcap reads point data only",
