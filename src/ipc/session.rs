@@ -242,6 +242,12 @@ fn decode(c: &mut Cursor) -> Option<Record> {
     }
 }
 
+/// An I/O error on the log at `path`, saying what was being done.
+fn io_error(path: &Path, what: &'static str) -> impl FnOnce(std::io::Error) -> SessionError {
+    let path = path.to_path_buf();
+    move |source| SessionError::Io { path, what, source }
+}
+
 /// The sending side, held by the daemon.
 pub struct SessionLog {
     tx: Option<Sender<Record>>,
@@ -275,13 +281,7 @@ impl SessionLog {
         capacity: usize,
         overwrite: bool,
     ) -> Result<Self, SessionError> {
-        let io = |what: &'static str| {
-            move |source| SessionError::Io {
-                path: path.to_path_buf(),
-                what,
-                source,
-            }
-        };
+        let io = |what: &'static str| io_error(path, what);
         if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(d).map_err(io("cannot create its folder"))?;
         }
@@ -309,13 +309,7 @@ impl SessionLog {
         header: &Header,
         capacity: usize,
     ) -> Result<Self, SessionError> {
-        let io = |what: &'static str| {
-            move |source| SessionError::Io {
-                path: path.to_path_buf(),
-                what,
-                source,
-            }
-        };
+        let io = |what: &'static str| io_error(path, what);
         let mut w = sink;
         let head = serde_json::to_string(header)
             .map_err(|e| io("cannot encode the header")(std::io::Error::other(e)))?;
