@@ -82,7 +82,8 @@ proptest! {
             for p in 0..n {
                 match (rec.position(f, p), back.position(f, p)) {
                     (None, None) => {}
-                    (Some(a), Some(b)) => prop_assert!((a - b).norm() < 1e-12),
+                    // written to the nanometre (1e-6 mm): at most half of that per axis
+                    (Some(a), Some(b)) => prop_assert!((a - b).norm() < 1e-9),
                     (a, b) => prop_assert!(false, "presence differs at {f},{p}: {a:?} {b:?}"),
                 }
             }

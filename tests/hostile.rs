@@ -544,6 +544,17 @@ mod crafted {
     }
 
     #[test]
+    fn l3_a_file_with_no_frames_reads_as_empty() {
+        let mut b = file(&[("FRAMES", V::I16(0))], 3);
+        b[8..10].copy_from_slice(&0u16.to_le_bytes()); // last frame 0, first 1
+        let (r, _) = decode(&b).unwrap();
+        assert_eq!((r.n_frames(), r.n_points()), (0, 1));
+        // a last frame further before the first is still refused
+        b[6..8].copy_from_slice(&5u16.to_le_bytes());
+        assert!(decode(&b).unwrap_err().contains("before first frame"));
+    }
+
+    #[test]
     fn data_start_zero_is_read_from_the_header_as_ezc3d_does() {
         let (r, notes) = decode(&file(&[("DATA_START", V::I16(0))], 3)).unwrap();
         assert_eq!(r.n_frames(), 10);
@@ -627,6 +638,33 @@ mod writers {
         }
         // a UTF-8 byte-order mark is not part of the header
         assert!(parse_csv("\u{feff}frame,time,A_x,A_y,A_z\n1,0,1,2,3\n2,0.01,1,2,3\n").is_ok());
+    }
+
+    #[test]
+    fn l2_csv_coordinates_carry_no_binary_noise() {
+        let (r, _) = parse_c3d(
+            &encode_c3d(&rec(&[Some([1.001, -0.5, 0.0]), Some([0.0, 0.0, 0.0])])).unwrap(),
+        )
+        .unwrap();
+        let csv = encode_csv(&r).unwrap();
+        assert!(
+            csv.contains(",1001,-500,0\n") && !csv.contains("-0,") && !csv.contains("0000000"),
+            "{csv}"
+        );
+        // and C3D → CSV → C3D keeps every float
+        let v = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/data/Vicon.c3d")).unwrap();
+        let (a, _) = parse_c3d(&v).unwrap();
+        let b = parse_csv(&encode_csv(&a).unwrap()).unwrap();
+        let (c, _) = parse_c3d(&encode_c3d(&b).unwrap()).unwrap();
+        for f in 0..a.n_frames() {
+            for p in 0..a.n_points() {
+                let (x, z) = (a.position(f, p), c.position(f, p));
+                assert_eq!(x.is_some(), z.is_some());
+                if let (Some(x), Some(z)) = (x, z) {
+                    assert!((x - z).norm() < 1e-9, "frame {f} point {p}: {x:?} vs {z:?}");
+                }
+            }
+        }
     }
 
     #[test]

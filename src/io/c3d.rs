@@ -417,13 +417,15 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
             format!("is {rate}; a rate must be a positive number of Hz"),
         ));
     }
-    let n_frames = if last_frame >= first_frame {
-        (last_frame - first_frame + 1) as usize
+    // last = first − 1 is a file with no frames (as ezc3d reads it), e.g. first 1, last 0
+    let header_frames = if last_frame + 1 >= first_frame {
+        (last_frame + 1 - first_frame) as usize
     } else {
         return Err(C3dProblem::Inconsistent(format!(
             "header last frame {last_frame} is before first frame {first_frame}"
         )));
     };
+    let n_frames = header_frames;
     // Files longer than 65535 frames keep the true count in POINT:FRAMES.
     let n_frames = match param_number(&params, proc, "POINT", "FRAMES")? {
         Some(f) if f > n_frames as f64 && f.is_finite() => count("FRAMES", f.floor())?,
@@ -477,13 +479,12 @@ pub fn parse_c3d(bytes: &[u8]) -> Result<(Recording, ReadNotes), C3dProblem> {
     // Frames without data hold nothing to read: a huge frame count there is not a reason to
     // loop (audit M3).
     let n_frames = if per_frame == 0 {
-        if n_frames > (last_frame.saturating_sub(first_frame) + 1) as usize {
+        if n_frames > header_frames {
             warnings.push(format!(
-                "POINT:FRAMES says {n_frames} frames of no data; read as the header's {}",
-                last_frame - first_frame + 1
+                "POINT:FRAMES says {n_frames} frames of no data; read as the header's {header_frames}"
             ));
         }
-        (last_frame - first_frame + 1) as usize
+        header_frames
     } else {
         n_frames
     };

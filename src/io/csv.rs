@@ -1,6 +1,7 @@
 //! CSV recordings: one row per frame, columns `frame,time,<label>_x,<label>_y,<label>_z`.
-//! Coordinates are in millimetres (the unit of C3D files and of lab spreadsheets), time in
-//! seconds; a missing sample is three empty cells. Residuals are not stored.
+//! Coordinates are in millimetres (the unit of C3D files and of lab spreadsheets), written to
+//! the nanometre (finer than any Mocap and than a C3D float), time in seconds; a missing
+//! sample is three empty cells. Residuals are not stored.
 
 use std::path::{Path, PathBuf};
 
@@ -127,6 +128,18 @@ fn record_line(text: &str, p: &csv::Position, comment: Option<u8>) -> usize {
     line
 }
 
+/// A coordinate in mm as CSV text: to the nanometre, without the binary noise of the
+/// mm → m → mm round trip (`1001.0000000000001` is written `1001`; audit L2).
+fn mm_text(mm: f64) -> String {
+    let r = (mm * 1e6).round() / 1e6;
+    if r.abs() < 1e15 {
+        // -0 prints as "-0"; a sample at the origin is 0
+        (r + 0.0).to_string()
+    } else {
+        mm.to_string()
+    }
+}
+
 /// Renders a recording as CSV text.
 pub fn encode_csv(rec: &Recording) -> Result<String, csv::Error> {
     let mut header = vec!["frame".to_string(), "time".to_string()];
@@ -142,7 +155,7 @@ pub fn encode_csv(rec: &Recording) -> Result<String, csv::Error> {
         for p in 0..rec.n_points() {
             match rec.position(f, p) {
                 Some(v) if v.iter().all(|c| c.is_finite()) => {
-                    row.extend([v.x, v.y, v.z].map(|c| m_to_mm(c).to_string()))
+                    row.extend([v.x, v.y, v.z].map(|c| mm_text(m_to_mm(c))))
                 }
                 // a non-finite coordinate is not a sample: written missing, as it reads back
                 Some(_) | None => row.extend(["", "", ""].map(String::from)),
