@@ -425,33 +425,74 @@ pub struct SessionFile {
 /// log that ends inside a record (a kill, a full disk) or at an unknown record is read up to
 /// its last whole record, with what was cut in [`SessionFile::cut`] (audit H5, M15).
 pub fn read(path: &Path) -> Result<SessionFile, SessionError> {
-    let mut bytes = Vec::new();
-    std::fs::File::open(path)
-        .and_then(|mut f| f.read_to_end(&mut bytes))
-        .map_err(|source| SessionError::Io {
-            path: path.to_path_buf(),
-            what: "cannot read",
-            source,
-        })?;
+    let mut records = Vec::new();
+    let (header, cut) = read_each(path, |r| records.push(*r))?;
+    Ok(SessionFile {
+        header,
+        records,
+        cut,
+    })
+}
+
+/// The size of a whole record with this tag, or `None` for an unknown tag.
+fn record_size(tag: u8) -> Option<usize> {
+    let blank = match tag {
+        TAG_TICK => Record::Tick(TickLog {
+            now_s: 0.0,
+            enable: false,
+            robot: None,
+            n_markers: 0,
+            markers: [(0.0, [0.0; 3]); MAX_MARKERS],
+            setpoint: SetPoint::default(),
+            state: 0,
+        }),
+        TAG_MARKERS => Record::Markers(MarkersLog {
+            exposure_s: 0.0,
+            count: 0,
+            positions_m: [[0.0; 3]; MAX_MARKERS],
+            valid: [0; MAX_MARKERS],
+        }),
+        _ => return None,
+    };
+    let mut v = Vec::new();
+    encode(&blank, &mut v);
+    Some(v.len())
+}
+
+/// Streams a session log record by record (a long session is never held in memory whole:
+/// audit L10), with the checks of [`read`]; returns the header and what was cut.
+pub fn read_each(
+    path: &Path,
+    mut each: impl FnMut(&Record),
+) -> Result<(Header, Option<(usize, String)>), SessionError> {
+    use std::io::BufRead;
+    let file = std::fs::File::open(path).map_err(io_error(path, "cannot read"))?;
+    let total = file.metadata().map_or(0, |m| m.len() as usize);
+    let mut r = std::io::BufReader::with_capacity(1 << 16, file);
     let format = |what: String| SessionError::Format {
         path: path.to_path_buf(),
         what,
     };
-    if bytes.is_empty() {
+    if total == 0 {
         return Err(format(
             "the file is empty: the daemon was stopped before it wrote the log's header".into(),
         ));
     }
-    if !bytes.starts_with(MAGIC) {
+    let mut magic = [0u8; MAGIC.len()];
+    if r.read_exact(&mut magic).is_err() || magic != MAGIC {
         return Err(format("not a robcap session log".into()));
     }
-    let rest = &bytes[MAGIC.len()..];
-    let nl = rest
-        .iter()
-        .position(|&b| b == b'\n')
-        .ok_or_else(|| format("truncated header".into()))?;
-    let header: Header =
-        serde_json::from_slice(&rest[..nl]).map_err(|e| format(format!("header: {e}")))?;
+    // the header is one JSON line; a megabyte is far more than any header
+    let mut line = Vec::new();
+    (&mut r)
+        .take(1 << 20)
+        .read_until(b'\n', &mut line)
+        .map_err(io_error(path, "cannot read"))?;
+    if line.last() != Some(&b'\n') {
+        return Err(format("truncated header".into()));
+    }
+    let header: Header = serde_json::from_slice(&line[..line.len() - 1])
+        .map_err(|e| format(format!("header: {e}")))?;
     if header.schema != super::messages::SCHEMA_VERSION {
         return Err(format(format!(
             "header: schema {} (this robcap reads schema {})",
@@ -471,33 +512,42 @@ pub fn read(path: &Path) -> Result<SessionFile, SessionError> {
             header.cycle_s
         )));
     }
-    let body = &rest[nl + 1..];
-    let mut c = Cursor { b: body, at: 0 };
-    let mut records = Vec::new();
-    let mut cut = None;
-    while c.at < c.b.len() {
-        let start = c.at;
-        match decode(&mut c) {
-            Some(r) => records.push(r),
-            None => {
-                cut = Some((
-                    body.len() - start,
-                    format!(
-                        "record {} at byte {} is truncated or unknown; {} whole records were read before it",
-                        records.len() + 1,
-                        MAGIC.len() + nl + 1 + start,
-                        records.len()
-                    ),
-                ));
-                break;
-            }
+    let body_start = MAGIC.len() + line.len();
+    let (mut at, mut n) = (body_start, 0usize);
+    let mut buf = Vec::with_capacity(1024);
+    loop {
+        let mut tag = [0u8; 1];
+        match r.read(&mut tag) {
+            Ok(0) => return Ok((header, None)),
+            Ok(_) => {}
+            Err(e) => return Err(io_error(path, "cannot read")(e)),
         }
+        let cut = |why: &str| {
+            Some((
+                total.saturating_sub(at),
+                format!(
+                    "record {} at byte {at} is {why}; {n} whole records were read before it",
+                    n + 1
+                ),
+            ))
+        };
+        let Some(size) = record_size(tag[0]) else {
+            return Ok((header, cut("of an unknown kind")));
+        };
+        buf.clear();
+        buf.push(tag[0]);
+        buf.resize(size, 0);
+        if r.read_exact(&mut buf[1..]).is_err() {
+            return Ok((header, cut("truncated")));
+        }
+        let mut c = Cursor { b: &buf, at: 0 };
+        match decode(&mut c) {
+            Some(rec) => each(&rec),
+            None => return Ok((header, cut("not decodable"))),
+        }
+        at += size;
+        n += 1;
     }
-    Ok(SessionFile {
-        header,
-        records,
-        cut,
-    })
 }
 
 fn warn_cut(path: &Path, cut: &Option<(usize, String)>) {
@@ -578,20 +628,14 @@ pub fn replay(path: &Path, rig: &crate::config::rig::Rig) -> Result<Replayed, Se
 /// Mocap's rate; a marker not seen in a frame is missing).
 pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, SessionError> {
     use crate::core::recording::{Recording, Sample};
-    let SessionFile {
-        header,
-        records,
-        cut,
-    } = read(path)?;
+    // two passes over the file: the marker count, then the frames
+    let mut count = 0usize;
+    let (header, cut) = read_each(path, |r| {
+        if let Record::Markers(m) = r {
+            count = count.max(m.count.min(MAX_MARKERS));
+        }
+    })?;
     warn_cut(path, &cut);
-    let count = records
-        .iter()
-        .filter_map(|r| match r {
-            Record::Markers(m) => Some(m.count.min(MAX_MARKERS)),
-            Record::Tick(_) => None,
-        })
-        .max()
-        .unwrap_or(0);
     if count == 0 {
         return Err(SessionError::Format {
             path: path.to_path_buf(),
@@ -601,7 +645,7 @@ pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, Se
     let labels: Vec<String> = (0..count).map(|k| format!("M{k}")).collect();
     let mut rec = Recording::new(header.rate_hz, labels);
     let mut frame = vec![None; count];
-    for r in &records {
+    read_each(path, |r| {
         if let Record::Markers(m) = r {
             for (k, slot) in frame.iter_mut().enumerate() {
                 let finite = m.positions_m[k].iter().all(|v| v.is_finite());
@@ -612,6 +656,6 @@ pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, Se
             }
             rec.push_frame(&frame);
         }
-    }
+    })?;
     Ok(rec)
 }
