@@ -1190,3 +1190,38 @@ args = ["-c", "echo $$ > {}; exec sleep 60"]
         "process {pid} outlived its launcher"
     );
 }
+
+/// Audit L6 (second part): an acquisition whose plate is degenerate in every frame is
+/// rejected with the reason, not counted as used.
+#[test]
+fn l6_an_acquisition_without_a_usable_plate_pose_is_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = small_dataset(dir.path());
+    let fixed = ds.join("trial001_fixed.c3d");
+    let (rec, _) = robcap::io::c3d::read_c3d(&fixed).unwrap();
+    let (o, a) = (rec.point_index("O").unwrap(), rec.point_index("A").unwrap());
+    let mut bad = robcap::core::recording::Recording::new(rec.rate_hz, rec.labels.clone());
+    for f in 0..rec.n_frames() {
+        let mut frame: Vec<_> = (0..rec.n_points()).map(|p| rec.sample(f, p)).collect();
+        frame[a] = frame[o]; // A on O: no plate frame
+        bad.push_frame(&frame);
+    }
+    robcap::io::c3d::write_c3d(&fixed, &bad).unwrap();
+    let out = dir.path().join("o");
+    let o = robcap(&["evaluate", "--dataset", s(&ds), "--out", s(&out)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(
+        report["acquisitions"]["used"], 1,
+        "{}",
+        report["acquisitions"]
+    );
+    assert!(
+        report["acquisitions"]["rejected"]
+            .to_string()
+            .contains("no frame gives a usable plate pose"),
+        "{}",
+        report["acquisitions"]
+    );
+}

@@ -433,23 +433,12 @@ pub fn evaluate(
     }
     let pipeline = opts.describe();
     if prepared.is_empty() {
-        return Ok(Evaluation {
-            report: Report {
-                pipeline,
-                acquisitions: AcquisitionsReport { used: 0, rejected },
-                plate: None,
-                uncalibrated: None,
-                calibrated: None,
-                calibrated_all: None,
-                calibration_acquisition: None,
-                calibration: None,
-                calibration_error: Some("no acquisition passed the detection filter".into()),
-                nc_sweep: Vec::new(),
-                against_truth: None,
-            },
+        return Ok(nothing_usable(
+            pipeline,
+            rejected,
             prepared,
-            calibration: None,
-        });
+            "no acquisition passed the detection filter",
+        ));
     }
 
     let estimated = PlateGeometry::estimate(plate_tracks.iter().flat_map(|(_, raw)| {
@@ -470,6 +459,36 @@ pub fn evaluate(
     };
     for (p, (filled, _)) in prepared.iter_mut().zip(&plate_tracks) {
         compute_poses(p, filled, opts.basis, &plate, opts.smooth_frames);
+    }
+    // An acquisition without a single usable plate pose cannot be scored: rejected with the
+    // reason, not counted as used (audit L6).
+    let mut k = 0;
+    while k < prepared.len() {
+        if prepared[k].poses.iter().all(Option::is_none) {
+            let p = prepared.remove(k);
+            plate_tracks.remove(k);
+            let first = p
+                .first_degenerate
+                .as_ref()
+                .map_or(String::new(), |(f, e)| format!("; first, frame {f}: {e}"));
+            rejected.push(Rejection {
+                name: p.name.clone(),
+                reason: format!(
+                    "no frame gives a usable plate pose ({} of {} frames degenerate{first})",
+                    p.degenerate_frames, p.n_frames
+                ),
+            });
+        } else {
+            k += 1;
+        }
+    }
+    if prepared.is_empty() {
+        return Ok(nothing_usable(
+            pipeline,
+            rejected,
+            prepared,
+            "no acquisition gives a usable plate pose",
+        ));
     }
     let (res_sum, res_n) = prepared
         .iter()
@@ -701,4 +720,30 @@ pub struct Overlay {
     pub fixed: Vec<Vector3<f64>>,
     pub uncalibrated: Vec<Vector3<f64>>,
     pub calibrated: Vec<Vector3<f64>>,
+}
+
+/// The evaluation when no acquisition is usable: every rejection with its reason, no figures.
+fn nothing_usable(
+    pipeline: String,
+    rejected: Vec<Rejection>,
+    prepared: Vec<Prepared>,
+    why: &str,
+) -> Evaluation {
+    Evaluation {
+        report: Report {
+            pipeline,
+            acquisitions: AcquisitionsReport { used: 0, rejected },
+            plate: None,
+            uncalibrated: None,
+            calibrated: None,
+            calibrated_all: None,
+            calibration_acquisition: None,
+            calibration: None,
+            calibration_error: Some(why.into()),
+            nc_sweep: Vec::new(),
+            against_truth: None,
+        },
+        prepared,
+        calibration: None,
+    }
 }
