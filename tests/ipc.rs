@@ -440,9 +440,8 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
         "a refused frame disturbed the loop: {states:?}\n{}",
         p.logs()
     );
-    // a NaN joint state is the driver's fault: a safe stop with a fault (within limits,
-    // checked by `watch`); stamped ahead so that no state of the real driver supersedes it
-    // within the tick that drains it
+    // a NaN joint state is refused at the IPC edge too (stamped ahead, so that were it
+    // accepted, no state of the real driver would supersede it); the loop goes on
     jp.send_copy(JointState::new(
         u64::MAX / 2,
         monotonic_ns() + 1_000_000_000,
@@ -455,11 +454,10 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
         states.push(s.state)
     });
     assert!(
-        states.contains(&3),
-        "no stop after a NaN joint state\n{}",
+        states.iter().all(|s| *s == 1),
+        "a NaN joint state disturbed the loop: {states:?}\n{}",
         p.logs()
     );
-    assert_eq!(states.last(), Some(&4), "{}", p.logs());
     p.signal("daemon", libc::SIGINT);
     assert_eq!(
         p.wait("daemon", Duration::from_secs(30)),
@@ -468,7 +466,7 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
         p.logs()
     );
     let s = read_summary(&p.dir.path().join("daemon.json"));
-    assert!(s["ignored_messages"].as_u64().unwrap() >= 4, "{s}");
+    assert!(s["ignored_messages"].as_u64().unwrap() >= 5, "{s}");
 }
 
 #[test]

@@ -195,13 +195,19 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
             let m = *s;
             // Ordered by time, not by sequence: a restarted driver starts its sequence
             // again, but its stamps move on; a duplicate or an older state is ignored.
-            if m.schema != SCHEMA_VERSION || m.stamp_ns <= last_joint_stamp {
+            // A non-finite state is the driver's error: ignored and counted (audit M4); if
+            // no good state follows, the stale-state stop brings the arm to rest.
+            let finite = m
+                .positions_rad
+                .iter()
+                .chain(&m.velocities_rad_s)
+                .all(|v| v.is_finite());
+            if m.schema != SCHEMA_VERSION || !finite || m.stamp_ns <= last_joint_stamp {
                 ignored += 1;
                 continue;
             }
             last_joint_stamp = m.stamp_ns;
             joints_rx += 1;
-            // a non-finite state is passed on as it is: the controller stops on it
             last_joint = Some(RobotState {
                 stamp_s: secs(m.stamp_ns),
                 q: m.positions_rad,
