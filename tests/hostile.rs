@@ -423,6 +423,7 @@ fn h2_a_freeze_is_not_a_stop_and_sighup_is_not_fatal() {
     for args in [
         vec!["sim-driver", "--services", &prefix],
         vec!["daemon", "--services", &prefix],
+        vec!["daemon", "--services", &prefix, "--busy-poll"],
     ] {
         let mut c = Command::new(env!("CARGO_BIN_EXE_robcap"))
             .args(&args)

@@ -116,6 +116,8 @@ pub struct DaemonSummary {
 /// Runs the daemon until SIGINT/SIGTERM, then stops the arm and returns the summary.
 pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<DaemonSummary> {
     let refusals = realtime(opts.cpu, opts.fifo_priority, opts.lock_memory);
+    // in both wake-up modes: a closed terminal must not end the process driving the arm
+    super::ignore_hangup();
     clean_dead_nodes();
     let names = ServiceNames::new(&opts.prefix);
     let node = node("robcap-daemon")?;
