@@ -294,8 +294,13 @@ mod logs {
             // export keeps what is whole
             let out = dir.path().join("x.csv");
             let o = robcap(&["export", s(&p), "--out", s(&out)]);
-            // the only marker frame was cut: a clear refusal, not a panic
-            assert!(!text(&o).contains("panicked"), "{}", text(&o));
+            // the only marker frame was cut: a clear refusal naming why, after the warning
+            assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+            assert!(
+                text(&o).contains("no marker frame") && text(&o).contains("were not read"),
+                "{}",
+                text(&o)
+            );
         }
         // a bad tag in the middle: the records before it are kept
         let one = dir.path().join("one.log");

@@ -13,12 +13,12 @@ pub struct Args {
 }
 
 pub fn run(a: &Args) -> CliResult {
-    let rec = crate::io::read_recording(&a.input)?;
-    if a.input
+    let is_c3d = a
+        .input
         .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("c3d"))
-    {
-        let (_, notes) =
+        .is_some_and(|e| e.eq_ignore_ascii_case("c3d"));
+    let rec = if is_c3d {
+        let (rec, notes) =
             crate::io::c3d::read_c3d(&a.input).map_err(crate::io::RecordingFileError::from)?;
         if notes.analog_per_frame > 0 {
             println!(
@@ -26,7 +26,10 @@ pub fn run(a: &Args) -> CliResult {
                 notes.analog_per_frame
             );
         }
-    }
+        rec
+    } else {
+        crate::io::read_recording(&a.input)?
+    };
     crate::io::write_recording(&a.output, &rec)?;
     println!(
         "{} → {}: {} frames × {} markers at {} Hz",

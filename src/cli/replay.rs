@@ -72,7 +72,7 @@ pub fn run(a: &Args) -> CliResult {
     if let Some(log) = &a.log {
         let rig_path = match &a.config {
             Some(p) => p.clone(),
-            None => crate::ipc::session::read(log)?.header.rig,
+            None => crate::ipc::session::read_header(log)?.rig,
         };
         let rig = crate::config::rig::load_rig(&rig_path)?;
         let r = crate::ipc::session::replay(log, &rig)?;

@@ -61,11 +61,9 @@ pub fn run(out: &Path) -> IpcResult<DemoReport> {
     let outcome = super::launch::run(&launch, &vars, Duration::from_secs(30))?;
     let read = |name: &str| -> IpcResult<Value> {
         let p = out.join(name);
-        let missing = |what: String| IpcError::Output {
+        let missing = |what: String| IpcError::Input {
             path: p.clone(),
-            source: std::io::Error::other(format!(
-                "{what} (did a process fail? see its log above)"
-            )),
+            what: format!("{what} (did a process fail? see its log above)"),
         };
         let t = std::fs::read_to_string(&p).map_err(|e| missing(e.to_string()))?;
         serde_json::from_str(&t).map_err(|e| missing(e.to_string()))
@@ -145,9 +143,9 @@ struct TruthRow {
 }
 
 fn read_truth(path: &Path) -> IpcResult<Vec<TruthRow>> {
-    let bad = |e: csv::Error| IpcError::Output {
+    let bad = |e: csv::Error| IpcError::Input {
         path: path.to_path_buf(),
-        source: std::io::Error::other(e.to_string()),
+        what: e.to_string(),
     };
     let mut r = csv::Reader::from_path(path).map_err(bad)?;
     r.deserialize()
@@ -223,11 +221,6 @@ fn plot(out: &Path, rig: &Rig) -> IpcResult<PathBuf> {
         root.present()?;
         Ok(())
     };
-    crate::io::draw_atomically(&path, |tmp| draw(tmp).map_err(|e| e.to_string())).map_err(|e| {
-        IpcError::Output {
-            path: path.clone(),
-            source: std::io::Error::other(e.what),
-        }
-    })?;
+    crate::io::draw_atomically(&path, |tmp| draw(tmp).map_err(|e| e.to_string()))?;
     Ok(path)
 }

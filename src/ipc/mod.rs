@@ -27,12 +27,12 @@ pub enum IpcError {
     /// The set-point service admits one publisher.
     #[error("{detail}\n(refusing to start: another daemon already drives {service})")]
     SecondDaemon { service: String, detail: String },
-    /// An output file (summary, truth CSV) could not be written.
-    #[error("{}: cannot write: {source}", path.display())]
-    Output {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    /// An output file (summary, truth CSV, plot) could not be written.
+    #[error(transparent)]
+    Output(#[from] crate::io::OutputError),
+    /// A file a process was to leave (a peer's summary) could not be read.
+    #[error("{}: {what}", path.display())]
+    Input { path: PathBuf, what: String },
     #[error(transparent)]
     Session(#[from] session::SessionError),
     #[error(transparent)]
@@ -54,18 +54,13 @@ fn iox<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
 
 /// Writes a summary or report file through the temporary-file-and-rename path.
 pub(crate) fn write_output(path: &Path, bytes: &[u8]) -> IpcResult<()> {
-    crate::io::write_atomically(path, bytes).map_err(|source| IpcError::Output {
-        path: path.to_path_buf(),
-        source,
-    })
+    Ok(crate::io::write_output(path, bytes)?)
 }
 
 /// A value as pretty JSON, written to `path`.
 pub(crate) fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> IpcResult<()> {
-    let json = serde_json::to_string_pretty(value).map_err(|e| IpcError::Output {
-        path: path.to_path_buf(),
-        source: std::io::Error::other(e),
-    })?;
+    let json =
+        serde_json::to_string_pretty(value).map_err(|e| crate::io::OutputError::new(path, e))?;
     write_output(path, json.as_bytes())
 }
 

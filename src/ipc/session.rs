@@ -459,12 +459,11 @@ fn record_size(tag: u8) -> Option<usize> {
     Some(v.len())
 }
 
-/// Streams a session log record by record (a long session is never held in memory whole:
-/// audit L10), with the checks of [`read`]; returns the header and what was cut.
-pub fn read_each(
+/// Opens a session log and reads its checked header; returns the reader positioned at the
+/// first record, the record section's byte offset and the file's size.
+fn open_log(
     path: &Path,
-    mut each: impl FnMut(&Record),
-) -> Result<(Header, Option<(usize, String)>), SessionError> {
+) -> Result<(Header, std::io::BufReader<std::fs::File>, usize, usize), SessionError> {
     use std::io::BufRead;
     let file = std::fs::File::open(path).map_err(io_error(path, "cannot read"))?;
     let total = file.metadata().map_or(0, |m| m.len() as usize);
@@ -512,9 +511,27 @@ pub fn read_each(
             header.cycle_s
         )));
     }
-    let body_start = MAGIC.len() + line.len();
+    Ok((header, r, MAGIC.len() + line.len(), total))
+}
+
+/// A session log's checked header alone (the records are not read).
+pub fn read_header(path: &Path) -> Result<Header, SessionError> {
+    Ok(open_log(path)?.0)
+}
+
+/// Streams a session log record by record (a long session is never held in memory whole:
+/// audit L10), with the checks of [`read`]; returns the header and what was cut.
+pub fn read_each(
+    path: &Path,
+    mut each: impl FnMut(&Record),
+) -> Result<(Header, Option<(usize, String)>), SessionError> {
+    let (header, mut r, body_start, total) = open_log(path)?;
     let (mut at, mut n) = (body_start, 0usize);
     let mut buf = Vec::with_capacity(1024);
+    let sizes = (
+        record_size(TAG_TICK).unwrap_or(0),
+        record_size(TAG_MARKERS).unwrap_or(0),
+    );
     loop {
         let mut tag = [0u8; 1];
         match r.read(&mut tag) {
@@ -531,7 +548,12 @@ pub fn read_each(
                 ),
             ))
         };
-        let Some(size) = record_size(tag[0]) else {
+        let size = match tag[0] {
+            TAG_TICK => Some(sizes.0),
+            TAG_MARKERS => Some(sizes.1),
+            _ => None,
+        };
+        let Some(size) = size else {
             return Ok((header, cut("of an unknown kind")));
         };
         buf.clear();

@@ -105,9 +105,11 @@ pub fn run_mocap(
         (0usize, 0usize, 0usize, 0usize, 0usize, 0usize);
     let mut robot_seen = false;
     let mut errs: Vec<f64> = Vec::new();
-    let table = |e: csv::Error| IpcError::Output {
-        path: truth_csv.clone().unwrap_or_default(),
-        source: std::io::Error::other(e),
+    let table = |e: csv::Error| {
+        IpcError::from(crate::io::OutputError::new(
+            &truth_csv.clone().unwrap_or_default(),
+            e,
+        ))
     };
     let mut rows = crate::io::csv::Table::new([
         "t_s",
