@@ -360,3 +360,101 @@ fn a_marker_resting_at_the_centre_needs_no_solver() {
     assert_eq!(r.solver, robcap::control::SolverReport::Unconstrained);
     assert!(r.setpoint.qd.iter().all(|v| v.abs() < 1e-9));
 }
+
+/// The outside client's finding: after the driver was away for a second and came back with
+/// the arm elsewhere (0.36 rad on A2), the set-points stayed on the old plan, and a driver
+/// following them lurched at 8.5–9× A2's speed limit — even after disable and enable. Now a
+/// plan at rest outside following is the measured arm, and following starts from it.
+#[test]
+fn a_restarted_driver_is_followed_from_where_the_arm_stands() {
+    let mut b = Bench::new();
+    let target = b.rig.start_centre() + Vector3::new(0.0, -1.0, 0.0);
+    for _ in 0..150 {
+        b.tick(Some(target), true, true, false);
+    }
+    // the driver dies: stale state, a stop within limits, faulted
+    let mut prev = b.tick(Some(target), false, true, false).setpoint;
+    let mut last = None;
+    for _ in 0..1000 {
+        let r = b.tick(Some(target), false, true, false);
+        within_limits(&b.rig, &prev, &r.setpoint);
+        prev = r.setpoint;
+        last = Some(r);
+    }
+    assert_eq!(last.unwrap().state, State::Faulted);
+    // it restarts with the arm 0.36 rad away on A2, standing
+    let mut moved = b.q;
+    moved[1] += 0.36;
+    b.q = moved;
+    b.qd = [0.0; 6];
+    for (enable, state) in [(true, State::Faulted), (false, State::Idle)] {
+        let r = b.tick(Some(target), true, enable, false);
+        assert_eq!(r.state, state);
+        assert_eq!(
+            r.setpoint.q, moved,
+            "{state:?}: the set-point is not the measured arm"
+        );
+        assert_eq!(r.setpoint.qd, [0.0; 6]);
+    }
+    // enable: following starts from the measured arm, within every limit of it
+    let standing = robcap::control::SetPoint {
+        q: b.q,
+        qd: [0.0; 6],
+        qdd: [0.0; 6],
+    };
+    let r = b.tick(Some(target), true, true, false);
+    assert_eq!(r.state, State::Following);
+    within_limits(&b.rig, &standing, &r.setpoint);
+    for i in 0..6 {
+        let vmax = b.rig.chain.joints[i].limits.vel_rad_s;
+        assert!(
+            (r.setpoint.q[i] - standing.q[i]).abs() <= vmax * 0.004,
+            "joint {i} jumped {} rad in one cycle",
+            r.setpoint.q[i] - standing.q[i]
+        );
+    }
+}
+
+/// Idle (never enabled), the set-point is wherever the standing arm is; while the arm still
+/// moves after a stop, the plan's rest is kept (the arm converges to it, it is not yanked to
+/// where it happens to be).
+#[test]
+fn idle_set_points_are_the_standing_arm() {
+    let mut b = Bench::new();
+    let target = b.rig.start_centre();
+    b.tick(Some(target), true, false, false);
+    for k in 1..=5 {
+        let mut q = b.rig.start_q;
+        q[0] += 0.05 * k as f64;
+        b.q = q;
+        b.qd = [0.0; 6];
+        let r = b.tick(Some(target), true, false, false);
+        assert_eq!(r.state, State::Idle);
+        assert_eq!(r.setpoint.q, q);
+    }
+    let plan = b.q;
+    let mut drifting = plan;
+    drifting[0] += 0.01;
+    b.q = drifting;
+    b.qd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.2];
+    let r = b.tick(Some(target), true, false, false);
+    assert_eq!(r.setpoint.q, plan, "a moving arm was re-anchored");
+}
+
+/// Without enable, a stale robot state once made the status flap idle ↔ faulted every tick
+/// (488 changes in 2 s); a stale or bad input while idle changes nothing now.
+#[test]
+fn a_stale_robot_state_while_idle_does_not_flap() {
+    let mut b = Bench::new();
+    let target = b.rig.start_centre();
+    b.tick(Some(target), true, false, false);
+    let mut changes = 0;
+    let mut last = State::Idle;
+    for k in 0..500 {
+        let r = b.tick(Some(target), false, false, k % 7 == 0);
+        changes += (r.state != last) as usize;
+        last = r.state;
+    }
+    assert_eq!(changes, 0);
+    assert_eq!(last, State::Idle);
+}

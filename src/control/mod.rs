@@ -120,6 +120,42 @@ impl Constraints {
 
 const HISTORY: usize = 64;
 
+/// Below this speed on every joint (rad/s) the measured arm is taken as standing. Above the
+/// noise of a velocity differenced from encoder positions at 4 ms, far below any motion the
+/// follow law commands.
+pub const STANDING_RAD_S: f64 = 0.01;
+
+fn resting(sp: &SetPoint) -> bool {
+    sp.qd.iter().all(|v| v.abs() < 1e-6) && sp.qdd.iter().all(|a| a.abs() < 1e-5)
+}
+
+/// The set-point a tick plans from. A plan in motion (following, or a stop under way) goes
+/// on from itself, so that the set-points stay jerk-limited. A plan at rest is not being
+/// planned: outside following it is the measured arm once the arm stands (a restarted
+/// driver, an arm moved while faulted: the set-point never drags it back), and following
+/// starts from the measured position and velocity, never from an old plan.
+fn anchored(sp: SetPoint, robot: Option<RobotState>, action: Action, was: State) -> SetPoint {
+    let Some(r) = robot else {
+        return sp;
+    };
+    if !resting(&sp) {
+        return sp;
+    }
+    match action {
+        Action::Follow if was != State::Following => SetPoint {
+            q: r.q,
+            qd: r.qd,
+            qdd: [0.0; N_JOINTS],
+        },
+        Action::Decelerate if r.qd.iter().all(|v| v.abs() < STANDING_RAD_S) => SetPoint {
+            q: r.q,
+            qd: [0.0; N_JOINTS],
+            qdd: [0.0; N_JOINTS],
+        },
+        _ => sp,
+    }
+}
+
 /// The controller and every buffer it needs, allocated once.
 pub struct Controller {
     cfg: FollowConfig,
@@ -301,11 +337,13 @@ impl Controller {
         };
         let rejected = self.estimate(inp.markers);
         let (prediction, fresh) = self.predict(now);
+        let was = self.mode.state;
         let action = self.supervise(Event::Inputs {
             enable: inp.enable,
             track: fresh && prediction.is_some(),
             robot: robot.is_some(),
         });
+        let sp = anchored(sp, robot, action, was);
         let task = self.task_frame(robot.map_or(sp.q, |r| r.q), prediction);
         let (target, solver, mut active) = match (action, prediction) {
             (Action::Follow, Some((p, v))) => self.plan(&sp, &task, &p, &v),
@@ -313,9 +351,7 @@ impl Controller {
         };
         let next = self.smooth_within_limits(&sp, &target, &mut active);
         self.setpoint = Some(next);
-        let at_rest =
-            next.qd.iter().all(|v| v.abs() < 1e-6) && next.qdd.iter().all(|a| a.abs() < 1e-5);
-        if at_rest {
+        if resting(&next) {
             self.supervise(Event::AtRest);
         }
         self.report(

@@ -94,6 +94,10 @@ pub fn next(m: Mode, e: Event) -> (Mode, Action) {
     let stop = |reason: StopReason| match m.state {
         // a fault is only left by the operator
         Faulted => m,
+        // idle is at rest: nothing to stop, and a stop here would end faulted and be
+        // acknowledged by the very next tick without enable — a flap each tick while a
+        // stale or bad input lasts. Idle cannot follow without fresh inputs anyway.
+        Idle => m,
         _ => Mode {
             state: Stopping,
             // a fault outranks an operator stop
@@ -162,11 +166,9 @@ mod tests {
             (idle, inputs(true, false, true), idle),
             (idle, inputs(false, true, true), idle),
             (idle, Event::AtRest, idle),
-            (
-                idle,
-                Event::Stop(StaleRobotState),
-                mode(Stopping, Some(StaleRobotState)),
-            ),
+            // a stop while idle changes nothing (the arm is at rest): no idle/faulted flap
+            (idle, Event::Stop(StaleRobotState), idle),
+            (idle, Event::Stop(NonFiniteInput), idle),
             // following: disable stops, a lost track holds
             (following, inputs(true, true, true), following),
             (following, inputs(true, true, false), following),
@@ -293,6 +295,12 @@ mod tests {
                         assert!(
                             matches!(e, Event::Inputs { enable: false, .. }),
                             "{from:?} {e:?}"
+                        );
+                    }
+                    if state == Idle {
+                        assert!(
+                            matches!(to.state, Idle | Following),
+                            "idle is at rest; {e:?} took it to {to:?}"
                         );
                     }
                     if matches!(to.state, Stopping | Faulted) {
