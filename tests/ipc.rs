@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use robcap::config::rig::load_rig;
 use robcap::ipc::messages::*;
-use robcap::ipc::{node, publisher, subscriber};
+use robcap::ipc::{node, publisher, subscriber, Role};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -149,8 +149,8 @@ fn watch(prefix: &str, dur: Duration, mut on_status: impl FnMut(&Status)) -> usi
     let rig = load_rig(&root().join("config/rig.toml")).unwrap();
     let names = ServiceNames::new(prefix);
     let n = node("robcap-test-watch").unwrap();
-    let sp = subscriber::<SetPointMsg>(&n, &names.setpoint, 1).unwrap();
-    let st = subscriber::<Status>(&n, &names.status, 1).unwrap();
+    let sp = subscriber::<SetPointMsg>(&n, &names.setpoint, 1, Role::Peer).unwrap();
+    let st = subscriber::<Status>(&n, &names.status, 1, Role::Peer).unwrap();
     let deadline = Instant::now() + dur;
     let mut prev: Option<SetPointMsg> = None;
     let mut count = 0;
@@ -393,8 +393,8 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
     assert_eq!(states.last(), Some(&1), "{}", p.logs());
     let names = ServiceNames::new(&prefix);
     let n = node("robcap-test-bad").unwrap();
-    let jp = publisher::<JointState>(&n, &names.joint_state, 2).unwrap();
-    let mp = publisher::<MarkerFrame>(&n, &names.markers, 2).unwrap();
+    let jp = publisher::<JointState>(&n, &names.joint_state, 2, Role::Peer).unwrap();
+    let mp = publisher::<MarkerFrame>(&n, &names.markers, 2, Role::Peer).unwrap();
     // wrong schema, and a replayed (old) frame: ignored, still following
     let mut wrong = JointState::new(u64::MAX / 2, monotonic_ns(), [0.0; 6], [0.0; 6]);
     wrong.schema = 99;

@@ -17,10 +17,28 @@ pub struct Args {
     /// Service-name prefix of the daemon.
     #[arg(long, default_value = "robcap")]
     pub services: String,
+    /// How long to wait for the daemon's status to acknowledge the command (ms).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+    pub wait_ms: u64,
 }
 
+/// Exits 0 only when the daemon acknowledged the command in its status; a command that
+/// reached no daemon, or that the daemon did not acknowledge in time, is an error (exit 1).
 pub fn run(a: &Args) -> CliResult {
-    let service = crate::ipc::send_command(&a.services, matches!(a.command, CommandArg::Enable))?;
-    println!("sent {:?} to {service}", a.command);
+    let ack = crate::ipc::send_command(
+        &a.services,
+        matches!(a.command, CommandArg::Enable),
+        std::time::Duration::from_millis(a.wait_ms),
+    )?;
+    let state = crate::control::State::ALL
+        .get(ack.state as usize)
+        .map_or("unknown", |s| s.name());
+    println!(
+        "the daemon on {} acknowledged {:?} (sequence {}): {}, state {state}",
+        a.services,
+        a.command,
+        ack.sequence,
+        if ack.enabled { "enabled" } else { "disabled" }
+    );
     Ok(())
 }

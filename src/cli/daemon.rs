@@ -5,6 +5,12 @@ use std::path::PathBuf;
 use super::{CliError, CliResult};
 use crate::ipc::daemon::DaemonOptions;
 
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum ClockArg {
+    Robot,
+    Timer,
+}
+
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Rig file (robot, Mocap, mount, base, and the robot cycle the daemon ticks at).
@@ -13,13 +19,18 @@ pub struct Args {
     /// Follow-controller settings (default: the built-in values of config/follow.toml).
     #[arg(long, value_name = "FILE")]
     pub follow: Option<PathBuf>,
-    /// Service-name prefix: processes that talk share it (services are PREFIX/v1/…).
+    /// Service-name prefix: processes that talk share it (services are PREFIX/v2/…).
     #[arg(long, default_value = "robcap")]
     pub services: String,
     /// Follow from the start instead of waiting for `robcap command enable`.
     #[arg(long)]
     pub enable: bool,
-    /// Busy-poll instead of sleeping on a WaitSet (for a dedicated core).
+    /// What starts a tick: `robot` — each joint state the driver publishes (and notifies),
+    /// answered by one set-point, with the daemon's timer only to detect silence; `timer` —
+    /// the daemon's own cycle, unrelated to when the robot asks (docs/ipc.md).
+    #[arg(long, value_enum, default_value = "robot")]
+    pub clock: ClockArg,
+    /// Busy-poll instead of sleeping until the next joint state (for a dedicated core).
     #[arg(long)]
     pub busy_poll: bool,
     /// Pin the daemon to this CPU.
@@ -72,6 +83,10 @@ pub fn run(a: &Args) -> CliResult {
     tracing::info!(rig = %rig.path.display(), follow = ?a.follow, cycle_ms = rig.cycle_s * 1e3, "configuration loaded: {:?}", *cfg);
     let opts = DaemonOptions {
         prefix: a.services.clone(),
+        clock: match a.clock {
+            ClockArg::Robot => crate::ipc::daemon::Clock::Robot,
+            ClockArg::Timer => crate::ipc::daemon::Clock::Timer,
+        },
         busy_poll: a.busy_poll,
         enable: a.enable,
         cpu: a.cpu,
@@ -86,7 +101,7 @@ pub fn run(a: &Args) -> CliResult {
     let s = crate::ipc::daemon::run(&rig, &cfg, &opts)?;
     tracing::info!(
         ticks = s.ticks,
-        late = s.late_ticks,
+        missed_cycles = s.missed_cycles,
         markers = s.markers_received,
         "session ended"
     );

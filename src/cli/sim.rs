@@ -15,6 +15,10 @@ pub struct DriverArgs {
     /// Servo lag (ms).
     #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub servo_lag_ms: f64,
+    /// Write, at exit, how the daemon answered the driver's cycles (JSON: cycles answered
+    /// once, none, twice; joint state → set-point latency p50/p99/p99.9/max).
+    #[arg(long, value_name = "FILE")]
+    pub summary: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -54,7 +58,10 @@ pub fn driver(a: &DriverArgs) -> CliResult {
             "must be ≥ 0",
         ));
     }
-    crate::ipc::sim::run_driver(&rig, &a.services, a.servo_lag_ms * 1e-3)?;
+    if let Some(p) = &a.summary {
+        super::check_out_file("--summary", p)?;
+    }
+    crate::ipc::sim::run_driver(&rig, &a.services, a.servo_lag_ms * 1e-3, a.summary.clone())?;
     Ok(())
 }
 

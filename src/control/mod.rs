@@ -256,6 +256,11 @@ impl Controller {
         self.mode.state
     }
 
+    /// The set-point the next tick plans from; `None` until a robot state was accepted.
+    pub fn setpoint(&self) -> Option<SetPoint> {
+        self.setpoint
+    }
+
     pub fn config(&self) -> &FollowConfig {
         &self.cfg
     }

@@ -19,6 +19,8 @@ pub struct DemoReport {
     pub launch: LaunchOutcome,
     pub daemon: Value,
     pub mocap: Value,
+    /// How the driver saw its cycles answered.
+    pub driver: Value,
     pub files: Vec<PathBuf>,
 }
 
@@ -38,6 +40,7 @@ pub fn run(out: &Path) -> IpcResult<DemoReport> {
     let config = config_dir();
     let rig = crate::config::rig::load_rig(&config.join("rig.toml"))?;
     for f in [
+        "driver_summary.json",
         "daemon_summary.json",
         "mocap_summary.json",
         "mocap_truth.csv",
@@ -69,12 +72,15 @@ pub fn run(out: &Path) -> IpcResult<DemoReport> {
         serde_json::from_str(&t).map_err(|e| missing(e.to_string()))
     };
     let (daemon, mocap) = (read("daemon_summary.json")?, read("mocap_summary.json")?);
+    let driver = read("driver_summary.json")?;
     let plot = plot(out, &rig)?;
     Ok(DemoReport {
         launch: outcome,
         daemon,
         mocap,
+        driver,
         files: vec![
+            out.join("driver_summary.json"),
             out.join("daemon_summary.json"),
             out.join("mocap_summary.json"),
             out.join("mocap_truth.csv"),
@@ -115,11 +121,23 @@ impl DemoReport {
         );
         s += &format!("end-to-end latency                p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (exposure → set-point published; 10 ms of it is the simulated Mocap's)\n", f(&d["end_to_end_latency_ms"]["p50"]), f(&d["end_to_end_latency_ms"]["p99"]), f(&d["end_to_end_latency_ms"]["max"]));
         s += &format!(
-            "tick computation                  p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} late ticks\n",
+            "tick computation                  p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} cycles missed\n",
             f(&d["tick_compute_us"]["p50"]),
             f(&d["tick_compute_us"]["p99"]),
             f(&d["tick_compute_us"]["max"]),
-            d["late_ticks"]
+            d["missed_cycles"]
+        );
+        let r = &self.driver;
+        s += &format!(
+            "robot cycles (seen by the driver) {} answered once, {} with none, {} with more than one\n",
+            r["answered_once"], r["unanswered"], r["answered_more_than_once"]
+        );
+        s += &format!(
+            "joint state → set-point           p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs\n",
+            f(&r["answer_latency_us"]["p50"]),
+            f(&r["answer_latency_us"]["p99"]),
+            f(&r["answer_latency_us"]["p999"]),
+            f(&r["answer_latency_us"]["max"])
         );
         s += &format!(
             "wrote {}",

@@ -9,7 +9,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The schema of every message below; bump it (and the type names) on any layout change.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 /// The most markers one frame carries (the CX1 tracks 56 at 100 Hz; the follow loop needs few).
 pub const MAX_MARKERS: usize = 16;
 /// Joints of the arm.
@@ -18,7 +18,7 @@ pub const JOINTS: usize = 6;
 /// Marker positions from the mobile Mocap, in its camera frame C.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("robcap::MarkerFrame::v1")]
+#[type_name("robcap::MarkerFrame::v2")]
 pub struct MarkerFrame {
     pub schema: u32,
     /// Markers used in `positions_m` / `valid`.
@@ -35,7 +35,7 @@ pub struct MarkerFrame {
 /// The robot's measured joint state, from the driver.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("robcap::JointState::v1")]
+#[type_name("robcap::JointState::v2")]
 pub struct JointState {
     pub schema: u32,
     pub reserved: u32,
@@ -48,7 +48,7 @@ pub struct JointState {
 /// The set-point to the robot driver.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("robcap::SetPoint::v1")]
+#[type_name("robcap::SetPoint::v2")]
 pub struct SetPointMsg {
     pub schema: u32,
     /// The supervisor's state: 0 idle, 1 following, 2 holding, 3 stopping, 4 faulted.
@@ -58,12 +58,15 @@ pub struct SetPointMsg {
     pub positions_rad: [f64; JOINTS],
     pub velocities_rad_s: [f64; JOINTS],
     pub accelerations_rad_s2: [f64; JOINTS],
+    /// The `stamp_ns` of the joint state this set-point answers; 0 for a set-point of the
+    /// daemon's own timer (`--clock timer`, or no joint state for two cycles).
+    pub joint_stamp_ns: u64,
 }
 
 /// The daemon's status, once per tick.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("robcap::Status::v1")]
+#[type_name("robcap::Status::v2")]
 pub struct Status {
     pub schema: u32,
     pub state: u32,
@@ -80,12 +83,34 @@ pub struct Status {
     pub marker_age_ns: u64,
     pub markers_received: u64,
     pub markers_rejected: u64,
+    /// Why the daemon is stopping or faulted: 0 none, 1 disabled, 2 stale robot state,
+    /// 3 non-finite input, 4 trajectory error.
+    pub stop_reason: u32,
+    /// 1 while the operator's enable holds.
+    pub enabled: u32,
+    /// The joint state this tick answered (its `stamp_ns`); 0 on a timer tick.
+    pub joint_stamp_ns: u64,
+    /// How old the newest joint state was at this tick (ns); 0 before the first one.
+    pub robot_age_ns: u64,
+    /// The longest gap between consecutive accepted joint states since start (ns): what a
+    /// stale-state stop compares with `robot_timeout_s`.
+    pub robot_gap_max_ns: u64,
+    /// The sequence of the last command accepted: its acknowledgement.
+    pub command_sequence: u64,
+    /// Inputs ignored since start, per service (wrong schema, non-finite, malformed, older
+    /// than the newest, stamped in the future; commands out of sequence or unknown).
+    pub ignored_joint_states: u64,
+    pub ignored_marker_frames: u64,
+    pub ignored_commands: u64,
+    /// Robot cycles the daemon did not answer (joint states superseded before a tick, or, on
+    /// the timer clock, cycles skipped to re-synchronise instead of ticking back to back).
+    pub missed_cycles: u64,
 }
 
 /// Operator commands to the daemon.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("robcap::Command::v1")]
+#[type_name("robcap::Command::v2")]
 pub struct Command {
     pub schema: u32,
     /// 1 enable, 2 disable.
@@ -126,13 +151,30 @@ impl From<crate::control::SolverReport> for SolverCode {
     }
 }
 
+/// The wire code of why the daemon stops (`Status.stop_reason`): 0 none, 1 disabled, 2 stale
+/// robot state, 3 non-finite input, 4 trajectory error.
+pub struct StopCode(pub u32);
+
+impl From<Option<crate::control::StopReason>> for StopCode {
+    fn from(r: Option<crate::control::StopReason>) -> Self {
+        use crate::control::StopReason::*;
+        StopCode(match r {
+            None => 0,
+            Some(Disabled) => 1,
+            Some(StaleRobotState) => 2,
+            Some(NonFiniteInput) => 3,
+            Some(TrajectoryError) => 4,
+        })
+    }
+}
+
 pub const COMMAND_ENABLE: u32 = 1;
 pub const COMMAND_DISABLE: u32 = 2;
 
 /// The tracked markers in the global frame F — the paper's output, live.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("robcap::GlobalMarkers::v1")]
+#[type_name("robcap::GlobalMarkers::v2")]
 pub struct GlobalMarkers {
     pub schema: u32,
     pub count: u32,
@@ -224,5 +266,18 @@ mod codes {
         ]
         .map(|s| SolverCode::from(s).0);
         assert_eq!(solvers, [0, 1, 2, 3]);
+        assert!(doc.contains(
+            "0 none, 1 disabled, 2 stale robot state, 3 non-finite input, 4 trajectory error"
+        ));
+        use crate::control::StopReason::*;
+        let stops = [
+            None,
+            Some(Disabled),
+            Some(StaleRobotState),
+            Some(NonFiniteInput),
+            Some(TrajectoryError),
+        ]
+        .map(|r| StopCode::from(r).0);
+        assert_eq!(stops, [0, 1, 2, 3, 4]);
     }
 }

@@ -17,16 +17,57 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSetRunError, WaitSetRunResult};
 
-/// What went wrong at the IPC edge, naming the node, service or file at fault.
+/// What went wrong at the IPC edge, one variant per operation, naming the node, service or
+/// file at fault.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum IpcError {
-    /// iceoryx2 refused what was asked (`what`: the node, service, port or WaitSet).
-    #[error("{what}: {detail}")]
-    Iceoryx { what: String, detail: String },
+    /// robcap's iceoryx2 configuration could not be built (`ROBCAP_IPC_ROOT`).
+    #[error("iceoryx2 configuration: {detail}")]
+    Configuration { detail: String },
+    #[error("cannot create the iceoryx2 node {name}: {detail}")]
+    Node { name: String, detail: String },
+    /// A service could not be opened or created (another schema, other settings, rights).
+    #[error("service {service}: {detail}")]
+    Service { service: String, detail: String },
+    /// A peer opened a service the daemon creates, and it does not exist.
+    #[error("service {service} does not exist: no daemon runs on these services (start `robcap daemon --services {prefix}` first)")]
+    NoService { service: String, prefix: String },
+    /// The daemon found one of its services created by someone else with other settings.
+    #[error("service {service} exists with {setting} = {found}, not robcap's {expected}: another process created it; the daemon runs only on services with its own settings (docs/ipc.md)")]
+    ForeignService {
+        service: String,
+        setting: &'static str,
+        expected: String,
+        found: String,
+    },
+    /// A port (publisher, subscriber, notifier, listener) could not be created.
+    #[error("service {service}: cannot create the {port}: {detail}")]
+    Port {
+        service: String,
+        port: &'static str,
+        detail: String,
+    },
     /// The set-point service admits one publisher.
-    #[error("{detail}\n(refusing to start: another daemon already drives {service})")]
+    #[error(
+        "service {service}: {detail}\n(refusing to start: another daemon already drives {service})"
+    )]
     SecondDaemon { service: String, detail: String },
+    #[error("service {service}: cannot send: {detail}")]
+    Send { service: String, detail: String },
+    /// A command reached no subscriber.
+    #[error("{service}: the command reached no daemon (none subscribes there)")]
+    NoDaemon { service: String },
+    /// A command reached the daemon, which did not confirm it in its status.
+    #[error("{service}: the daemon received the command but its status did not acknowledge sequence {sequence} within {waited_ms} ms")]
+    NotAcknowledged {
+        service: String,
+        sequence: u64,
+        waited_ms: u64,
+    },
+    /// Waiting for an event (WaitSet, listener) failed.
+    #[error("{what}: {detail}")]
+    Wait { what: String, detail: String },
     /// An output file (summary, truth CSV, plot) could not be written.
     #[error(transparent)]
     Output(#[from] crate::io::OutputError),
@@ -43,10 +84,10 @@ pub enum IpcError {
 
 pub type IpcResult<T> = Result<T, IpcError>;
 
-/// Maps an iceoryx2 error (they are `Debug`) to an [`IpcError`] saying what was asked.
-fn iox<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
+/// Maps a failed wait (they are `Debug`) to an [`IpcError::Wait`] saying what waited.
+fn wait_error<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
     let what = what.into();
-    move |e| IpcError::Iceoryx {
+    move |e| IpcError::Wait {
         what,
         detail: format!("{e:?}"),
     }
@@ -105,9 +146,8 @@ pub fn ipc_config() -> IpcResult<&'static Config> {
             Ok(c)
         })
         .as_ref()
-        .map_err(|what| IpcError::Iceoryx {
-            what: "iceoryx2 configuration".into(),
-            detail: what.clone(),
+        .map_err(|detail| IpcError::Configuration {
+            detail: detail.clone(),
         })
 }
 
@@ -139,62 +179,308 @@ fn permission_hint() -> String {
 }
 
 pub fn node(name: &str) -> IpcResult<Node<ipc::Service>> {
-    let n: NodeName = name
-        .try_into()
-        .map_err(iox(format!("node name {name:?}")))?;
+    let err = |detail: String| IpcError::Node {
+        name: name.to_string(),
+        detail,
+    };
+    let n: NodeName = name.try_into().map_err(|e| err(format!("{e:?}")))?;
     NodeBuilder::new()
         .name(&n)
         .config(ipc_config()?)
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
-        .map_err(|e| IpcError::Iceoryx {
-            what: format!("cannot create the iceoryx2 node {name}"),
-            detail: format!("{e:?}{}", permission_hint()),
-        })
+        .map_err(|e| err(format!("{e:?}{}", permission_hint())))
 }
 
-/// Opens (or creates) a publish–subscribe service with the settings every robcap process
-/// uses for it, so that any start order works. `max_publishers` = 1 makes a second
-/// publisher (a second daemon) fail.
-fn service<T: Debug + ZeroCopySend + 'static>(
+/// The settings of every robcap publish–subscribe service besides its publisher count
+/// (docs/ipc.md, "Service settings"). The daemon creates each service with exactly these
+/// and refuses one that exists with others; a peer opens with them (iceoryx2 takes an
+/// opener's values as minimums).
+pub mod settings {
+    pub const MAX_SUBSCRIBERS: usize = 8;
+    pub const MAX_NODES: usize = 16;
+    pub const HISTORY_SIZE: usize = 0;
+    pub const SUBSCRIBER_MAX_BUFFER_SIZE: usize = 16;
+    pub const SUBSCRIBER_MAX_BORROWED_SAMPLES: usize = 2;
+    pub const SAFE_OVERFLOW: bool = true;
+    /// The event services: notifiers and listeners each.
+    pub const MAX_NOTIFIERS: usize = 2;
+    pub const MAX_LISTENERS: usize = 8;
+    pub const EVENT_ID_MAX_VALUE: usize = 255;
+}
+
+/// Who a process is to a service: the daemon creates (or adopts, if its own settings) every
+/// service; a peer only opens them, so that it cannot create one with other settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Daemon,
+    Peer,
+}
+
+type PubSubFactory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+fn service_name(name: &str) -> IpcResult<ServiceName> {
+    name.try_into().map_err(|e| IpcError::Service {
+        service: name.to_string(),
+        detail: format!("not a service name ({e:?})"),
+    })
+}
+
+/// The prefix of a service name `P/vN/…`.
+fn prefix_of(name: &str) -> String {
+    name.rsplitn(3, '/').nth(2).unwrap_or(name).to_string()
+}
+
+/// Checks that a service has exactly robcap's value of a setting.
+fn exactly(service: &str, setting: &'static str, expected: usize, found: usize) -> IpcResult<()> {
+    if expected == found {
+        Ok(())
+    } else {
+        Err(IpcError::ForeignService {
+            service: service.to_string(),
+            setting,
+            expected: expected.to_string(),
+            found: found.to_string(),
+        })
+    }
+}
+
+/// A publish–subscribe service with robcap's settings and `max_publishers`.
+pub fn service<T: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     name: &str,
     max_publishers: usize,
-) -> IpcResult<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>>
-{
-    let sn: ServiceName = name
-        .try_into()
-        .map_err(iox(format!("service name {name:?}")))?;
-    node.service_builder(&sn)
+    role: Role,
+) -> IpcResult<PubSubFactory<T>> {
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+    use iceoryx2::service::port_factory::PortFactory;
+    use settings::*;
+    let builder = node
+        .service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
         .max_publishers(max_publishers)
-        .max_subscribers(8)
-        .history_size(0)
-        .subscriber_max_buffer_size(16)
-        .open_or_create()
-        .map_err(iox(format!("service {name} (a peer built with another message schema, or with other service settings?)")))
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .max_nodes(MAX_NODES)
+        .history_size(HISTORY_SIZE)
+        .subscriber_max_buffer_size(SUBSCRIBER_MAX_BUFFER_SIZE)
+        .subscriber_max_borrowed_samples(SUBSCRIBER_MAX_BORROWED_SAMPLES)
+        .enable_safe_overflow(SAFE_OVERFLOW);
+    let detail = |e: &dyn Debug| {
+        IpcError::Service {
+        service: name.to_string(),
+        detail: format!("{e:?} (a peer built with another message schema, or a service created with other settings?)"),
+    }
+    };
+    match role {
+        Role::Peer => builder.open().map_err(|e| match e {
+            PublishSubscribeOpenError::DoesNotExist => IpcError::NoService {
+                service: name.to_string(),
+                prefix: prefix_of(name),
+            },
+            e => detail(&e),
+        }),
+        Role::Daemon => {
+            let f = builder.open_or_create().map_err(|e| detail(&e))?;
+            let c = f.static_config();
+            exactly(name, "max_publishers", max_publishers, c.max_publishers())?;
+            exactly(
+                name,
+                "max_subscribers",
+                MAX_SUBSCRIBERS,
+                c.max_subscribers(),
+            )?;
+            exactly(name, "max_nodes", MAX_NODES, c.max_nodes())?;
+            exactly(name, "history_size", HISTORY_SIZE, c.history_size())?;
+            exactly(
+                name,
+                "subscriber_max_buffer_size",
+                SUBSCRIBER_MAX_BUFFER_SIZE,
+                c.subscriber_max_buffer_size(),
+            )?;
+            exactly(
+                name,
+                "subscriber_max_borrowed_samples",
+                SUBSCRIBER_MAX_BORROWED_SAMPLES,
+                c.subscriber_max_borrowed_samples(),
+            )?;
+            exactly(
+                name,
+                "enable_safe_overflow",
+                SAFE_OVERFLOW as usize,
+                c.has_safe_overflow() as usize,
+            )?;
+            Ok(f)
+        }
+    }
+}
+
+/// The event service beside a publish–subscribe service of the same name: its publisher
+/// notifies after each sample, so that a listener wakes exactly then.
+pub fn event(node: &Node<ipc::Service>, name: &str, role: Role) -> IpcResult<EventFactory> {
+    use iceoryx2::service::builder::event::EventOpenError;
+    use iceoryx2::service::port_factory::PortFactory;
+    use settings::*;
+    let builder = node
+        .service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(MAX_NOTIFIERS)
+        .max_listeners(MAX_LISTENERS)
+        .max_nodes(MAX_NODES)
+        .event_id_max_value(EVENT_ID_MAX_VALUE);
+    let detail = |e: &dyn Debug| IpcError::Service {
+        service: format!("{name} (event)"),
+        detail: format!("{e:?}"),
+    };
+    match role {
+        Role::Peer => builder.open().map_err(|e| match e {
+            EventOpenError::DoesNotExist => IpcError::NoService {
+                service: format!("{name} (event)"),
+                prefix: prefix_of(name),
+            },
+            e => detail(&e),
+        }),
+        Role::Daemon => {
+            let f = builder.open_or_create().map_err(|e| detail(&e))?;
+            let c = f.static_config();
+            let n = format!("{name} (event)");
+            exactly(&n, "max_notifiers", MAX_NOTIFIERS, c.max_notifiers())?;
+            exactly(&n, "max_listeners", MAX_LISTENERS, c.max_listeners())?;
+            exactly(&n, "max_nodes", MAX_NODES, c.max_nodes())?;
+            exactly(
+                &n,
+                "event_id_max_value",
+                EVENT_ID_MAX_VALUE,
+                c.event_id_max_value(),
+            )?;
+            Ok(f)
+        }
+    }
+}
+
+fn port_error<E: Debug>(service: &str, port: &'static str) -> impl FnOnce(E) -> IpcError {
+    let service = service.to_string();
+    move |e| IpcError::Port {
+        service,
+        port,
+        detail: format!("{e:?}"),
+    }
 }
 
 pub fn publisher<T: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     name: &str,
     max_publishers: usize,
+    role: Role,
 ) -> IpcResult<Publisher<ipc::Service, T, ()>> {
-    service::<T>(node, name, max_publishers)?
+    service::<T>(node, name, max_publishers, role)?
         .publisher_builder()
         .create()
-        .map_err(iox(format!("service {name}: cannot publish (another process already publishes here — is a second instance running?)")))
+        .map_err(port_error(
+            name,
+            "publisher (another process already publishes here — is a second instance running?)",
+        ))
 }
 
 pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
     node: &Node<ipc::Service>,
     name: &str,
     max_publishers: usize,
+    role: Role,
 ) -> IpcResult<Subscriber<ipc::Service, T, ()>> {
-    service::<T>(node, name, max_publishers)?
+    service::<T>(node, name, max_publishers, role)?
         .subscriber_builder()
         .create()
-        .map_err(iox(format!("service {name}: cannot subscribe")))
+        .map_err(port_error(name, "subscriber"))
+}
+
+pub fn notifier(
+    node: &Node<ipc::Service>,
+    name: &str,
+    role: Role,
+) -> IpcResult<iceoryx2::port::notifier::Notifier<ipc::Service>> {
+    event(node, name, role)?
+        .notifier_builder()
+        .create()
+        .map_err(port_error(name, "notifier"))
+}
+
+pub fn listener(
+    node: &Node<ipc::Service>,
+    name: &str,
+    role: Role,
+) -> IpcResult<iceoryx2::port::listener::Listener<ipc::Service>> {
+    event(node, name, role)?
+        .listener_builder()
+        .create()
+        .map_err(port_error(name, "listener"))
+}
+
+/// Wakes a process when a listener is notified or a timeout passes, at the precision of
+/// the WaitSet's select(2): a listener's own timed wait is a socket timeout, which the kernel
+/// rounds up to its tick (up to 4 ms — a whole robot cycle).
+pub struct Wake<'l> {
+    waitset: WaitSet<ipc::Service>,
+    listener: &'l iceoryx2::port::listener::Listener<ipc::Service>,
+}
+
+impl<'l> Wake<'l> {
+    pub fn new(listener: &'l iceoryx2::port::listener::Listener<ipc::Service>) -> IpcResult<Self> {
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(wait_error("cannot create the WaitSet"))?;
+        Ok(Self { waitset, listener })
+    }
+
+    /// Sleeps until a notification or `timeout`; `false` on a termination request (SIGINT,
+    /// SIGTERM), reported once. Any other interruption just returns.
+    pub fn wait(&self, timeout: std::time::Duration) -> IpcResult<bool> {
+        let guard = self
+            .waitset
+            .attach_notification(self.listener)
+            .map_err(wait_error("cannot attach the listener to the WaitSet"))?;
+        let r = self
+            .waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout);
+        drop(guard);
+        // consume the notifications, or the next wait returns at once
+        let _ = self.listener.try_wait(|_| {});
+        match r {
+            Ok(WaitSetRunResult::TerminationRequest) => Ok(false),
+            Ok(_) => Ok(true),
+            Err(e) => Err(IpcError::Wait {
+                what: "WaitSet".into(),
+                detail: format!("{e:?}"),
+            }),
+        }
+    }
+}
+
+/// Opens a service the daemon creates, waiting for the daemon (a peer may start first);
+/// gives up on a termination request, or on any error but a missing service.
+pub fn wait_for<T>(
+    node: &Node<ipc::Service>,
+    mut open: impl FnMut() -> IpcResult<T>,
+) -> IpcResult<Option<T>> {
+    let mut said = false;
+    loop {
+        match open() {
+            Ok(t) => return Ok(Some(t)),
+            Err(IpcError::NoService { service, .. }) => {
+                if !said {
+                    tracing::info!("waiting for the daemon to create {service}");
+                    said = true;
+                }
+            }
+            Err(e) => return Err(e),
+        }
+        if let Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) =
+            node.wait(std::time::Duration::from_millis(50))
+        {
+            return Ok(None);
+        }
+    }
 }
 
 /// The latest of everything waiting on a subscriber (older samples are dropped: a control
@@ -234,24 +520,67 @@ pub fn ignore_hangup() {
     }
 }
 
-/// Sends an operator command (enable or disable) to the daemon on `prefix`'s services.
-pub fn send_command(prefix: &str, enable: bool) -> IpcResult<String> {
+/// What the daemon said to a command.
+#[derive(Debug, Clone, Copy)]
+pub struct Acknowledged {
+    pub sequence: u64,
+    pub enabled: bool,
+    pub state: u32,
+}
+
+/// Sends an operator command (enable or disable) to the daemon on `prefix`'s services and
+/// waits (up to `wait`) for the daemon's status to acknowledge its sequence. A command that
+/// reaches no daemon is an error, never "sent".
+pub fn send_command(
+    prefix: &str,
+    enable: bool,
+    wait: std::time::Duration,
+) -> IpcResult<Acknowledged> {
     use messages::*;
     let names = ServiceNames::new(prefix);
     let node = node("robcap-command")?;
-    let p = publisher::<Command>(&node, &names.command, 4)?;
-    // A sequence from the clock: later commands always compare greater.
-    p.send_copy(Command {
-        schema: SCHEMA_VERSION,
-        command: if enable {
-            COMMAND_ENABLE
-        } else {
-            COMMAND_DISABLE
-        },
-        sequence: monotonic_ns(),
-    })
-    .map_err(iox(format!("{}: send", names.command)))?;
-    // give the subscriber a moment to connect before the publisher goes away
-    std::thread::sleep(std::time::Duration::from_millis(50));
-    Ok(names.command)
+    // the status first, so that no acknowledgement can pass before we listen
+    let status = subscriber::<Status>(&node, &names.status, 1, Role::Peer)?;
+    let p = publisher::<Command>(&node, &names.command, 4, Role::Peer)?;
+    // A sequence from the clock: later commands always compare greater, from any process.
+    let sequence = monotonic_ns();
+    let reached = p
+        .send_copy(Command {
+            schema: SCHEMA_VERSION,
+            command: if enable {
+                COMMAND_ENABLE
+            } else {
+                COMMAND_DISABLE
+            },
+            sequence,
+        })
+        .map_err(|e| IpcError::Send {
+            service: names.command.clone(),
+            detail: format!("{e:?}"),
+        })?;
+    if reached == 0 {
+        return Err(IpcError::NoDaemon {
+            service: names.command,
+        });
+    }
+    let deadline = std::time::Instant::now() + wait;
+    loop {
+        while let Ok(Some(s)) = status.receive() {
+            if s.schema == SCHEMA_VERSION && s.command_sequence >= sequence {
+                return Ok(Acknowledged {
+                    sequence: s.command_sequence,
+                    enabled: s.enabled == 1,
+                    state: s.state,
+                });
+            }
+        }
+        if std::time::Instant::now() > deadline {
+            return Err(IpcError::NotAcknowledged {
+                service: names.command,
+                sequence,
+                waited_ms: wait.as_millis() as u64,
+            });
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
 }

@@ -12,60 +12,173 @@ use nalgebra::Point3;
 use serde::Serialize;
 
 use super::messages::*;
-use super::{clean_dead_nodes, latest, node, publisher, subscriber, IpcError, IpcResult};
+use super::{
+    clean_dead_nodes, latest, listener, node, notifier, publisher, subscriber, wait_for, IpcError,
+    IpcResult, Role,
+};
 use crate::config::rig::Rig;
 use crate::sim::closed_loop::truth_at;
 use crate::sim::mocap::MocapSim;
 use crate::sim::subject::Trajectory;
 
-/// Runs the simulated driver until SIGINT/SIGTERM, at the rig's robot cycle.
-pub fn run_driver(rig: &Rig, prefix: &str, servo_lag_s: f64) -> IpcResult<()> {
+/// What the simulated driver measured of the daemon, from outside it: how its cycles were
+/// answered, and how long an answer took.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct DriverSummary {
+    /// Cycles from the first answered one to the last.
+    pub cycles: u64,
+    /// Cycles answered by exactly one set-point carrying the cycle's joint-state stamp.
+    pub answered_once: u64,
+    /// Cycles that got no answer before the next began.
+    pub unanswered: u64,
+    /// Cycles answered twice or more.
+    pub answered_more_than_once: u64,
+    /// Set-points answering an older cycle (arrived after the next cycle began).
+    pub late_answers: u64,
+    /// From publishing the joint state to receiving its answer (µs).
+    pub answer_latency_us: crate::core::stats::Percentiles,
+    /// Cycles the driver itself started late (this machine did not run it in time).
+    pub driver_overruns: u64,
+}
+
+/// Runs the simulated driver until SIGINT/SIGTERM, at the rig's robot cycle, the way an RSI
+/// robot does: each cycle it publishes the measured joint state (and notifies), then waits
+/// for the set-point answering it until the next cycle; the arm follows the answer with a
+/// servo lag, within its joint limits.
+pub fn run_driver(
+    rig: &Rig,
+    prefix: &str,
+    servo_lag_s: f64,
+    summary: Option<PathBuf>,
+) -> IpcResult<DriverSummary> {
     let cycle_s = rig.cycle_s;
+    let cycle_ns = (cycle_s * 1e9).round() as u64;
     clean_dead_nodes();
     let names = ServiceNames::new(prefix);
     let node = node("robcap-sim-driver")?;
-    let joint_pub = publisher::<JointState>(&node, &names.joint_state, 2)?;
-    let setpoint_sub = subscriber::<SetPointMsg>(&node, &names.setpoint, 1)?;
+    let Some((joint_pub, joint_ready, setpoint_sub, setpoint_ready)) = wait_for(&node, || {
+        Ok((
+            publisher::<JointState>(&node, &names.joint_state, 2, Role::Peer)?,
+            notifier(&node, &names.joint_state, Role::Peer)?,
+            subscriber::<SetPointMsg>(&node, &names.setpoint, 1, Role::Peer)?,
+            listener(&node, &names.setpoint, Role::Peer)?,
+        ))
+    })?
+    else {
+        return Ok(empty_driver_summary());
+    };
     let mut q = rig.start_q;
     let mut qd = [0.0; JOINTS];
     let mut target = q;
     let alpha = 1.0 - (-cycle_s / servo_lag_s.max(1e-6)).exp();
     let mut seq = 0u64;
     let mut last_sp = 0u64;
+    let (mut cycles, mut once, mut none, mut more, mut late, mut overruns) =
+        (0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
+    // cycles without an answer since the last answered one: counted once an answer
+    // follows, so that the daemon's start and exit are not counted against it
+    let mut pending_none = 0u64;
+    let mut latency_us: Vec<f64> = Vec::with_capacity(1 << 20);
     tracing::info!(
         prefix,
         cycle_ms = cycle_s * 1e3,
         servo_lag_ms = servo_lag_s * 1e3,
         "simulated driver ready at the start pose"
     );
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(super::iox("WaitSet"))?;
-    let guard = waitset
-        .attach_interval(Duration::from_secs_f64(cycle_s))
-        .map_err(super::iox("WaitSet interval"))?;
-    let r = super::run_waitset(&waitset, |id| {
-        if id.has_event_from(&guard) {
-            if let Some(sp) = latest(&setpoint_sub) {
+    let woken = super::Wake::new(&setpoint_ready)?;
+    let mut running = true;
+    let mut cycle_start = monotonic_ns();
+    while running {
+        seq += 1;
+        let stamp = monotonic_ns();
+        let _ = joint_pub.send_copy(JointState::new(seq, stamp, q, qd));
+        let _ = joint_ready.notify();
+        let next = cycle_start + cycle_ns;
+        let mut answers = 0u64;
+        loop {
+            while let Ok(Some(sp)) = setpoint_sub.receive() {
+                let sp = *sp;
                 let finite = sp.positions_rad.iter().all(|v| v.is_finite());
-                if sp.schema == SCHEMA_VERSION && sp.sequence > last_sp && finite {
-                    last_sp = sp.sequence;
-                    target = sp.positions_rad;
+                if sp.schema != SCHEMA_VERSION || sp.sequence <= last_sp || !finite {
+                    continue;
+                }
+                last_sp = sp.sequence;
+                target = sp.positions_rad;
+                if sp.joint_stamp_ns == stamp {
+                    answers += 1;
+                    if answers == 1 && latency_us.len() < latency_us.capacity() {
+                        latency_us.push(monotonic_ns().saturating_sub(stamp) as f64 * 1e-3);
+                    }
+                } else if sp.joint_stamp_ns != 0 {
+                    late += 1;
                 }
             }
-            for i in 0..JOINTS {
-                let l = &rig.chain.joints[i].limits;
-                let next = (q[i] + (target[i] - q[i]) * alpha).clamp(l.min_rad, l.max_rad);
-                qd[i] = (next - q[i]) / cycle_s;
-                q[i] = next;
+            let now = monotonic_ns();
+            if now >= next || !running {
+                break;
             }
-            seq += 1;
-            let _ = joint_pub.send_copy(JointState::new(seq, monotonic_ns(), q, qd));
+            running = woken.wait(Duration::from_nanos(next - now))?;
         }
-        CallbackProgression::Continue
-    });
-    tracing::info!(?r, "simulated driver exits");
-    Ok(())
+        match answers {
+            0 => pending_none += 1,
+            n => {
+                cycles += pending_none + 1;
+                none += pending_none;
+                pending_none = 0;
+                if n == 1 {
+                    once += 1;
+                } else {
+                    more += 1;
+                }
+            }
+        }
+        cycle_start = next;
+        let now = monotonic_ns();
+        if now >= cycle_start + cycle_ns {
+            // this process was not run in time: start the next cycle now, do not burst
+            overruns += 1;
+            cycle_start = now;
+        }
+        for i in 0..JOINTS {
+            let l = &rig.chain.joints[i].limits;
+            let next = (q[i] + (target[i] - q[i]) * alpha).clamp(l.min_rad, l.max_rad);
+            qd[i] = (next - q[i]) / cycle_s;
+            q[i] = next;
+        }
+    }
+    let s = DriverSummary {
+        cycles,
+        answered_once: once,
+        unanswered: none,
+        answered_more_than_once: more,
+        late_answers: late,
+        answer_latency_us: crate::core::stats::percentiles(&mut latency_us),
+        driver_overruns: overruns,
+    };
+    tracing::info!(
+        cycles,
+        answered_once = once,
+        unanswered = none,
+        answered_more_than_once = more,
+        p99_us = s.answer_latency_us.p99,
+        "simulated driver exits"
+    );
+    if let Some(path) = summary {
+        super::write_json(&path, &s)?;
+    }
+    Ok(s)
+}
+
+fn empty_driver_summary() -> DriverSummary {
+    DriverSummary {
+        cycles: 0,
+        answered_once: 0,
+        unanswered: 0,
+        answered_more_than_once: 0,
+        late_answers: 0,
+        answer_latency_us: crate::core::stats::percentiles(&mut []),
+        driver_overruns: 0,
+    }
 }
 
 /// The subject's truth as the simulated Mocap saw it, written at the end of a recording.
@@ -94,8 +207,18 @@ pub fn run_mocap(
     clean_dead_nodes();
     let names = ServiceNames::new(prefix);
     let node = node("robcap-sim-mocap")?;
-    let marker_pub = publisher::<MarkerFrame>(&node, &names.markers, 2)?;
-    let joint_sub = subscriber::<JointState>(&node, &names.joint_state, 2)?;
+    let Some((marker_pub, joint_sub)) = wait_for(&node, || {
+        Ok((
+            publisher::<MarkerFrame>(&node, &names.markers, 2, Role::Peer)?,
+            subscriber::<JointState>(&node, &names.joint_state, 2, Role::Peer)?,
+        ))
+    })?
+    else {
+        return Err(IpcError::Wait {
+            what: "the simulated Mocap".into(),
+            detail: "stopped before the daemon created its services".into(),
+        });
+    };
     let mut mocap = MocapSim::new(rig.mocap.clone(), 1, seed);
     let period = 1.0 / rig.mocap.rate_hz;
     let t0 = monotonic_ns();
@@ -131,10 +254,10 @@ pub fn run_mocap(
     );
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
-        .map_err(super::iox("WaitSet"))?;
+        .map_err(super::wait_error("cannot create the WaitSet"))?;
     let guard = waitset
         .attach_interval(Duration::from_secs_f64(period.min(0.004)))
-        .map_err(super::iox("WaitSet interval"))?;
+        .map_err(super::wait_error("cannot attach the WaitSet interval"))?;
     let mut next_exposure = 0.0;
     let r = super::run_waitset(&waitset, |id| {
         if !id.has_event_from(&guard) {

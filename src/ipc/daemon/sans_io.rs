@@ -1,0 +1,1154 @@
+//! The daemon's decisions, without I/O: which input is taken and which ignored, when a tick
+//! is due, what the operator's commands do, what each tick publishes, and the session's
+//! statistics. The shell in [`super::run`] only moves decoded messages in and out of
+//! iceoryx2 and reads the clock; everything here takes `now` as an argument, so it is tested
+//! deterministically without processes (duplicates, a restarted peer, reordered stamps,
+//! commands, a clock that jumps).
+//!
+//! Like [`Controller::step`], nothing here allocates once built, logs, blocks or panics on
+//! input: what a person should hear of goes out as [`Notice`]s for the shell to log off the
+//! hot path.
+
+use nalgebra::{Point3, Vector3};
+
+use crate::config::rig::Rig;
+use crate::control::{
+    Controller, FollowConfig, MarkerSample, RobotState, SetPoint, State, StopReason, TickInputs,
+};
+use crate::core::mocap::Volume;
+use crate::core::stats::percentiles;
+use crate::ipc::messages::*;
+use crate::ipc::session::{MarkersLog, TickLog};
+
+use super::DaemonSummary;
+
+/// What starts a tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Clock {
+    /// Each new joint state (the robot's cycle); the daemon's own timer only when the robot
+    /// is silent for two cycles.
+    Robot,
+    /// The daemon's own timer, one tick per cycle, unrelated to when the robot asks.
+    Timer,
+}
+
+/// The input services.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Input {
+    JointState,
+    MarkerFrame,
+    Command,
+}
+
+impl Input {
+    pub fn name(self) -> &'static str {
+        match self {
+            Input::JointState => "joint state",
+            Input::MarkerFrame => "marker frame",
+            Input::Command => "command",
+        }
+    }
+}
+
+/// Why an input was ignored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ignored {
+    /// Its `schema` field is not [`SCHEMA_VERSION`].
+    Schema(u32),
+    /// A non-finite position or velocity (of a valid marker).
+    NonFinite,
+    /// A marker count a frame cannot hold, or a valid flag neither 0 nor 1.
+    Malformed,
+    /// Not newer than the newest taken (a duplicate, a replay, a reordered message; for
+    /// commands: a sequence not above the last accepted one).
+    NotNewer,
+    /// Stamped more than [`FUTURE_TOLERANCE_NS`] ahead of the daemon's clock (a peer on
+    /// another clock than CLOCK_MONOTONIC).
+    Future { ahead_ns: u64 },
+    /// A command code other than enable or disable.
+    UnknownCommand(u32),
+}
+
+impl Ignored {
+    fn index(self) -> u32 {
+        match self {
+            Ignored::Schema(_) => 0,
+            Ignored::NonFinite => 1,
+            Ignored::Malformed => 2,
+            Ignored::NotNewer => 3,
+            Ignored::Future { .. } => 4,
+            Ignored::UnknownCommand(_) => 5,
+        }
+    }
+}
+
+/// What the shell should log (never from the hot loop itself: see [`Daemon::notices`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Notice {
+    State {
+        from: State,
+        to: State,
+        reason: Option<StopReason>,
+        /// How old the robot state was at this tick (ns).
+        robot_age_ns: u64,
+    },
+    /// The first input of its service ignored for this reason.
+    Ignored {
+        input: Input,
+        why: Ignored,
+    },
+    Command {
+        enable: bool,
+        sequence: u64,
+    },
+    /// Cycles went unanswered; reported the first time and whenever the total doubles.
+    Missed {
+        total: u64,
+    },
+    /// Joint states arrive faster than the cycle: taken as measurements, but ticks come no
+    /// faster than one per cycle (each tick advances the plan by a whole cycle).
+    FastJointStates {
+        gap_ns: u64,
+    },
+}
+
+/// A stamp this far ahead of the daemon's clock is from another clock, not early.
+pub const FUTURE_TOLERANCE_NS: u64 = 10_000_000;
+/// Cycles without a joint state after which the robot clock falls back to the timer.
+pub const SILENCE_CYCLES: u64 = 2;
+const NOTICES: usize = 16;
+
+/// How the daemon runs.
+#[derive(Debug, Clone, Copy)]
+pub struct Settings {
+    pub clock: Clock,
+    /// Enabled from the start.
+    pub enable: bool,
+    /// Ticks whose figures are kept for the summary (preallocated; later ticks are not
+    /// counted in the percentiles).
+    pub record_ticks: usize,
+}
+
+/// The daemon's state between messages.
+pub struct Daemon {
+    ctl: Controller,
+    nominal: Volume,
+    centre: Vector3<f64>,
+    clock: Clock,
+    cycle_ns: u64,
+    enable: bool,
+    shutting_down: bool,
+    /// The daemon's time origin (ns): the controller's seconds count from here.
+    t0_ns: Option<u64>,
+    // joint states
+    robot: Option<RobotState>,
+    last_joint_stamp: u64,
+    answered_stamp: u64,
+    next_answer_ns: u64,
+    pending_joint: bool,
+    // markers
+    last_exposure: u64,
+    newest_exposure: Option<u64>,
+    frames: [MarkerFrame; MAX_MARKERS],
+    n_frames: usize,
+    // commands
+    last_command: u64,
+    // tick timing
+    last_tick_ns: Option<u64>,
+    last_tick_timer: bool,
+    next_deadline_ns: u64,
+    tick_start_ns: u64,
+    tick_answers: u64,
+    first_tick_ns: Option<u64>,
+    // outputs of the last tick
+    sequence: u64,
+    setpoint: Option<SetPointMsg>,
+    globals: [GlobalMarkers; MAX_MARKERS],
+    n_globals: usize,
+    tick_log: TickLog,
+    status: Status,
+    mode: (State, Option<StopReason>),
+    following_with_markers: bool,
+    // counters
+    markers_rx: u64,
+    rejected: u64,
+    joints_rx: u64,
+    ignored: [u64; 3],
+    ignored_logged: u32,
+    missed: u64,
+    missed_reported: u64,
+    fast_reported: bool,
+    frames_dropped: u64,
+    robot_gap_max_ns: u64,
+    notices: [Notice; NOTICES],
+    n_notices: usize,
+    notices_dropped: u64,
+    // statistics
+    states: [u64; 5],
+    tracked: u64,
+    inside: u64,
+    tick_us: Vec<f64>,
+    age_ms: Vec<f64>,
+    err_mm: Vec<f64>,
+    answer_us: Vec<f64>,
+}
+
+fn state_code(s: State) -> u32 {
+    StateCode::from(s).0
+}
+
+fn joint_finite(m: &JointState) -> bool {
+    m.positions_rad
+        .iter()
+        .chain(&m.velocities_rad_s)
+        .all(|v| v.is_finite())
+}
+
+/// Why a frame cannot be taken whole, if it cannot: a count it cannot hold, a valid flag
+/// other than 0 or 1, a valid marker not finite. Slots at and beyond `count`, and the
+/// positions of slots flagged 0, are never read.
+fn frame_fault(f: &MarkerFrame) -> Option<Ignored> {
+    let n = f.count as usize;
+    if n > MAX_MARKERS {
+        return Some(Ignored::Malformed);
+    }
+    for k in 0..n {
+        match f.valid[k] {
+            0 => {}
+            1 if f.positions_m[k].iter().all(|v| v.is_finite()) => {}
+            1 => return Some(Ignored::NonFinite),
+            _ => return Some(Ignored::Malformed),
+        }
+    }
+    None
+}
+
+impl Daemon {
+    pub fn new(rig: &Rig, cfg: FollowConfig, s: Settings) -> Self {
+        let cycle_ns = ((rig.cycle_s * 1e9).round() as u64).max(1);
+        let empty_globals = GlobalMarkers {
+            schema: SCHEMA_VERSION,
+            count: 0,
+            sequence: 0,
+            exposure_ns: 0,
+            positions_m: [[0.0; 3]; MAX_MARKERS],
+            valid: [0; MAX_MARKERS],
+        };
+        Self {
+            ctl: rig.controller(cfg),
+            nominal: rig.mocap.nominal,
+            centre: rig.mocap.nominal.centre(),
+            clock: s.clock,
+            cycle_ns,
+            enable: s.enable,
+            shutting_down: false,
+            t0_ns: None,
+            robot: None,
+            last_joint_stamp: 0,
+            answered_stamp: 0,
+            next_answer_ns: 0,
+            pending_joint: false,
+            last_exposure: 0,
+            newest_exposure: None,
+            frames: [MarkerFrame::empty(); MAX_MARKERS],
+            n_frames: 0,
+            last_command: 0,
+            last_tick_ns: None,
+            last_tick_timer: true,
+            next_deadline_ns: 0,
+            tick_start_ns: 0,
+            tick_answers: 0,
+            first_tick_ns: None,
+            sequence: 0,
+            setpoint: None,
+            globals: [empty_globals; MAX_MARKERS],
+            n_globals: 0,
+            tick_log: TickLog {
+                now_s: 0.0,
+                enable: false,
+                robot: None,
+                n_markers: 0,
+                markers: [(0.0, [0.0; 3]); MAX_MARKERS],
+                setpoint: SetPoint::default(),
+                state: 0,
+            },
+            status: Status {
+                schema: SCHEMA_VERSION,
+                state: 0,
+                sequence: 0,
+                stamp_ns: 0,
+                centring_error_m: [0.0; 3],
+                centring_valid: 0,
+                solver: 0,
+                tick_ns: 0,
+                marker_age_ns: 0,
+                markers_received: 0,
+                markers_rejected: 0,
+                stop_reason: 0,
+                enabled: 0,
+                joint_stamp_ns: 0,
+                robot_age_ns: 0,
+                robot_gap_max_ns: 0,
+                command_sequence: 0,
+                ignored_joint_states: 0,
+                ignored_marker_frames: 0,
+                ignored_commands: 0,
+                missed_cycles: 0,
+            },
+            mode: (State::Idle, None),
+            following_with_markers: false,
+            markers_rx: 0,
+            rejected: 0,
+            joints_rx: 0,
+            ignored: [0; 3],
+            ignored_logged: 0,
+            missed: 0,
+            missed_reported: 0,
+            fast_reported: false,
+            frames_dropped: 0,
+            robot_gap_max_ns: 0,
+            notices: [Notice::Missed { total: 0 }; NOTICES],
+            n_notices: 0,
+            notices_dropped: 0,
+            states: [0; 5],
+            tracked: 0,
+            inside: 0,
+            tick_us: Vec::with_capacity(s.record_ticks),
+            age_ms: Vec::with_capacity(s.record_ticks),
+            err_mm: Vec::with_capacity(s.record_ticks),
+            answer_us: Vec::with_capacity(s.record_ticks),
+        }
+    }
+
+    /// The controller's clock (s) for a time of the host's (ns).
+    fn secs(&self, ns: u64) -> f64 {
+        let t0 = self.t0_ns.unwrap_or(ns);
+        (ns as i128 - t0 as i128) as f64 * 1e-9
+    }
+
+    fn note(&mut self, n: Notice) {
+        if self.n_notices < NOTICES {
+            self.notices[self.n_notices] = n;
+            self.n_notices += 1;
+        } else {
+            self.notices_dropped += 1;
+        }
+    }
+
+    fn ignore(&mut self, input: Input, why: Ignored) {
+        self.ignored[input as usize] += 1;
+        let bit = 1u32 << (input as u32 * 8 + why.index());
+        if self.ignored_logged & bit == 0 {
+            self.ignored_logged |= bit;
+            self.note(Notice::Ignored { input, why });
+        }
+    }
+
+    fn miss(&mut self, cycles: u64) {
+        self.missed += cycles;
+        if self.missed >= 2 * self.missed_reported.max(1) || self.missed_reported == 0 {
+            self.missed_reported = self.missed;
+            self.note(Notice::Missed { total: self.missed });
+        }
+    }
+
+    /// A joint state from the driver, received at `now_ns`. Taken if it is sane and newer
+    /// than the newest taken, by stamp: a restarted driver starts its sequence again but
+    /// its stamps move on.
+    pub fn joint_state(&mut self, m: &JointState, now_ns: u64) {
+        let why = if m.schema != SCHEMA_VERSION {
+            Some(Ignored::Schema(m.schema))
+        } else if !joint_finite(m) {
+            // the driver's error; if no good state follows, the stale-state stop acts
+            Some(Ignored::NonFinite)
+        } else if m.stamp_ns <= self.last_joint_stamp {
+            Some(Ignored::NotNewer)
+        } else if m.stamp_ns > now_ns.saturating_add(FUTURE_TOLERANCE_NS) {
+            Some(Ignored::Future {
+                ahead_ns: m.stamp_ns - now_ns,
+            })
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            self.ignore(Input::JointState, why);
+            return;
+        }
+        self.t0_ns.get_or_insert(now_ns);
+        if self.last_joint_stamp != 0 {
+            self.robot_gap_max_ns = self
+                .robot_gap_max_ns
+                .max(m.stamp_ns - self.last_joint_stamp);
+        }
+        self.last_joint_stamp = m.stamp_ns;
+        self.joints_rx += 1;
+        self.robot = Some(RobotState {
+            stamp_s: self.secs(m.stamp_ns),
+            q: m.positions_rad,
+            qd: m.velocities_rad_s,
+        });
+        if self.clock != Clock::Robot {
+            return;
+        }
+        if m.stamp_ns + self.cycle_ns / 4 < self.next_answer_ns {
+            // a measurement, but no tick of its own: each tick plans a whole cycle ahead, so
+            // ticks may come no faster than the cycle on average, whatever the driver does
+            if !self.fast_reported {
+                self.fast_reported = true;
+                self.note(Notice::FastJointStates {
+                    gap_ns: m.stamp_ns.saturating_sub(self.answered_stamp),
+                });
+            }
+            return;
+        }
+        if self.pending_joint {
+            // the previous state was superseded before a tick answered it
+            self.miss(1);
+        }
+        self.pending_joint = true;
+    }
+
+    /// A marker frame from the Mocap, received at `now_ns`: taken whole or not at all.
+    pub fn marker_frame(&mut self, f: &MarkerFrame, now_ns: u64) {
+        let why = if f.schema != SCHEMA_VERSION {
+            Some(Ignored::Schema(f.schema))
+        } else if let Some(fault) = frame_fault(f) {
+            Some(fault)
+        } else if f.exposure_ns <= self.last_exposure {
+            Some(Ignored::NotNewer)
+        } else if f.exposure_ns > now_ns.saturating_add(FUTURE_TOLERANCE_NS) {
+            Some(Ignored::Future {
+                ahead_ns: f.exposure_ns - now_ns,
+            })
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            self.ignore(Input::MarkerFrame, why);
+            return;
+        }
+        self.t0_ns.get_or_insert(now_ns);
+        self.last_exposure = f.exposure_ns;
+        self.markers_rx += 1;
+        if self.n_frames == MAX_MARKERS {
+            // more frames than a tick takes: the oldest goes (the newest matter most)
+            self.frames.copy_within(1.., 0);
+            self.n_frames -= 1;
+            self.frames_dropped += 1;
+        }
+        self.frames[self.n_frames] = *f;
+        self.n_frames += 1;
+    }
+
+    /// An operator command. Its sequence must exceed the last accepted one (from any
+    /// publisher); the acknowledgement is `Status.command_sequence`.
+    pub fn command(&mut self, c: &Command) {
+        let why = if c.schema != SCHEMA_VERSION {
+            Some(Ignored::Schema(c.schema))
+        } else if c.sequence <= self.last_command {
+            Some(Ignored::NotNewer)
+        } else if c.command != COMMAND_ENABLE && c.command != COMMAND_DISABLE {
+            Some(Ignored::UnknownCommand(c.command))
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            self.ignore(Input::Command, why);
+            return;
+        }
+        self.last_command = c.sequence;
+        self.enable = c.command == COMMAND_ENABLE;
+        self.note(Notice::Command {
+            enable: self.enable,
+            sequence: c.sequence,
+        });
+    }
+
+    /// From now on, disabled whatever the commands say: the arm is brought to rest.
+    pub fn shut_down(&mut self) {
+        self.shutting_down = true;
+    }
+
+    /// The next time (ns) a tick is due without a new input.
+    pub fn next_wake(&self, now_ns: u64) -> u64 {
+        match (self.clock, self.last_tick_ns) {
+            (_, None) => now_ns,
+            (Clock::Robot, _) if self.pending_joint => now_ns,
+            (Clock::Robot, Some(t)) => {
+                t + if self.last_tick_timer {
+                    self.cycle_ns
+                } else {
+                    SILENCE_CYCLES * self.cycle_ns
+                }
+            }
+            (Clock::Timer, Some(_)) => self.next_deadline_ns,
+        }
+    }
+
+    /// Whether a tick is due at `now_ns`.
+    pub fn due(&self, now_ns: u64) -> bool {
+        now_ns >= self.next_wake(now_ns)
+    }
+
+    /// One tick at `now_ns`: the controller steps on what arrived; the set-point to publish,
+    /// if any (none before the first robot state: there is nothing safe to command).
+    /// [`Daemon::globals`], [`Daemon::tick_log`] hold the tick's other outputs, and
+    /// [`Daemon::finish`] its status once published.
+    pub fn tick(&mut self, now_ns: u64) -> Option<SetPointMsg> {
+        self.t0_ns.get_or_insert(now_ns);
+        let answers = self.clock == Clock::Robot && self.pending_joint;
+        self.pending_joint = false;
+        if answers {
+            self.answered_stamp = self.last_joint_stamp;
+            // the earliest stamp the next answered state may carry (a quarter cycle of
+            // jitter allowed); never far behind, so that a pause is not followed by a burst
+            self.next_answer_ns = (self.next_answer_ns + self.cycle_ns)
+                .max(self.answered_stamp + self.cycle_ns - self.cycle_ns / 4);
+        }
+        self.tick_answers = if answers { self.last_joint_stamp } else { 0 };
+        match self.clock {
+            Clock::Timer if self.last_tick_ns.is_some() => {
+                if now_ns >= self.next_deadline_ns + self.cycle_ns {
+                    // late: re-synchronise, never tick back to back to catch up (each tick
+                    // advances the plan by a cycle: the driver would see a jump)
+                    let behind = (now_ns - self.next_deadline_ns) / self.cycle_ns;
+                    self.miss(behind);
+                    self.next_deadline_ns = now_ns + self.cycle_ns;
+                } else {
+                    self.next_deadline_ns += self.cycle_ns;
+                }
+            }
+            Clock::Timer => self.next_deadline_ns = now_ns + self.cycle_ns,
+            Clock::Robot => {}
+        }
+        self.last_tick_timer = !answers;
+        self.last_tick_ns = Some(now_ns);
+        self.first_tick_ns.get_or_insert(now_ns);
+        self.tick_start_ns = now_ns;
+
+        let now = self.secs(now_ns);
+        let mut batch = [MarkerSample {
+            exposure_s: 0.0,
+            position_c: Vector3::zeros(),
+            bar_pose: None,
+        }; MAX_MARKERS];
+        let mut n = 0;
+        for k in 0..self.n_frames {
+            let f = self.frames[k];
+            if f.count >= 1 && f.valid[0] == 1 {
+                let p = f.positions_m[0];
+                batch[n] = MarkerSample {
+                    exposure_s: self.secs(f.exposure_ns),
+                    position_c: Vector3::new(p[0], p[1], p[2]),
+                    bar_pose: None,
+                };
+                n += 1;
+                self.newest_exposure = Some(f.exposure_ns);
+            }
+        }
+        let enable = self.enable && !self.shutting_down;
+        let r = self.ctl.step(&TickInputs {
+            now,
+            markers: &batch[..n],
+            robot: self.robot,
+            enable,
+        });
+        // The frames in F, each with the bar pose at its exposure (after the step, whose
+        // joint history now covers this tick). Only what was seen is flagged valid.
+        self.n_globals = 0;
+        for k in 0..self.n_frames {
+            let f = self.frames[k];
+            let Some(cam) = self.ctl.bar_pose_at(self.secs(f.exposure_ns)) else {
+                continue;
+            };
+            let g = &mut self.globals[self.n_globals];
+            g.count = f.count;
+            g.sequence = f.sequence;
+            g.exposure_ns = f.exposure_ns;
+            g.positions_m = [[0.0; 3]; MAX_MARKERS];
+            g.valid = [0; MAX_MARKERS];
+            for j in 0..(f.count as usize).min(MAX_MARKERS) {
+                if f.valid[j] != 1 {
+                    continue;
+                }
+                let q = cam * Point3::from(Vector3::from(f.positions_m[j]));
+                if q.coords.iter().all(|v| v.is_finite()) {
+                    g.positions_m[j] = [q.x, q.y, q.z];
+                    g.valid[j] = 1;
+                }
+            }
+            self.n_globals += 1;
+        }
+        self.n_frames = 0;
+
+        self.tick_log.now_s = now;
+        self.tick_log.enable = enable;
+        self.tick_log.robot = self.robot;
+        self.tick_log.n_markers = n;
+        for (m, b) in self.tick_log.markers.iter_mut().zip(&batch[..n]) {
+            *m = (
+                b.exposure_s,
+                [b.position_c.x, b.position_c.y, b.position_c.z],
+            );
+        }
+        self.tick_log.setpoint = r.setpoint;
+        self.tick_log.state = state_code(r.state);
+
+        let robot_age_ns = match self.last_joint_stamp {
+            0 => 0,
+            s => now_ns.saturating_sub(s),
+        };
+        if (r.state, r.stop_reason) != self.mode {
+            self.note(Notice::State {
+                from: self.mode.0,
+                to: r.state,
+                reason: r.stop_reason,
+                robot_age_ns,
+            });
+            self.mode = (r.state, r.stop_reason);
+        }
+        self.rejected += r.rejected as u64;
+        self.sequence += 1;
+        self.states[state_code(r.state) as usize] += 1;
+        self.following_with_markers = n > 0 && r.state == State::Following;
+        if let Some(e) = r.centring_error {
+            self.tracked += 1;
+            self.inside += self.nominal.contains(&(e + self.centre)) as u64;
+            if self.err_mm.len() < self.err_mm.capacity() {
+                self.err_mm.push(e.norm() * 1e3);
+            }
+        }
+        let e = r.centring_error.unwrap_or_else(Vector3::zeros);
+        self.status = Status {
+            schema: SCHEMA_VERSION,
+            state: state_code(r.state),
+            sequence: self.sequence,
+            stamp_ns: now_ns,
+            centring_error_m: [e.x, e.y, e.z],
+            centring_valid: r.centring_error.is_some() as u32,
+            solver: SolverCode::from(r.solver).0,
+            tick_ns: 0,
+            marker_age_ns: 0,
+            markers_received: self.markers_rx,
+            markers_rejected: self.rejected,
+            stop_reason: StopCode::from(r.stop_reason).0,
+            enabled: enable as u32,
+            joint_stamp_ns: self.tick_answers,
+            robot_age_ns,
+            robot_gap_max_ns: self.robot_gap_max_ns,
+            command_sequence: self.last_command,
+            ignored_joint_states: self.ignored[Input::JointState as usize],
+            ignored_marker_frames: self.ignored[Input::MarkerFrame as usize],
+            ignored_commands: self.ignored[Input::Command as usize],
+            missed_cycles: self.missed,
+        };
+        self.setpoint = self.ctl.setpoint().map(|_| SetPointMsg {
+            schema: SCHEMA_VERSION,
+            state: state_code(r.state),
+            sequence: self.sequence,
+            stamp_ns: now_ns,
+            positions_rad: r.setpoint.q,
+            velocities_rad_s: r.setpoint.qd,
+            accelerations_rad_s2: r.setpoint.qdd,
+            joint_stamp_ns: self.tick_answers,
+        });
+        self.setpoint
+    }
+
+    /// The status of the last tick, completed with when it is published (`done_ns`), and
+    /// the tick's figures recorded.
+    pub fn finish(&mut self, done_ns: u64) -> Status {
+        let tick_ns = done_ns.saturating_sub(self.tick_start_ns);
+        let age = self
+            .newest_exposure
+            .map_or(0, |e| done_ns.saturating_sub(e));
+        self.status.stamp_ns = done_ns;
+        self.status.tick_ns = tick_ns;
+        self.status.marker_age_ns = age;
+        if self.tick_us.len() < self.tick_us.capacity() {
+            self.tick_us.push(tick_ns as f64 * 1e-3);
+        }
+        if self.following_with_markers && self.age_ms.len() < self.age_ms.capacity() {
+            self.age_ms.push(age as f64 * 1e-6);
+        }
+        if self.tick_answers != 0
+            && self.setpoint.is_some()
+            && self.answer_us.len() < self.answer_us.capacity()
+        {
+            self.answer_us
+                .push(done_ns.saturating_sub(self.tick_answers) as f64 * 1e-3);
+        }
+        self.status
+    }
+
+    /// The last tick's marker frames in F.
+    pub fn globals(&self) -> &[GlobalMarkers] {
+        &self.globals[..self.n_globals]
+    }
+
+    /// A marker frame in F as the session log records it.
+    pub fn marker_log(&self, g: &GlobalMarkers) -> MarkersLog {
+        MarkersLog {
+            exposure_s: self.secs(g.exposure_ns),
+            count: g.count as usize,
+            positions_m: g.positions_m,
+            valid: g.valid,
+        }
+    }
+
+    /// The last tick as the session log records it (its inputs and set-point).
+    pub fn tick_log(&self) -> &TickLog {
+        &self.tick_log
+    }
+
+    /// What happened since the last call, for the shell to log; then forgotten.
+    pub fn notices(&mut self) -> &[Notice] {
+        let n = self.n_notices;
+        self.n_notices = 0;
+        &self.notices[..n]
+    }
+
+    pub fn state(&self) -> State {
+        self.mode.0
+    }
+
+    pub fn enabled(&self) -> bool {
+        self.enable && !self.shutting_down
+    }
+
+    /// Idle or faulted with the set-point at rest (or never a set-point): the arm stands.
+    pub fn at_rest(&self) -> bool {
+        let resting = self
+            .ctl
+            .setpoint()
+            .is_none_or(|sp| sp.qd.iter().all(|v| v.abs() < 1e-6));
+        matches!(self.mode.0, State::Idle | State::Faulted) && resting
+    }
+
+    /// Robot cycles not answered so far.
+    pub fn missed_cycles(&self) -> u64 {
+        self.missed
+    }
+
+    /// The session's figures; the shell adds what only it knows (the log's fate, the OS's
+    /// real-time refusals).
+    pub fn summary(&mut self) -> DaemonSummary {
+        let ticks: u64 = self.states.iter().sum();
+        let cycle_s = self.cycle_ns as f64 * 1e-9;
+        DaemonSummary {
+            ticks,
+            duration_s: match (self.first_tick_ns, self.last_tick_ns) {
+                (Some(a), Some(b)) => (b - a) as f64 * 1e-9 + cycle_s,
+                _ => 0.0,
+            },
+            states_s: State::ALL
+                .iter()
+                .map(|s| {
+                    (
+                        s.name().to_string(),
+                        self.states[state_code(*s) as usize] as f64 * cycle_s,
+                    )
+                })
+                .collect(),
+            in_nominal_fraction: if self.tracked > 0 {
+                self.inside as f64 / self.tracked as f64
+            } else {
+                0.0
+            },
+            centring_error_mm: percentiles(&mut self.err_mm),
+            tick_compute_us: percentiles(&mut self.tick_us),
+            end_to_end_latency_ms: percentiles(&mut self.age_ms),
+            joint_state_to_setpoint_us: percentiles(&mut self.answer_us),
+            missed_cycles: self.missed,
+            markers_received: self.markers_rx,
+            markers_rejected: self.rejected,
+            marker_frames_dropped: self.frames_dropped,
+            joint_states_received: self.joints_rx,
+            ignored_joint_states: self.ignored[Input::JointState as usize],
+            ignored_marker_frames: self.ignored[Input::MarkerFrame as usize],
+            ignored_commands: self.ignored[Input::Command as usize],
+            robot_gap_max_ms: self.robot_gap_max_ns as f64 * 1e-6,
+            notices_dropped: self.notices_dropped,
+            realtime_refusals: Vec::new(),
+            log_records_written: 0,
+            log_records_dropped: 0,
+            log_error: None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::State;
+
+    const MS: u64 = 1_000_000;
+    const T0: u64 = 1_000_000_000_000;
+
+    fn rig() -> Rig {
+        crate::config::rig::load_rig(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml"),
+        )
+        .unwrap()
+    }
+
+    fn daemon(clock: Clock, enable: bool) -> (Daemon, Rig) {
+        let rig = rig();
+        let d = Daemon::new(
+            &rig,
+            FollowConfig::default(),
+            Settings {
+                clock,
+                enable,
+                record_ticks: 10_000,
+            },
+        );
+        (d, rig)
+    }
+
+    fn js(seq: u64, stamp: u64, q: [f64; JOINTS]) -> JointState {
+        JointState::new(seq, stamp, q, [0.0; JOINTS])
+    }
+
+    /// A frame seeing marker 0 at `offset` from the nominal volume's centre, in C.
+    fn frame(rig: &Rig, exposure_ns: u64, offset: [f64; 3]) -> MarkerFrame {
+        let c = rig.mocap.nominal.centre();
+        let mut f = MarkerFrame::empty();
+        f.exposure_ns = exposure_ns;
+        f.count = 1;
+        f.valid[0] = 1;
+        f.positions_m[0] = [c.x + offset[0], c.y + offset[1], c.z + offset[2]];
+        f
+    }
+
+    /// Runs the robot clock as a perfect driver would for `cycles`, from `t`: one joint
+    /// state per cycle (the set-point's position, as measured), a marker frame every
+    /// 10 ms; returns the set-points and the time after.
+    fn drive(
+        d: &mut Daemon,
+        rig: &Rig,
+        mut t: u64,
+        cycles: usize,
+        q: &mut [f64; JOINTS],
+        marker: Option<[f64; 3]>,
+    ) -> (Vec<SetPointMsg>, u64) {
+        let mut out = Vec::new();
+        let mut seq = t / MS;
+        for _ in 0..cycles {
+            seq += 1;
+            d.joint_state(&js(seq, t, *q), t);
+            if let Some(m) = marker {
+                if (t / MS) % 10 < 4 {
+                    d.marker_frame(&frame(rig, t - 2 * MS, m), t);
+                }
+            }
+            assert!(d.due(t));
+            if let Some(sp) = d.tick(t) {
+                assert_eq!(sp.joint_stamp_ns, t, "a set-point answers its joint state");
+                *q = sp.positions_rad;
+                out.push(sp);
+            }
+            d.finish(t + 50_000);
+            assert!(!d.due(t + 100_000), "one tick per joint state");
+            t += 4 * MS;
+        }
+        (out, t)
+    }
+
+    #[test]
+    fn no_set_point_before_a_robot_state_then_the_measured_arm() {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        // the first tick comes at once (a status for monitors), with no set-point
+        assert!(d.due(T0));
+        assert_eq!(d.tick(T0), None);
+        let s = d.finish(T0 + 10_000);
+        assert_eq!((s.state, s.joint_stamp_ns, s.robot_age_ns), (0, 0, 0));
+        // silence: timer ticks each cycle, still nothing to command
+        assert!(!d.due(T0 + 3 * MS));
+        assert!(d.due(T0 + 4 * MS));
+        assert_eq!(d.tick(T0 + 4 * MS), None);
+        let q = rig.start_q;
+        d.joint_state(&js(1, T0 + 5 * MS, q), T0 + 5 * MS);
+        let sp = d
+            .tick(T0 + 5 * MS)
+            .expect("a set-point once the arm is known");
+        assert_eq!(sp.positions_rad, q);
+        assert_eq!(sp.velocities_rad_s, [0.0; JOINTS]);
+        assert_eq!(sp.joint_stamp_ns, T0 + 5 * MS);
+        assert_eq!(sp.sequence, 3, "the tick's sequence, shared with Status");
+        assert_eq!(d.finish(T0 + 5 * MS).sequence, 3);
+    }
+
+    #[test]
+    fn each_joint_state_is_answered_once_and_a_superseded_one_is_a_missed_cycle() {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        let mut q = rig.start_q;
+        let (sps, t) = drive(&mut d, &rig, T0, 50, &mut q, None);
+        assert_eq!(sps.len(), 50);
+        assert!(sps.windows(2).all(|w| w[1].sequence == w[0].sequence + 1));
+        assert_eq!(d.missed_cycles(), 0);
+        // the daemon was late: two states before a tick; one tick answers the newest
+        d.joint_state(&js(1000, t, q), t);
+        d.joint_state(&js(1001, t + 4 * MS, q), t + 4 * MS + MS);
+        let sp = d.tick(t + 4 * MS + MS).unwrap();
+        assert_eq!(sp.joint_stamp_ns, t + 4 * MS);
+        assert_eq!(d.missed_cycles(), 1);
+        assert!(!d.due(t + 5 * MS + 10_000), "no catch-up tick");
+        assert_eq!(d.finish(t + 5 * MS).missed_cycles, 1);
+        assert!(d
+            .notices()
+            .iter()
+            .any(|n| matches!(n, Notice::Missed { total: 1 })));
+    }
+
+    #[test]
+    fn duplicates_old_and_future_stamps_are_ignored_counted_and_told_once() {
+        let (mut d, rig) = daemon(Clock::Robot, false);
+        let q = rig.start_q;
+        d.joint_state(&js(1, T0, q), T0);
+        d.tick(T0);
+        d.notices();
+        d.joint_state(&js(1, T0, q), T0 + MS); // duplicate
+        d.joint_state(&js(2, T0 - MS, q), T0 + MS); // older
+        let mut wrong = js(3, T0 + 2 * MS, q);
+        wrong.schema = 1;
+        d.joint_state(&wrong, T0 + 2 * MS);
+        let mut nan = js(4, T0 + 2 * MS, q);
+        nan.velocities_rad_s[3] = f64::NAN;
+        d.joint_state(&nan, T0 + 2 * MS);
+        // a peer on another clock: one state from "the future" must not poison the order
+        d.joint_state(&js(5, T0 + 3_600_000 * MS, q), T0 + 3 * MS);
+        d.joint_state(&js(6, T0 + 4 * MS, q), T0 + 4 * MS);
+        assert!(d.due(T0 + 4 * MS), "a good state after them all is taken");
+        let sp = d.tick(T0 + 4 * MS).unwrap();
+        assert_eq!(sp.joint_stamp_ns, T0 + 4 * MS);
+        let s = d.finish(T0 + 4 * MS);
+        assert_eq!(s.ignored_joint_states, 5);
+        let told: Vec<Ignored> = d
+            .notices()
+            .iter()
+            .filter_map(|n| match n {
+                Notice::Ignored { why, .. } => Some(*why),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            told.len(),
+            4,
+            "{told:?}: the second 'not newer' is only counted"
+        );
+        assert!(told.contains(&Ignored::Schema(1)));
+        assert!(matches!(told.last(), Some(Ignored::Future { .. })));
+        // the same reasons again: counted, not told
+        d.joint_state(&js(7, T0 + 4 * MS, q), T0 + 5 * MS);
+        d.tick(T0 + 5 * MS);
+        assert_eq!(d.finish(T0 + 5 * MS).ignored_joint_states, 6);
+        assert!(d.notices().is_empty());
+    }
+
+    #[test]
+    fn a_restarted_driver_is_taken_by_its_stamps() {
+        let (mut d, rig) = daemon(Clock::Robot, false);
+        let mut q = rig.start_q;
+        let (_, t) = drive(&mut d, &rig, T0, 10, &mut q, None);
+        // a new driver process: sequence from 1 again, a second later, the arm elsewhere
+        let mut moved = q;
+        moved[1] += 0.36;
+        let t = t + 1000 * MS;
+        d.joint_state(&js(1, t, moved), t);
+        let sp = d.tick(t).unwrap();
+        assert_eq!(sp.joint_stamp_ns, t);
+        assert_eq!(sp.positions_rad, moved, "idle: the set-point is the arm");
+        assert_eq!(d.finish(t).ignored_joint_states, 0);
+    }
+
+    #[test]
+    fn commands_need_a_growing_sequence_and_are_acknowledged_in_the_status() {
+        let (mut d, rig) = daemon(Clock::Robot, false);
+        let q = rig.start_q;
+        let cmd = |command, sequence| Command {
+            schema: SCHEMA_VERSION,
+            command,
+            sequence,
+        };
+        d.joint_state(&js(1, T0, q), T0);
+        d.command(&cmd(COMMAND_ENABLE, 0)); // not above the (initial) zero
+        d.command(&cmd(COMMAND_ENABLE, 10));
+        d.command(&cmd(COMMAND_DISABLE, 10)); // a repeat
+        d.command(&cmd(COMMAND_DISABLE, 9)); // older
+        d.command(&cmd(7, 11)); // unknown
+        d.tick(T0);
+        let s = d.finish(T0);
+        assert_eq!(
+            (s.enabled, s.command_sequence, s.ignored_commands),
+            (1, 10, 4)
+        );
+        d.command(&cmd(COMMAND_DISABLE, 12));
+        d.joint_state(&js(2, T0 + 4 * MS, q), T0 + 4 * MS);
+        d.tick(T0 + 4 * MS);
+        let s = d.finish(T0 + 4 * MS);
+        assert_eq!((s.enabled, s.command_sequence), (0, 12));
+        let commands = d
+            .notices()
+            .iter()
+            .filter(|n| matches!(n, Notice::Command { .. }))
+            .count();
+        assert_eq!(commands, 2, "the enable and the disable");
+    }
+
+    #[test]
+    fn following_then_silence_falls_back_to_the_timer_and_stops_stale() {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        let mut q = rig.start_q;
+        let (sps, t) = drive(&mut d, &rig, T0, 200, &mut q, Some([0.4, 0.0, 0.0]));
+        assert_eq!(sps.last().unwrap().state, 1, "following");
+        assert!(sps
+            .last()
+            .unwrap()
+            .velocities_rad_s
+            .iter()
+            .any(|v| v.abs() > 1e-3));
+        d.notices();
+        // the driver goes silent: no tick before two cycles, then one per cycle
+        let last = t - 4 * MS;
+        assert!(!d.due(last + 7 * MS));
+        let mut now = last + 8 * MS;
+        let mut stopped_at = None;
+        for k in 0..100u64 {
+            assert!(d.due(now), "tick {k}");
+            let sp = d.tick(now).unwrap();
+            assert_eq!(sp.joint_stamp_ns, 0, "a timer set-point answers nothing");
+            let s = d.finish(now);
+            if s.stop_reason == 2 && stopped_at.is_none() {
+                stopped_at = Some(now - last);
+                assert_eq!(s.state, 3, "stopping");
+                assert!(s.robot_age_ns > 50 * MS);
+            }
+            assert!(!d.due(now + 3 * MS));
+            now += 4 * MS;
+        }
+        let age = stopped_at.expect("a stale-state stop");
+        assert!(
+            age <= 56 * MS,
+            "stopped {} ms after the last state",
+            age / MS
+        );
+        let told = d.notices().iter().any(|n| {
+            matches!(n, Notice::State { to: State::Stopping, reason: Some(StopReason::StaleRobotState), robot_age_ns, .. } if *robot_age_ns > 50 * MS)
+        });
+        assert!(told, "the stop is told with the robot state's age");
+    }
+
+    #[test]
+    fn a_pause_resynchronises_the_timer_instead_of_catching_up() {
+        let (mut d, rig) = daemon(Clock::Timer, false);
+        let q = rig.start_q;
+        let mut now = T0;
+        for _ in 0..10 {
+            d.joint_state(&js(now / MS, now, q), now);
+            assert!(d.due(now));
+            let sp = d.tick(now).unwrap();
+            assert_eq!(sp.joint_stamp_ns, 0);
+            d.finish(now);
+            assert!(!d.due(now + 3 * MS));
+            now += 4 * MS;
+        }
+        // the machine pauses 100 ms: one tick, 25 cycles counted missed, next one a cycle on
+        now += 100 * MS;
+        d.joint_state(&js(now / MS, now, q), now);
+        assert!(d.due(now));
+        d.tick(now);
+        assert_eq!(d.finish(now).missed_cycles, 25);
+        assert!(!d.due(now + MS), "no tick back to back");
+        assert!(d.due(now + 4 * MS));
+    }
+
+    #[test]
+    fn a_clock_that_jumps_back_or_far_ahead_neither_panics_nor_breaks_the_limits() {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        let mut q = rig.start_q;
+        let (_, t) = drive(&mut d, &rig, T0, 100, &mut q, Some([0.3, 0.1, 0.0]));
+        let mut prev = d.tick(t).unwrap();
+        for now in [t - 500 * MS, t + 1, t + 10_000 * MS, 0, u64::MAX / 2] {
+            d.joint_state(&js(9, now, q), now);
+            d.marker_frame(&frame(&rig, now, [0.2, 0.0, 0.0]), now);
+            let sp = d.tick(now).unwrap();
+            d.finish(now);
+            for i in 0..JOINTS {
+                let l = &rig.chain.joints[i].limits;
+                assert!(sp.velocities_rad_s[i].abs() <= l.vel_rad_s * (1.0 + 1e-9));
+                assert!(sp.accelerations_rad_s2[i].abs() <= l.acc_rad_s2 * (1.0 + 1e-9));
+                let jerk = (sp.accelerations_rad_s2[i] - prev.accelerations_rad_s2[i]) / 0.004;
+                assert!(
+                    jerk.abs() <= l.jerk_rad_s3 * (1.0 + 1e-6),
+                    "joint {i}: jerk {jerk}"
+                );
+            }
+            prev = sp;
+        }
+    }
+
+    #[test]
+    fn global_markers_carry_only_what_was_seen_and_bad_frames_are_refused() {
+        let (mut d, rig) = daemon(Clock::Robot, false);
+        let q = rig.start_q;
+        d.joint_state(&js(1, T0, q), T0);
+        d.tick(T0);
+        d.finish(T0);
+        let mut f = frame(&rig, T0 + MS, [0.0; 3]);
+        f.count = 3;
+        f.valid = [0; MAX_MARKERS];
+        f.valid[0] = 1;
+        f.valid[2] = 1;
+        f.positions_m[1] = [f64::NAN; 3]; // flagged missing: never read
+        f.positions_m[2] = [0.1, 0.2, 3.0];
+        f.valid[5] = 1; // beyond the count: never read
+        f.positions_m[5] = [f64::NAN; 3];
+        d.marker_frame(&f, T0 + MS);
+        let mut two = frame(&rig, T0 + 2 * MS, [0.0; 3]);
+        two.valid[0] = 2;
+        two.positions_m[0] = [f64::NAN; 3];
+        d.marker_frame(&two, T0 + 2 * MS);
+        let mut nan = frame(&rig, T0 + 2 * MS, [0.0; 3]);
+        nan.positions_m[0][2] = f64::INFINITY;
+        d.marker_frame(&nan, T0 + 2 * MS);
+        let mut wide = frame(&rig, T0 + 2 * MS, [0.0; 3]);
+        wide.count = 17;
+        d.marker_frame(&wide, T0 + 2 * MS);
+        d.joint_state(&js(2, T0 + 4 * MS, q), T0 + 4 * MS);
+        d.tick(T0 + 4 * MS);
+        assert_eq!(d.finish(T0 + 4 * MS).ignored_marker_frames, 3);
+        let g = d.globals();
+        assert_eq!(g.len(), 1);
+        let g = g[0];
+        assert_eq!(&g.valid[..6], &[1, 0, 1, 0, 0, 0]);
+        assert!(g.positions_m.iter().flatten().all(|v| v.is_finite()));
+        assert_eq!(g.positions_m[1], [0.0; 3]);
+        // marker 2 in F is the bar's pose applied to its position in C
+        let cam = rig.camera_pose(&q);
+        let want = cam * Point3::new(0.1, 0.2, 3.0);
+        let got = Vector3::from(g.positions_m[2]);
+        assert!((got - want.coords).norm() < 1e-9);
+    }
+
+    #[test]
+    fn joint_states_faster_than_the_cycle_tick_once_per_cycle() {
+        let (mut d, rig) = daemon(Clock::Robot, false);
+        let q = rig.start_q;
+        let mut ticks = 0;
+        for k in 0..40u64 {
+            let t = T0 + k * MS; // 1 kHz against a 4 ms cycle
+            d.joint_state(&js(k + 1, t, q), t);
+            if d.due(t) {
+                d.tick(t);
+                d.finish(t);
+                ticks += 1;
+            }
+        }
+        assert!((10..=11).contains(&ticks), "{ticks} ticks in 40 ms");
+        assert!(d
+            .notices()
+            .iter()
+            .any(|n| matches!(n, Notice::FastJointStates { .. })));
+    }
+}
