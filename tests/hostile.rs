@@ -344,7 +344,7 @@ mod logs {
         refused(&["replay", "--log", s(&p)], "no tick");
         let good = std::fs::read_to_string(&p).unwrap();
         for (from, to, needle) in [
-            ("\"schema\":1", "\"schema\":999", "schema 999"),
+            ("\"schema\":2", "\"schema\":999", "schema 999"),
             ("\"rate_hz\":100.0", "\"rate_hz\":0.0", "rate_hz = 0"),
             ("\"rate_hz\":100.0", "\"rate_hz\":-100.0", "rate_hz = -100"),
             ("\"cycle_s\":0.004", "\"cycle_s\":1e-9", "cycle_s"),

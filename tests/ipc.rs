@@ -50,7 +50,12 @@ impl Procs {
         self.children.push((name.to_string(), cmd.spawn().unwrap()));
     }
     fn driver(&mut self) {
-        self.spawn("driver", &["sim-driver", "--config", "config/rig.toml"]);
+        let summary = self.dir.path().join("driver.json");
+        let s = summary.to_str().unwrap().to_string();
+        self.spawn(
+            "driver",
+            &["sim-driver", "--config", "config/rig.toml", "--summary", &s],
+        );
     }
     fn daemon(&mut self, enable: bool) {
         let summary = self.dir.path().join("daemon.json");
@@ -144,17 +149,71 @@ impl Drop for Procs {
     }
 }
 
-/// Receives set-points and statuses for `dur`, checking every set-point against the limits.
-fn watch(prefix: &str, dur: Duration, mut on_status: impl FnMut(&Status)) -> usize {
+/// Opens a service the daemon creates, waiting (up to 20 s) for the daemon to create it.
+fn open<T>(mut f: impl FnMut() -> Result<T, robcap::ipc::IpcError>) -> T {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        match f() {
+            Ok(t) => return t,
+            Err(robcap::ipc::IpcError::NoService { .. }) if Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_millis(10))
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+}
+
+/// Waits (up to `limit`) for a status that satisfies `cond`, and returns it.
+fn wait_status(
+    p: &Procs,
+    limit: Duration,
+    what: &str,
+    mut cond: impl FnMut(&Status) -> bool,
+) -> Status {
+    let names = ServiceNames::new(&p.prefix);
+    let n = node("robcap-test-status").unwrap();
+    let st = open(|| subscriber::<Status>(&n, &names.status, 1, Role::Peer));
+    let deadline = Instant::now() + limit;
+    let mut last = None;
+    loop {
+        while let Ok(Some(s)) = st.receive() {
+            if cond(&s) {
+                return *s;
+            }
+            last = Some(*s);
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no status within {limit:?} where {what}; the last: {last:?}\n{}",
+            p.logs()
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+/// Receives set-points and statuses until `done` says so (or `limit` passes: a failure),
+/// checking every set-point against the limits: position, velocity, acceleration, jerk, and
+/// — while a plan is in motion (following, holding, stopping) and from the set-point before
+/// it — no step faster than the joint's speed limit. Returns the set-points seen.
+fn watch(
+    prefix: &str,
+    limit: Duration,
+    mut on_status: impl FnMut(&Status),
+    mut done: impl FnMut(usize) -> bool,
+) -> usize {
     let rig = load_rig(&root().join("config/rig.toml")).unwrap();
     let names = ServiceNames::new(prefix);
     let n = node("robcap-test-watch").unwrap();
-    let sp = subscriber::<SetPointMsg>(&n, &names.setpoint, 1, Role::Peer).unwrap();
-    let st = subscriber::<Status>(&n, &names.status, 1, Role::Peer).unwrap();
-    let deadline = Instant::now() + dur;
+    let sp = open(|| subscriber::<SetPointMsg>(&n, &names.setpoint, 1, Role::Peer));
+    let st = open(|| subscriber::<Status>(&n, &names.status, 1, Role::Peer));
+    let deadline = Instant::now() + limit;
     let mut prev: Option<SetPointMsg> = None;
     let mut count = 0;
-    while Instant::now() < deadline {
+    while !done(count) {
+        assert!(
+            Instant::now() < deadline,
+            "the condition did not hold within {limit:?} ({count} set-points)"
+        );
         while let Ok(Some(s)) = sp.receive() {
             let s = *s;
             count += 1;
@@ -178,6 +237,12 @@ fn watch(prefix: &str, dur: Duration, mut on_status: impl FnMut(&Status)) -> usi
                         jerk.abs() <= l.jerk_rad_s3 * (1.0 + 1e-6),
                         "joint {i} jerk {jerk}"
                     );
+                    let step = (s.positions_rad[i] - p.positions_rad[i]).abs();
+                    assert!(
+                        !(1..=3).contains(&s.state) || step <= l.vel_rad_s * 0.004 * (1.0 + 1e-6),
+                        "joint {i} stepped {step} rad in one cycle into state {}: {p:?} → {s:?}",
+                        s.state
+                    );
                 }
             }
             prev = Some(s);
@@ -185,9 +250,14 @@ fn watch(prefix: &str, dur: Duration, mut on_status: impl FnMut(&Status)) -> usi
         while let Ok(Some(s)) = st.receive() {
             on_status(&s);
         }
-        std::thread::sleep(Duration::from_millis(2));
+        std::thread::sleep(Duration::from_millis(1));
     }
     count
+}
+
+/// Watches `cycles` set-points (a count of robot cycles, not a sleep).
+fn watch_cycles(prefix: &str, cycles: usize, on_status: impl FnMut(&Status)) -> usize {
+    watch(prefix, Duration::from_secs(60), on_status, |n| n >= cycles)
 }
 
 fn read_summary(p: &Path) -> serde_json::Value {
@@ -199,7 +269,12 @@ fn the_three_processes_follow_within_limits_and_a_second_daemon_is_refused() {
     let mut p = Procs::new("loop");
     p.driver();
     p.daemon(true);
-    std::thread::sleep(Duration::from_millis(700));
+    wait_status(
+        &p,
+        Duration::from_secs(20),
+        "a joint state is answered",
+        |s| s.joint_stamp_ns != 0,
+    );
     // a second daemon on the same services must refuse, clearly
     p.spawn(
         "daemon2",
@@ -211,17 +286,20 @@ fn the_three_processes_follow_within_limits_and_a_second_daemon_is_refused() {
     assert!(log2.contains("another daemon already drives"), "{log2}");
     p.mocap();
     let mut following = 0;
-    let n = watch(&p.prefix.clone(), Duration::from_secs(4), |s| {
-        following += (s.state == 1) as usize
-    });
-    assert!(n > 500, "only {n} set-points in 4 s\n{}", p.logs());
+    let n = watch(
+        &p.prefix.clone(),
+        Duration::from_secs(30),
+        |s| following += (s.state == 1) as usize,
+        |n| n >= 1000,
+    );
+    assert!(n >= 1000);
     assert!(
         following > 400,
         "following in only {following} statuses\n{}",
         p.logs()
     );
     assert_eq!(
-        p.wait("mocap", Duration::from_secs(10)),
+        p.wait("mocap", Duration::from_secs(30)),
         Some(0),
         "{}",
         p.logs()
@@ -240,11 +318,34 @@ fn the_three_processes_follow_within_limits_and_a_second_daemon_is_refused() {
         "{}",
         p.logs()
     );
+    // seen from the driver: each cycle answered by exactly one set-point
+    let d = read_summary(&p.dir.path().join("driver.json"));
+    let cycles = d["cycles"].as_u64().unwrap();
+    assert!(cycles > 1000, "{d}");
+    assert_eq!(d["answered_more_than_once"], 0, "{d}");
+    assert_eq!(d["late_answers"], 0, "{d}");
+    // a cycle without an answer needs this 2-core machine to have starved the daemon for a
+    // whole cycle; allowed rarely, never often
+    assert!(
+        d["unanswered"].as_u64().unwrap() * 100 <= cycles,
+        "{d}\n{}",
+        p.logs()
+    );
+    assert!(
+        d["answer_latency_us"]["p50"].as_f64().unwrap() < 4000.0,
+        "{d}"
+    );
     let s = read_summary(&p.dir.path().join("daemon.json"));
     assert!(s["markers_received"].as_u64().unwrap() > 500, "{s}");
     assert!(s["states_s"]["following"].as_f64().unwrap() > 4.0, "{s}");
-    assert_eq!(s["ignored_messages"], 0);
-    assert_eq!(s["log_records_dropped"], 0, "{s}");
+    for k in [
+        "ignored_joint_states",
+        "ignored_marker_frames",
+        "ignored_commands",
+        "log_records_dropped",
+    ] {
+        assert_eq!(s[k], 0, "{k}: {s}");
+    }
     // The session log replays through the controller bit for bit, and exports to C3D.
     let log = p.dir.path().join("session.log");
     let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
@@ -294,80 +395,120 @@ fn the_three_processes_follow_within_limits_and_a_second_daemon_is_refused() {
     assert!((first - target).norm() < 0.05, "{first} vs {target}");
 }
 
+/// Runs `robcap command enable|disable` on the test's services.
+fn command(prefix: &str, cmd: &str) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(["command", cmd, "--services", prefix])
+        .current_dir(root())
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn killed_peers_stop_or_hold_the_arm_and_it_follows_again_when_they_return() {
     let mut p = Procs::new("restart");
     p.driver();
     p.daemon(true);
-    std::thread::sleep(Duration::from_millis(700));
     p.mocap();
     let prefix = p.prefix.clone();
+    wait_status(&p, Duration::from_secs(20), "following", |s| s.state == 1);
     let mut states = Vec::new();
-    watch(&prefix, Duration::from_millis(1200), |s| {
-        states.push(s.state)
-    });
+    watch_cycles(&prefix, 100, |s| states.push(s.state));
     assert_eq!(states.last(), Some(&1), "not following\n{}", p.logs());
     // the Mocap dies: the daemon holds
     p.signal("mocap", libc::SIGKILL);
     p.wait("mocap", Duration::from_secs(5));
-    states.clear();
-    watch(&prefix, Duration::from_millis(800), |s| {
-        states.push(s.state)
-    });
-    assert_eq!(
-        states.last(),
-        Some(&2),
-        "not holding after the Mocap died: {:?}\n{}",
-        &states[states.len().saturating_sub(5)..],
-        p.logs()
-    );
+    wait_status(&p, Duration::from_secs(5), "holding", |s| s.state == 2);
     // it comes back: following again, without a jump (checked by `watch`)
     p.mocap();
-    states.clear();
-    watch(&prefix, Duration::from_millis(1200), |s| {
-        states.push(s.state)
-    });
-    assert_eq!(
-        states.last(),
-        Some(&1),
-        "not following after the Mocap returned\n{}",
-        p.logs()
+    let resumed = std::cell::Cell::new(false);
+    watch(
+        &prefix,
+        Duration::from_secs(20),
+        |s| resumed.set(resumed.get() || s.state == 1),
+        |_| resumed.get(),
     );
-    // the driver dies: stale robot state, the daemon stops with a fault
+    // the driver dies: stale robot state, the daemon stops with a fault that says why
     p.signal("driver", libc::SIGKILL);
     p.wait("driver", Duration::from_secs(5));
-    states.clear();
-    watch(&prefix, Duration::from_millis(1500), |s| {
-        states.push(s.state)
-    });
-    assert_eq!(
-        states.last(),
-        Some(&4),
-        "not faulted after the driver died\n{}",
-        p.logs()
+    let f = wait_status(&p, Duration::from_secs(5), "faulted", |s| s.state == 4);
+    assert_eq!(f.stop_reason, 2, "stale robot state: {f:?}");
+    assert!(f.robot_age_ns > 50_000_000, "{f:?}");
+    let names = ServiceNames::new(&prefix);
+    let n = node("robcap-test-restart").unwrap();
+    let sp = open(|| subscriber::<SetPointMsg>(&n, &names.setpoint, 1, Role::Peer));
+    let stopped = loop {
+        if let Ok(Some(s)) = sp.receive() {
+            break *s;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    // The driver comes back with the arm 0.36 rad away on A1 from where it was stopped. The
+    // outside client's finding: the set-points stayed on the old plan, and a driver
+    // following them lurched at 8.5–9x A2's speed limit, even after re-enable. Now the
+    // set-point is the measured arm, before and after the acknowledgement.
+    let mut moved = stopped.positions_rad;
+    moved[0] += 0.36;
+    let start: Vec<String> = moved.iter().map(|r| r.to_degrees().to_string()).collect();
+    let start = start.join(",");
+    p.spawn(
+        "driver",
+        &[
+            "sim-driver",
+            "--config",
+            "config/rig.toml",
+            "--start-joints-deg",
+            &start,
+        ],
     );
-    // the driver comes back; the operator acknowledges (disable, enable); following again
-    p.driver();
-    std::thread::sleep(Duration::from_millis(500));
-    for cmd in ["disable", "enable"] {
-        let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
-            .args(["command", cmd, "--services", &prefix])
-            .current_dir(root())
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        std::thread::sleep(Duration::from_millis(200));
+    let js = open(|| subscriber::<JointState>(&n, &names.joint_state, 2, Role::Peer));
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut anchored = 0;
+    while anchored < 50 {
+        assert!(
+            Instant::now() < deadline,
+            "no anchored set-points\n{}",
+            p.logs()
+        );
+        let mut measured = std::collections::HashMap::new();
+        while let Ok(Some(j)) = js.receive() {
+            measured.insert(j.stamp_ns, j.positions_rad);
+        }
+        while let Ok(Some(s)) = sp.receive() {
+            if let Some(q) = measured.get(&s.joint_stamp_ns) {
+                assert_eq!(s.state, 4, "{s:?}");
+                assert_eq!(
+                    &s.positions_rad, q,
+                    "a faulted set-point is not the measured arm"
+                );
+                assert!(
+                    (q[0] - moved[0]).abs() < 1e-6,
+                    "the driver stands 0.36 rad away"
+                );
+                anchored += 1;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
     }
-    states.clear();
-    watch(&prefix, Duration::from_millis(1500), |s| {
-        states.push(s.state)
-    });
-    assert_eq!(
-        states.last(),
-        Some(&1),
-        "not following after the driver returned and re-enable: {:?}\n{}",
-        &states[states.len().saturating_sub(5)..],
-        p.logs()
+    drop((sp, js));
+    // the operator acknowledges (disable, enable): each acknowledged in the status
+    for cmd in ["disable", "enable"] {
+        let o = command(&prefix, cmd);
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success() && text.contains("acknowledged"),
+            "{text}{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    // following again from where the arm stands: `watch` checks that no set-point steps
+    // faster than a joint's speed limit into following
+    let following = std::cell::Cell::new(false);
+    watch(
+        &prefix,
+        Duration::from_secs(20),
+        |s| following.set(following.get() || s.state == 1),
+        |n| following.get() && n > 200,
     );
     p.signal("daemon", libc::SIGINT);
     assert_eq!(
@@ -379,23 +520,19 @@ fn killed_peers_stop_or_hold_the_arm_and_it_follows_again_when_they_return() {
 }
 
 #[test]
-fn bad_messages_are_ignored_or_stop_the_arm_safely() {
+fn bad_messages_are_ignored_counted_in_the_status_and_never_republished() {
     let mut p = Procs::new("bad");
     p.driver();
     p.daemon(true);
-    std::thread::sleep(Duration::from_millis(700));
     p.mocap();
     let prefix = p.prefix.clone();
-    let mut states = Vec::new();
-    watch(&prefix, Duration::from_millis(1000), |s| {
-        states.push(s.state)
-    });
-    assert_eq!(states.last(), Some(&1), "{}", p.logs());
+    wait_status(&p, Duration::from_secs(20), "following", |s| s.state == 1);
     let names = ServiceNames::new(&prefix);
     let n = node("robcap-test-bad").unwrap();
-    let jp = publisher::<JointState>(&n, &names.joint_state, 2, Role::Peer).unwrap();
-    let mp = publisher::<MarkerFrame>(&n, &names.markers, 2, Role::Peer).unwrap();
-    // wrong schema, and a replayed (old) frame: ignored, still following
+    let jp = open(|| publisher::<JointState>(&n, &names.joint_state, 2, Role::Peer));
+    let mp = open(|| publisher::<MarkerFrame>(&n, &names.markers, 2, Role::Peer));
+    let gm = open(|| subscriber::<GlobalMarkers>(&n, &names.global_markers, 1, Role::Peer));
+    // wrong schema, and a replayed (old) frame: ignored, counted, still following
     let mut wrong = JointState::new(u64::MAX / 2, monotonic_ns(), [0.0; 6], [0.0; 6]);
     wrong.schema = 99;
     jp.send_copy(wrong).unwrap();
@@ -406,58 +543,71 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
     old.valid[0] = 1;
     old.positions_m[0] = [50.0, 0.0, 0.0];
     mp.send_copy(old).unwrap();
-    states.clear();
-    watch(&prefix, Duration::from_millis(500), |s| {
-        states.push(s.state)
+    let s = wait_status(&p, Duration::from_secs(5), "both counted", |s| {
+        s.ignored_joint_states >= 1 && s.ignored_marker_frames >= 1
     });
     assert_eq!(
-        states.last(),
-        Some(&1),
-        "a wrong-schema or stale message disturbed the loop\n{}",
-        p.logs()
+        s.state, 1,
+        "a wrong-schema or stale message disturbed the loop"
     );
-    // a NaN marker, and a count no message holds: refused at the IPC edge and counted as
-    // ignored (audit M4); the loop goes on following the real Mocap
+    // a NaN in a slot flagged 2 (once republished as a valid NaN), a NaN marker, a count no
+    // message holds, a NaN joint state stamped ahead (were it taken, no state of the real
+    // driver would supersede it), a state from another clock: refused at the IPC edge and
+    // counted; the loop goes on following
+    let now = monotonic_ns();
+    let mut two = MarkerFrame::empty();
+    two.exposure_ns = now;
+    two.count = 2;
+    two.valid = [2; MAX_MARKERS];
+    two.positions_m[1] = [f64::NAN; 3];
+    mp.send_copy(two).unwrap();
     let mut nan = MarkerFrame::empty();
-    nan.sequence = u64::MAX / 2;
-    nan.exposure_ns = monotonic_ns();
+    nan.exposure_ns = now + 1;
     nan.count = 1;
     nan.valid[0] = 1;
     nan.positions_m[0] = [f64::NAN, 0.0, 4.0];
     mp.send_copy(nan).unwrap();
     let mut wide = MarkerFrame::empty();
-    wide.exposure_ns = monotonic_ns() + 1;
+    wide.exposure_ns = now + 2;
     wide.count = 17;
     wide.valid[0] = 1;
     wide.positions_m[0] = [0.0, 0.0, 4.0];
     mp.send_copy(wide).unwrap();
-    states.clear();
-    watch(&prefix, Duration::from_millis(1000), |s| {
-        states.push(s.state)
-    });
-    assert!(
-        states.iter().all(|s| *s == 1),
-        "a refused frame disturbed the loop: {states:?}\n{}",
-        p.logs()
-    );
-    // a NaN joint state is refused at the IPC edge too (stamped ahead, so that were it
-    // accepted, no state of the real driver would supersede it); the loop goes on
     jp.send_copy(JointState::new(
         u64::MAX / 2,
-        monotonic_ns() + 1_000_000_000,
+        now + 5_000_000,
         [f64::NAN; 6],
         [0.0; 6],
     ))
     .unwrap();
-    states.clear();
-    watch(&prefix, Duration::from_millis(1500), |s| {
-        states.push(s.state)
+    jp.send_copy(JointState::new(
+        7,
+        now + 3_600_000_000_000,
+        [0.0; 6],
+        [0.0; 6],
+    ))
+    .unwrap();
+    let s = wait_status(&p, Duration::from_secs(5), "all counted", |s| {
+        s.ignored_joint_states >= 3 && s.ignored_marker_frames >= 4
     });
+    assert_eq!(s.ignored_commands, 0);
+    let mut states = Vec::new();
+    watch_cycles(&prefix, 250, |s| states.push(s.state));
     assert!(
         states.iter().all(|s| *s == 1),
-        "a NaN joint state disturbed the loop: {states:?}\n{}",
+        "a refused message disturbed the loop: {states:?}\n{}",
         p.logs()
     );
+    // nothing non-finite or flagged other than 0/1 was republished in F
+    let mut seen = 0;
+    while let Ok(Some(g)) = gm.receive() {
+        seen += 1;
+        for k in 0..MAX_MARKERS {
+            assert!(g.valid[k] <= 1, "{g:?}");
+            assert!(g.positions_m[k].iter().all(|v| v.is_finite()), "{g:?}");
+        }
+    }
+    assert!(seen > 0);
     p.signal("daemon", libc::SIGINT);
     assert_eq!(
         p.wait("daemon", Duration::from_secs(30)),
@@ -466,7 +616,74 @@ fn bad_messages_are_ignored_or_stop_the_arm_safely() {
         p.logs()
     );
     let s = read_summary(&p.dir.path().join("daemon.json"));
-    assert!(s["ignored_messages"].as_u64().unwrap() >= 5, "{s}");
+    assert!(s["ignored_joint_states"].as_u64().unwrap() >= 3, "{s}");
+    assert!(s["ignored_marker_frames"].as_u64().unwrap() >= 4, "{s}");
+    // the first of each kind is logged, naming what was wrong
+    let log = std::fs::read_to_string(p.log("daemon")).unwrap();
+    for needle in [
+        "schema 99, not 2",
+        "ahead of this host's CLOCK_MONOTONIC",
+        "malformed",
+    ] {
+        assert!(log.contains(needle), "{needle:?} not logged:\n{log}");
+    }
+}
+
+/// The outside client's finding: a peer that created the daemon's services first (with room
+/// for two publishers) let a second daemon start beside the first. The daemon refuses to run
+/// on a service it did not create with its own settings, and names the setting.
+#[test]
+fn the_daemon_refuses_services_created_with_other_settings() {
+    let p = Procs::new("hijack");
+    let names = ServiceNames::new(&p.prefix);
+    let n = node("robcap-test-hijack").unwrap();
+    let sn: iceoryx2::prelude::ServiceName = names.setpoint.as_str().try_into().unwrap();
+    let _held = n
+        .service_builder(&sn)
+        .publish_subscribe::<SetPointMsg>()
+        .max_publishers(2)
+        .max_subscribers(8)
+        .max_nodes(16)
+        .history_size(0)
+        .subscriber_max_buffer_size(16)
+        .subscriber_max_borrowed_samples(2)
+        .create()
+        .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(["daemon", "--enable", "--services", &p.prefix])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(
+        text.contains(&names.setpoint) && text.contains("max_publishers = 2"),
+        "{text}"
+    );
+}
+
+/// `robcap command` knows whether a daemon received it: none → exit 1 with the reason.
+#[test]
+fn a_command_that_reaches_no_daemon_is_an_error() {
+    let p = Procs::new("nodaemon");
+    let o = command(&p.prefix, "enable");
+    let text = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(
+        text.contains("no daemon") && !String::from_utf8_lossy(&o.stdout).contains("acknowledged"),
+        "{text}"
+    );
+    // the services exist (a peer holds them after the daemon died) but nobody subscribes
+    let names = ServiceNames::new(&p.prefix);
+    let n = node("robcap-test-nodaemon").unwrap();
+    let _status = robcap::ipc::service::<Status>(&n, &names.status, 1, Role::Daemon).unwrap();
+    let _command =
+        robcap::ipc::service::<robcap::ipc::messages::Command>(&n, &names.command, 4, Role::Daemon)
+            .unwrap();
+    let o = command(&p.prefix, "disable");
+    let text = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(text.contains("reached no daemon"), "{text}");
 }
 
 #[test]
@@ -476,18 +693,18 @@ fn message_layouts_match_docs_ipc_md() {
     let doc = std::fs::read_to_string(root().join("docs/ipc.md")).unwrap();
     for (name, size) in [
         (
-            "robcap::MarkerFrame::v1",
+            "robcap::MarkerFrame::v2",
             std::mem::size_of::<MarkerFrame>(),
         ),
-        ("robcap::JointState::v1", std::mem::size_of::<JointState>()),
-        ("robcap::SetPoint::v1", std::mem::size_of::<SetPointMsg>()),
-        ("robcap::Status::v1", std::mem::size_of::<Status>()),
+        ("robcap::JointState::v2", std::mem::size_of::<JointState>()),
+        ("robcap::SetPoint::v2", std::mem::size_of::<SetPointMsg>()),
+        ("robcap::Status::v2", std::mem::size_of::<Status>()),
         (
-            "robcap::Command::v1",
+            "robcap::Command::v2",
             std::mem::size_of::<robcap::ipc::messages::Command>(),
         ),
         (
-            "robcap::GlobalMarkers::v1",
+            "robcap::GlobalMarkers::v2",
             std::mem::size_of::<GlobalMarkers>(),
         ),
     ] {
@@ -517,14 +734,17 @@ fn the_python_example_drives_the_daemon() {
         "python3 with iceoryx2 0.10 is needed (`.ci/run` installs them)"
     );
     let mut p = Procs::new("python");
-    p.daemon(true);
-    std::thread::sleep(Duration::from_millis(500));
-    p.mocap();
-    let out = Command::new("python3")
+    // the driver starts first, as a driver may: it waits for the daemon's services
+    let driver = Command::new("python3")
         .arg(root().join("docs/examples/python_driver.py"))
-        .args([&p.prefix, "3"])
-        .output()
+        .args([&p.prefix, "4"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .unwrap();
+    p.daemon(true);
+    p.mocap();
+    let out = driver.wait_with_output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout).to_string();
     assert!(
         out.status.success(),
@@ -538,6 +758,19 @@ fn the_python_example_drives_the_daemon() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(0);
     assert!(n > 500, "the Python driver received {n} set-points: {text}");
+    // each of its cycles answered once (none at most rarely, on a starved 2-core machine)
+    let field = |name: &str| -> u64 {
+        text.split(&format!("{name} "))
+            .nth(1)
+            .and_then(|t| t.split([',', ';']).next())
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or_else(|| panic!("no {name:?} in {text}"))
+    };
+    assert_eq!(field("more"), 0, "{text}");
+    assert!(
+        field("once") > 500 && field("none") * 100 <= field("once"),
+        "{text}"
+    );
     assert!(
         text.contains("last state following"),
         "{text}\n{}",
@@ -621,7 +854,12 @@ fn sigterm_json_logs_and_realtime_options_are_reported() {
         .spawn()
         .unwrap();
     p.children.push(("daemon".into(), child));
-    std::thread::sleep(Duration::from_millis(1200));
+    wait_status(
+        &p,
+        Duration::from_secs(20),
+        "a joint state is answered",
+        |s| s.joint_stamp_ns != 0,
+    );
     p.signal("daemon", libc::SIGTERM);
     assert_eq!(
         p.wait("daemon", Duration::from_secs(30)),

@@ -1,24 +1,29 @@
-"""A robot driver in Python for robcap's daemon (iceoryx2 0.10 from PyPI).
+"""A robot driver in Python for robcap's daemon (iceoryx2 0.10 from PyPI), from docs/ipc.md.
 
-Subscribes to the daemon's set-points and publishes the robot's joint state every 4 ms, as
-a real driver would; here the "robot" follows its set-point with a 30 ms lag. Run it beside
+Each 4 ms cycle it does what an RSI robot does: publish the measured joint state, notify the
+daemon, wait for the set-point that answers that state (its joint_stamp_ns), and apply it;
+here the "robot" follows its set-point with a 30 ms lag. Run it beside
 `robcap daemon --services PREFIX --enable` and `robcap sim-mocap --services PREFIX ...`:
 
     python3 docs/examples/python_driver.py PREFIX SECONDS
 
-It prints how many set-points it received and the daemon's last reported state. The message
-layouts are those of docs/ipc.md; the type names must match exactly.
+It waits for the daemon's services (the daemon creates them; a peer only opens), then prints
+how many set-points it received, how many of its cycles were answered once, none or more
+than once, and the daemon's last reported state. ROBCAP_IPC_ROOT, if set, is the iceoryx2
+root folder, as for every robcap process.
 """
 
 import ctypes
 import math
+import os
 import sys
 import time
 
 import iceoryx2 as iox2
 
 JOINTS = 6
-SCHEMA_VERSION = 1
+MAX_MARKERS = 16
+SCHEMA_VERSION = 2
 CYCLE_S = 0.004
 SERVO_LAG_S = 0.03
 
@@ -35,7 +40,7 @@ class JointState(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "robcap::JointState::v1"
+        return "robcap::JointState::v2"
 
 
 class SetPoint(ctypes.Structure):
@@ -47,69 +52,134 @@ class SetPoint(ctypes.Structure):
         ("positions_rad", ctypes.c_double * JOINTS),
         ("velocities_rad_s", ctypes.c_double * JOINTS),
         ("accelerations_rad_s2", ctypes.c_double * JOINTS),
+        ("joint_stamp_ns", ctypes.c_uint64),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "robcap::SetPoint::v1"
+        return "robcap::SetPoint::v2"
 
 
 STATES = ["idle", "following", "holding", "stopping", "faulted"]
 
 
-def service(node, name, payload, max_publishers):
-    # the same settings as every robcap process, or opening fails
-    return (
-        node.service_builder(iox2.ServiceName.new(name))
+def monotonic_ns() -> int:
+    return time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+
+
+def opened(make, what):
+    """Opens a service the daemon creates, waiting while it does not exist yet."""
+    said = False
+    while True:
+        try:
+            return make()
+        except (iox2.PublishSubscribeOpenError, iox2.EventOpenError) as e:
+            if "DoesNotExist" not in str(e):
+                raise
+            if not said:
+                print(f"waiting for the daemon to create {what}", file=sys.stderr)
+                said = True
+            time.sleep(0.05)
+
+
+def pubsub(node, name, payload, max_publishers):
+    # exactly the daemon's settings (iceoryx2 takes an opener's values as minimums)
+    return opened(
+        lambda: node.service_builder(iox2.ServiceName.new(name))
         .publish_subscribe(payload)
         .max_publishers(max_publishers)
         .max_subscribers(8)
+        .max_nodes(16)
         .history_size(0)
         .subscriber_max_buffer_size(16)
-        .open_or_create()
+        .subscriber_max_borrowed_samples(2)
+        .enable_safe_overflow(True)
+        .open(),
+        name,
+    )
+
+
+def event(node, name):
+    return opened(
+        lambda: node.service_builder(iox2.ServiceName.new(name))
+        .event()
+        .max_notifiers(2)
+        .max_listeners(8)
+        .max_nodes(16)
+        .event_id_max_value(255)
+        .open(),
+        f"{name} (event)",
     )
 
 
 def main() -> None:
     prefix, seconds = sys.argv[1], float(sys.argv[2])
     iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
-    node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
-    joint_pub = service(node, f"{prefix}/v{SCHEMA_VERSION}/joint_state", JointState, 2).publisher_builder().create()
-    setpoint_sub = service(node, f"{prefix}/v{SCHEMA_VERSION}/setpoint", SetPoint, 1).subscriber_builder().create()
+    config = iox2.config.default()
+    root = os.environ.get("ROBCAP_IPC_ROOT")
+    if root:
+        config.global_cfg.root_path = iox2.Path.new(root if root.endswith("/") else root + "/")
+    node = iox2.NodeBuilder.new().config(config).create(iox2.ServiceType.Ipc)
+    base = f"{prefix}/v{SCHEMA_VERSION}"
+    joint_pub = pubsub(node, f"{base}/joint_state", JointState, 2).publisher_builder().create()
+    joint_ready = event(node, f"{base}/joint_state").notifier_builder().create()
+    setpoint_sub = pubsub(node, f"{base}/setpoint", SetPoint, 1).subscriber_builder().create()
 
     # KUKA home, the rig's start pose (rad)
     q = [0.0, -math.pi / 2, math.pi / 2, 0.0, 0.0, 0.0]
+    qd = [0.0] * JOINTS
     target = list(q)
     alpha = 1.0 - math.exp(-CYCLE_S / SERVO_LAG_S)
     received, sequence, last_state = 0, 0, None
+    once = none = more = 0
     end = time.monotonic() + seconds
-    next_tick = time.monotonic()
+    cycle_start = monotonic_ns()
     while time.monotonic() < end:
+        sequence += 1
+        stamp = monotonic_ns()
+        joint_pub.send_copy(
+            JointState(
+                schema=SCHEMA_VERSION,
+                reserved=0,
+                sequence=sequence,
+                stamp_ns=stamp,
+                positions_rad=(ctypes.c_double * JOINTS)(*q),
+                velocities_rad_s=(ctypes.c_double * JOINTS)(*qd),
+            )
+        )
+        joint_ready.notify()
+        # wait for the answer until the next cycle
+        deadline = cycle_start + int(CYCLE_S * 1e9)
+        answers = 0
         while True:
             sample = setpoint_sub.receive()
-            if sample is None:
+            if sample is not None:
+                sp = sample.payload().contents
+                if sp.schema == SCHEMA_VERSION:
+                    received += 1
+                    target = list(sp.positions_rad)  # follow it in every state
+                    last_state = sp.state
+                    answers += sp.joint_stamp_ns == stamp
+                continue
+            now = monotonic_ns()
+            if now >= deadline:
                 break
-            sp = sample.payload().contents
-            if sp.schema == SCHEMA_VERSION:
-                received += 1
-                target = list(sp.positions_rad)
-                last_state = sp.state
+            time.sleep(min(0.0002, (deadline - now) * 1e-9))
+        if answers == 0:
+            none += 1
+        elif answers == 1:
+            once += 1
+        else:
+            more += 1
+        cycle_start = max(deadline, monotonic_ns() - int(CYCLE_S * 1e9))
         previous = list(q)
         q = [p + (t - p) * alpha for p, t in zip(q, target)]
-        sequence += 1
-        msg = JointState(
-            schema=SCHEMA_VERSION,
-            reserved=0,
-            sequence=sequence,
-            stamp_ns=time.clock_gettime_ns(time.CLOCK_MONOTONIC),
-            positions_rad=(ctypes.c_double * JOINTS)(*q),
-            velocities_rad_s=(ctypes.c_double * JOINTS)(*[(a - b) / CYCLE_S for a, b in zip(q, previous)]),
-        )
-        joint_pub.send_copy(msg)
-        next_tick += CYCLE_S
-        time.sleep(max(0.0, next_tick - time.monotonic()))
+        qd = [(a - b) / CYCLE_S for a, b in zip(q, previous)]
     state = STATES[last_state] if last_state is not None else "none"
-    print(f"received {received} set-points; last state {state}")
+    print(
+        f"received {received} set-points; cycles answered once {once}, none {none}, "
+        f"more {more}; last state {state}"
+    )
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use super::{CliResult, UpArg};
+use crate::ipc::messages::JOINTS;
 
 #[derive(clap::Args, Debug)]
 pub struct DriverArgs {
@@ -15,6 +16,15 @@ pub struct DriverArgs {
     /// Servo lag (ms).
     #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub servo_lag_ms: f64,
+    /// Where the simulated arm stands at start, A1…A6 in degrees (default: the rig file's
+    /// start_joints_deg) — a driver restarted with the arm elsewhere.
+    #[arg(
+        long,
+        value_name = "DEG",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
+    pub start_joints_deg: Option<Vec<f64>>,
     /// Write, at exit, how the daemon answered the driver's cycles (JSON: cycles answered
     /// once, none, twice; joint state → set-point latency p50/p99/p99.9/max).
     #[arg(long, value_name = "FILE")]
@@ -60,6 +70,33 @@ pub fn driver(a: &DriverArgs) -> CliResult {
     }
     if let Some(p) = &a.summary {
         super::check_out_file("--summary", p)?;
+    }
+    let mut rig = rig;
+    if let Some(deg) = &a.start_joints_deg {
+        if deg.len() != JOINTS {
+            return Err(super::CliError::flag(
+                "--start-joints-deg",
+                format!("{deg:?}"),
+                "six angles, A1 to A6, comma-separated",
+            ));
+        }
+        for (i, d) in deg.iter().enumerate() {
+            let l = &rig.chain.joints[i].limits;
+            let r = d.to_radians();
+            if !(r.is_finite() && r >= l.min_rad && r <= l.max_rad) {
+                return Err(super::CliError::flag(
+                    "--start-joints-deg",
+                    d,
+                    format!(
+                        "A{} must lie within its limits, {:.1}° to {:.1}°",
+                        i + 1,
+                        l.min_rad.to_degrees(),
+                        l.max_rad.to_degrees()
+                    ),
+                ));
+            }
+            rig.start_q[i] = r;
+        }
     }
     crate::ipc::sim::run_driver(&rig, &a.services, a.servo_lag_ms * 1e-3, a.summary.clone())?;
     Ok(())

@@ -53,6 +53,8 @@ pub fn run_driver(
 ) -> IpcResult<DriverSummary> {
     let cycle_s = rig.cycle_s;
     let cycle_ns = (cycle_s * 1e9).round() as u64;
+    // a closed terminal must not end the process that moves the arm
+    super::ignore_hangup();
     clean_dead_nodes();
     let names = ServiceNames::new(prefix);
     let node = node("robcap-sim-driver")?;
@@ -204,6 +206,7 @@ pub fn run_mocap(
     summary: Option<PathBuf>,
     truth_csv: Option<PathBuf>,
 ) -> IpcResult<MocapSummary> {
+    super::ignore_hangup();
     clean_dead_nodes();
     let names = ServiceNames::new(prefix);
     let node = node("robcap-sim-mocap")?;
