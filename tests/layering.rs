@@ -1,7 +1,7 @@
 //! The layering, enforced by reading the source (a tidy test, as rust-analyzer has one):
 //! `core` uses nothing of the crate outside `core` and no clock, file, network or log;
-//! `control` uses only `core` (and itself) and no clock, file, network or log; nothing in
-//! the library uses `cli`.
+//! `control` uses only `core` (and itself) and no clock, file, network or log; the daemon's
+//! sans-IO core neither (nor iceoryx2, nor a panic); nothing in the library uses `cli`.
 
 use std::path::{Path, PathBuf};
 
@@ -16,11 +16,12 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-/// The code lines of a file (comments dropped), numbered from 1.
+/// The code lines of a file (comments dropped), numbered from 1, up to its unit tests.
 fn code_lines(path: &Path) -> Vec<(usize, String)> {
     std::fs::read_to_string(path)
         .unwrap()
         .lines()
+        .take_while(|l| !l.contains("#[cfg(test)]"))
         .enumerate()
         .filter_map(|(i, l)| {
             let code = match l.find("//") {
@@ -69,7 +70,12 @@ fn src() -> PathBuf {
 
 fn violations(layer: &str, allowed: &[&str], banned: &[&str]) -> Vec<String> {
     let mut files = Vec::new();
-    rust_files(&src().join(layer), &mut files);
+    let path = src().join(layer);
+    if path.is_file() {
+        files.push(path);
+    } else {
+        rust_files(&path, &mut files);
+    }
     assert!(!files.is_empty(), "no files under src/{layer}");
     let mut bad = Vec::new();
     for f in files {
@@ -113,6 +119,28 @@ fn core_uses_only_core_and_nothing_impure() {
 #[test]
 fn control_uses_only_core_and_nothing_impure() {
     let bad = violations("control", &["core", "control"], IMPURE);
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}
+
+/// The daemon's sans-IO core decides; only its shell talks to iceoryx2, reads the clock,
+/// writes the log. It may not panic either: no unwrap, expect or panic outside its tests.
+#[test]
+fn the_daemon_core_is_sans_io_and_does_not_panic() {
+    let mut banned = IMPURE.to_vec();
+    banned.extend([
+        "monotonic_ns",
+        "iceoryx2",
+        "SessionLog",
+        ".unwrap()",
+        ".expect(",
+        "panic!",
+        "unreachable!",
+    ]);
+    let bad = violations(
+        "ipc/daemon/sans_io.rs",
+        &["config", "control", "core", "ipc"],
+        &banned,
+    );
     assert!(bad.is_empty(), "{}", bad.join("\n"));
 }
 

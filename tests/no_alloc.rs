@@ -1,5 +1,6 @@
 //! The per-tick math allocates nothing: a counting global allocator, armed only on the
-//! measuring thread, around forward kinematics, the Jacobian and the manipulability.
+//! measuring thread, around forward kinematics, the Jacobian and the manipulability, a
+//! control tick, and the daemon core's whole tick.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -139,5 +140,89 @@ fn a_control_tick_allocates_nothing() {
     assert!(
         solvers[0] > 0 && solvers[1] > 0 && solvers[2] > 0,
         "the ticks must cover the skipped, solved and stopped paths: {solvers:?}"
+    );
+}
+
+/// The daemon's whole tick as the shell runs it: decoded messages into the sans-IO core
+/// (good, duplicate, bad), the tick, its status, the markers in F, the log records and the
+/// notices — following, a lost marker, the operator's stop, a silent robot.
+#[test]
+fn a_daemon_tick_allocates_nothing() {
+    use robcap::control::FollowConfig;
+    use robcap::ipc::daemon::sans_io::{Clock, Daemon, Settings};
+    use robcap::ipc::messages::*;
+    let rig = robcap::config::rig::load_rig(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml"),
+    )
+    .unwrap();
+    let mut d = Daemon::new(
+        &rig,
+        FollowConfig::default(),
+        Settings {
+            clock: Clock::Robot,
+            enable: true,
+            record_ticks: 5000,
+        },
+    );
+    let c = rig.mocap.nominal.centre();
+    let mut q = rig.start_q;
+    let t0 = 1_000_000_000_000u64;
+    let ms = 1_000_000u64;
+    let mut tick = |k: u64, q: &mut [f64; 6]| -> u32 {
+        let t = t0 + k * 4 * ms;
+        let silent = (2000..2100).contains(&k);
+        if !silent {
+            d.joint_state(&JointState::new(k, t, *q, [0.0; 6]), t);
+            // a duplicate and a bad one: ignored, counted, told once
+            d.joint_state(&JointState::new(k, t, *q, [0.0; 6]), t);
+            d.joint_state(&JointState::new(k, t + 1, [f64::NAN; 6], [0.0; 6]), t);
+        }
+        // the marker: seen, then lost (holding), then back until the operator's stop
+        if (k < 1000 || (1200..1600).contains(&k)) && k % 2 == 0 {
+            let s = (k as f64 * 0.01).sin();
+            let mut f = MarkerFrame::empty();
+            f.exposure_ns = t - 2 * ms;
+            f.count = 2;
+            f.valid[0] = 1;
+            f.positions_m[0] = [c.x + 0.8 * s, c.y + 0.3 * s, c.z];
+            f.positions_m[1] = [f64::NAN; 3];
+            d.marker_frame(&f, t);
+        }
+        if k == 1400 {
+            d.command(&Command {
+                schema: SCHEMA_VERSION,
+                command: COMMAND_DISABLE,
+                sequence: 1,
+            });
+        }
+        let mut state = 0;
+        if d.due(t) {
+            if let Some(sp) = d.tick(t) {
+                *q = sp.positions_rad;
+                state = sp.state;
+            }
+            for g in d.globals() {
+                std::hint::black_box(d.marker_log(g));
+            }
+            std::hint::black_box(*d.tick_log());
+            std::hint::black_box(d.finish(t + 50_000));
+            std::hint::black_box(d.notices().len());
+        }
+        state
+    };
+    for k in 0..10 {
+        tick(k, &mut q);
+    }
+    let (states, n) = counted(|| {
+        let mut seen = [0usize; 5];
+        for k in 10..2500 {
+            seen[tick(k, &mut q) as usize] += 1;
+        }
+        seen
+    });
+    assert_eq!(n, 0, "{n} allocations in 2490 daemon ticks ({states:?})");
+    assert!(
+        states[1] > 0 && states[2] > 0 && states[3] > 0,
+        "the ticks must follow, hold and stop: {states:?}"
     );
 }

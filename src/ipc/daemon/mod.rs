@@ -118,6 +118,8 @@ pub struct DaemonSummary {
     /// Frames beyond the sixteen a tick takes (the oldest were dropped).
     pub marker_frames_dropped: u64,
     pub joint_states_received: u64,
+    /// Joint states that came sooner than the robot cycle allows a tick (measurements only).
+    pub joint_states_too_early: u64,
     pub ignored_joint_states: u64,
     pub ignored_marker_frames: u64,
     pub ignored_commands: u64,

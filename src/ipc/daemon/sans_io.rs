@@ -179,6 +179,7 @@ pub struct Daemon {
     missed_reported: u64,
     fast_reported: bool,
     frames_dropped: u64,
+    early: u64,
     robot_gap_max_ns: u64,
     notices: [Notice; NOTICES],
     n_notices: usize,
@@ -306,6 +307,7 @@ impl Daemon {
             missed_reported: 0,
             fast_reported: false,
             frames_dropped: 0,
+            early: 0,
             robot_gap_max_ns: 0,
             notices: [Notice::Missed { total: 0 }; NOTICES],
             n_notices: 0,
@@ -390,7 +392,8 @@ impl Daemon {
         if self.clock != Clock::Robot {
             return;
         }
-        if m.stamp_ns + self.cycle_ns / 4 < self.next_answer_ns {
+        if m.stamp_ns < self.next_answer_ns {
+            self.early += 1;
             // a measurement, but no tick of its own: each tick plans a whole cycle ahead, so
             // ticks may come no faster than the cycle on average, whatever the driver does
             if !self.fast_reported {
@@ -500,10 +503,14 @@ impl Daemon {
         self.pending_joint = false;
         if answers {
             self.answered_stamp = self.last_joint_stamp;
-            // the earliest stamp the next answered state may carry (a quarter cycle of
-            // jitter allowed); never far behind, so that a pause is not followed by a burst
-            self.next_answer_ns = (self.next_answer_ns + self.cycle_ns)
-                .max(self.answered_stamp + self.cycle_ns - self.cycle_ns / 4);
+            // The earliest stamp the next answered state may carry: a token bucket of one
+            // tick per cycle, which lets a state come up to ¾ of a cycle early after a late
+            // one (a driver's jitter) but never lets ticks outrun the cycle on average, nor
+            // burst after a pause (the bucket never lags more than ¾ cycle behind).
+            self.next_answer_ns = self
+                .next_answer_ns
+                .max(self.answered_stamp.saturating_sub(self.cycle_ns * 3 / 4))
+                + self.cycle_ns;
         }
         self.tick_answers = if answers { self.last_joint_stamp } else { 0 };
         match self.clock {
@@ -764,6 +771,7 @@ impl Daemon {
             markers_rejected: self.rejected,
             marker_frames_dropped: self.frames_dropped,
             joint_states_received: self.joints_rx,
+            joint_states_too_early: self.early,
             ignored_joint_states: self.ignored[Input::JointState as usize],
             ignored_marker_frames: self.ignored[Input::MarkerFrame as usize],
             ignored_commands: self.ignored[Input::Command as usize],
