@@ -460,6 +460,31 @@ fn h2_a_freeze_is_not_a_stop_and_sighup_is_not_fatal() {
     }
 }
 
+/// Waits (up to 20 s) until the daemon on `prefix` publishes a status.
+fn daemon_up(prefix: &str) {
+    use robcap::ipc::messages::{ServiceNames, Status};
+    let names = ServiceNames::new(prefix);
+    let n = robcap::ipc::node("robcap-test-up").unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Ok(sub) =
+            robcap::ipc::subscriber::<Status>(&n, &names.status, 1, robcap::ipc::Role::Peer)
+        {
+            while std::time::Instant::now() < deadline {
+                if let Ok(Some(_)) = sub.receive() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no daemon on {prefix}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 #[test]
 fn h3_a_broken_stderr_neither_panics_nor_skips_the_stop() {
     let prefix = format!("robcap-h3-{}", std::process::id());
@@ -472,12 +497,12 @@ fn h3_a_broken_stderr_neither_panics_nor_skips_the_stop() {
         .unwrap();
     // close the reading end: every later log line meets a broken pipe
     drop(c.stderr.take());
-    std::thread::sleep(Duration::from_millis(500));
+    daemon_up(&prefix);
     for cmd in ["enable", "disable", "enable"] {
+        // each exits 0 only once the daemon acknowledged it: the daemon logged it by then
         let o = robcap(&["command", cmd, "--services", &prefix]);
         assert!(o.status.success(), "{}", text(&o));
     }
-    std::thread::sleep(Duration::from_millis(300));
     assert!(
         c.try_wait().unwrap().is_none(),
         "the daemon died on a broken stderr"
@@ -989,14 +1014,27 @@ fn h6_the_iceoryx2_root_is_robcaps_own() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(700));
-    let entries = tree(Path::new(&r));
-    assert!(
-        entries
+    // the daemon's services appear under its own root
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let entries = if Path::new(&r).exists() {
+            tree(Path::new(&r))
+        } else {
+            Vec::new()
+        };
+        let services = entries
             .iter()
-            .any(|p| p.to_string_lossy().contains("services")),
-        "no service files under {r}: {entries:?}"
-    );
+            .filter(|p| p.to_string_lossy().contains("services"))
+            .count();
+        if services >= 8 {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no service files under {r}: {entries:?}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
     // a second daemon with the same root sees the first and is refused
     let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
         .args(["daemon", "--services", &prefix])

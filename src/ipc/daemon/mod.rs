@@ -135,10 +135,31 @@ pub struct DaemonSummary {
     pub log_error: Option<String>,
 }
 
-/// Logs the core's notices on a thread of its own: stderr may block (a full pipe), the
-/// tick may not.
-fn log_notices(rx: Receiver<Notice>, robot_timeout_s: f64) {
-    for n in rx {
+/// What the loop has to say: the core's notices, and the shell's own few.
+#[derive(Debug, Clone, Copy)]
+enum Line {
+    Core(Notice),
+    /// The session log stopped being written.
+    SessionLogFailed,
+    Terminating,
+}
+
+/// Logs the loop's lines on a thread of its own: stderr may block (a full pipe), the tick
+/// may not.
+fn log_lines(rx: Receiver<Line>, robot_timeout_s: f64, log: Option<PathBuf>) {
+    for line in rx {
+        let n = match line {
+            Line::Core(n) => n,
+            Line::SessionLogFailed => {
+                let path = log.as_deref().unwrap_or(std::path::Path::new("?"));
+                tracing::error!(path = %path.display(), "the session log cannot be written (disk full?): recording stopped, the arm keeps being driven; the summary says how much was kept");
+                continue;
+            }
+            Line::Terminating => {
+                tracing::info!("termination requested: bringing the arm to rest");
+                continue;
+            }
+        };
         match n {
             Notice::State {
                 from,
@@ -222,16 +243,22 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         }
         None => None,
     };
-    let (notice_tx, notice_rx) = bounded::<Notice>(256);
+    let (line_tx, line_rx) = bounded::<Line>(256);
     let timeout = cfg.robot_timeout_s;
+    let log_path = opts.log.clone();
     let logger = std::thread::Builder::new()
         .name("robcap-daemon-log".into())
-        .spawn(move || log_notices(notice_rx, timeout))
+        .spawn(move || log_lines(line_rx, timeout, log_path))
         .map_err(|e| IpcError::Wait {
             what: "cannot start the log thread".into(),
             detail: e.to_string(),
         })?;
     let mut notices_dropped = 0u64;
+    let mut say = |line: Line| {
+        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = line_tx.try_send(line) {
+            notices_dropped += 1;
+        }
+    };
     // Preallocated figures: an hour at 250 Hz; beyond that they stop accumulating.
     let mut core = Daemon::new(
         rig,
@@ -276,16 +303,12 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
                 l.record(super::session::Record::Tick(*core.tick_log()));
                 if !log_failure_reported && l.failed() {
                     log_failure_reported = true;
-                    tracing::error!(path = %l.path.display(), "the session log cannot be written (disk full?): recording stopped, the arm keeps being driven; the summary says how much was kept");
+                    say(Line::SessionLogFailed);
                 }
             }
             let _ = status_pub.send_copy(core.finish(monotonic_ns()));
             for n in core.notices() {
-                if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) =
-                    notice_tx.try_send(*n)
-                {
-                    notices_dropped += 1;
-                }
+                say(Line::Core(*n));
             }
             if stop_deadline.is_some() && core.at_rest() {
                 break;
@@ -313,14 +336,14 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
             !woken.wait(Duration::from_nanos(wake))?
         };
         if terminate && stop_deadline.is_none() {
-            tracing::info!("termination requested: bringing the arm to rest");
+            say(Line::Terminating);
             core.shut_down();
             stop_deadline = Some(now + stop_limit.as_nanos() as u64);
         }
     }
-    tracing::info!("arm at rest; daemon exits");
-    drop(notice_tx);
+    drop(line_tx);
     let _ = logger.join();
+    tracing::info!("arm at rest; daemon exits");
 
     let (written, dropped, log_error) = match log {
         Some(l) => {
