@@ -14,6 +14,7 @@ pub mod launch;
 pub mod mocap;
 pub mod rig;
 pub mod robot;
+pub mod rsi;
 
 use std::fmt::Display;
 use std::path::{Path, PathBuf};

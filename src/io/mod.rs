@@ -5,6 +5,7 @@ pub mod c3d;
 pub mod csv;
 pub mod dataset;
 pub mod handeye;
+pub mod rsi;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
