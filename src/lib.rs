@@ -19,4 +19,5 @@ pub mod core;
 pub mod io;
 pub mod ipc;
 pub mod pipeline;
+pub mod rsi;
 pub mod sim;

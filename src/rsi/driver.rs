@@ -1,0 +1,479 @@
+//! The RSI driver's decisions: which datagram is a controller packet, the joint state it
+//! becomes (degrees → radians and the configured signs, here only), and the reply — the
+//! daemon's set-point for this cycle if it came in time and is safe to send, else a hold.
+//! Time is an argument; nothing here allocates once built, logs or panics on input.
+
+use std::net::IpAddr;
+
+use serde::Serialize;
+
+use crate::config::rsi::{Correction, RsiConfig};
+use crate::core::stats::{percentiles, Percentiles};
+use crate::io::rsi::{write_sen, PacketError, Parser, AXES};
+use crate::ipc::messages::{JointState, SetPointMsg, SCHEMA_VERSION};
+
+/// Why a reply held the arm instead of sending the daemon's set-point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hold {
+    /// No set-point answering this packet arrived by the deadline (no daemon yet, a dead,
+    /// paused or restarted daemon, a late tick).
+    NoSetPoint,
+    /// The set-point moved further from the last commanded position than one cycle at the
+    /// joint's speed limit allows.
+    Jump { axis: usize },
+    /// The set-point lies outside the AXISCORR window from the start angles.
+    Window { axis: usize },
+    /// A non-finite value.
+    NonFinite,
+}
+
+/// What the shell should log (rarely: the first of each kind, and changes).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// The first packet: where the arm stands (deg), the reference of every AK.
+    Started { start_deg: [f64; AXES], ipoc: u64 },
+    /// A datagram refused (the first of each kind).
+    Refused(Refusal),
+    /// Holding started (or its reason changed).
+    Holding(Hold),
+    /// The daemon's set-points are sent again after a hold.
+    Resumed { held_cycles: u64 },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Refusal {
+    Foreign(IpAddr),
+    Malformed(PacketError),
+    IpocBackwards { last: u64, got: u64 },
+}
+
+/// The counts of a session, for `--summary` and the driver's status.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Counts {
+    pub packets: u64,
+    pub replies: u64,
+    /// Replies that held (any reason).
+    pub holds: u64,
+    pub holds_no_setpoint: u64,
+    pub holds_jump: u64,
+    pub holds_window: u64,
+    /// Replies sent later than one cycle after their packet: late for the controller.
+    pub late_replies: u64,
+    pub malformed: u64,
+    pub foreign: u64,
+    pub ipoc_backwards: u64,
+    /// The controller's own count of late packets (`<Delay D=…>`), the latest and the most.
+    pub controller_delay: u64,
+    pub controller_delay_max: u64,
+}
+
+/// The packet being answered.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    ipoc: u64,
+    stamp_ns: u64,
+}
+
+pub struct RsiDriver {
+    cfg: RsiConfig,
+    cycle_s: f64,
+    cycle_ns: u64,
+    /// The speed limit of each axis, in the controller's degrees per cycle.
+    step_deg: [f64; AXES],
+    parser: Parser,
+    reply: Vec<u8>,
+    start_deg: Option<[f64; AXES]>,
+    /// The absolute commanded axis angles last sent (deg, the controller's convention).
+    commanded_deg: [f64; AXES],
+    last_ipoc: Option<u64>,
+    last_q: Option<([f64; AXES], u64)>,
+    pending: Option<Pending>,
+    last_reply_stamp: u64,
+    sequence: u64,
+    holding: Option<Hold>,
+    held_cycles: u64,
+    counts: Counts,
+    refused_told: u8,
+    events: [Option<Event>; 4],
+    reply_us: Vec<f64>,
+}
+
+impl RsiDriver {
+    /// `vel_rad_s`: each joint's speed limit (robcap's joints); `cycle_s`: the RSI cycle;
+    /// figures kept for `record` replies.
+    pub fn new(cfg: RsiConfig, cycle_s: f64, vel_rad_s: [f64; AXES], record: usize) -> Self {
+        Self {
+            step_deg: std::array::from_fn(|i| vel_rad_s[i].to_degrees() * cycle_s),
+            cycle_s,
+            cycle_ns: (cycle_s * 1e9).round() as u64,
+            cfg,
+            parser: Parser::rob(),
+            reply: Vec::with_capacity(512),
+            start_deg: None,
+            commanded_deg: [0.0; AXES],
+            last_ipoc: None,
+            last_q: None,
+            pending: None,
+            last_reply_stamp: 0,
+            sequence: 0,
+            holding: None,
+            held_cycles: 0,
+            counts: Counts::default(),
+            refused_told: 0,
+            events: [None, None, None, None],
+            reply_us: Vec::with_capacity(record),
+        }
+    }
+
+    fn tell(&mut self, e: Event) {
+        if let Some(slot) = self.events.iter_mut().find(|s| s.is_none()) {
+            *slot = Some(e);
+        }
+    }
+
+    fn refuse(&mut self, r: Refusal) {
+        let bit = match r {
+            Refusal::Foreign(_) => 1,
+            Refusal::Malformed(_) => 2,
+            Refusal::IpocBackwards { .. } => 4,
+        };
+        if self.refused_told & bit == 0 {
+            self.refused_told |= bit;
+            self.tell(Event::Refused(r));
+        }
+    }
+
+    /// A datagram from `from`, received at `now_ns`: the joint state to publish if it is a
+    /// controller packet to answer.
+    pub fn packet(&mut self, datagram: &[u8], from: IpAddr, now_ns: u64) -> Option<JointState> {
+        if from != self.cfg.controller {
+            self.counts.foreign += 1;
+            self.refuse(Refusal::Foreign(from));
+            return None;
+        }
+        let rob = match self.parser.parse_rob(datagram) {
+            Ok(r) => r,
+            Err(e) => {
+                self.counts.malformed += 1;
+                self.refuse(Refusal::Malformed(e));
+                return None;
+            }
+        };
+        if let Some(last) = self.last_ipoc.filter(|l| rob.ipoc <= *l) {
+            self.counts.ipoc_backwards += 1;
+            self.refuse(Refusal::IpocBackwards {
+                last,
+                got: rob.ipoc,
+            });
+            return None;
+        }
+        self.last_ipoc = Some(rob.ipoc);
+        self.counts.packets += 1;
+        if let Some(d) = rob.delay {
+            self.counts.controller_delay = d;
+            self.counts.controller_delay_max = self.counts.controller_delay_max.max(d);
+        }
+        if self.start_deg.is_none() {
+            // the arm starts wherever it stands
+            self.start_deg = Some(rob.aipos_deg);
+            self.commanded_deg = rob.aipos_deg;
+            self.tell(Event::Started {
+                start_deg: rob.aipos_deg,
+                ipoc: rob.ipoc,
+            });
+        }
+        let q: [f64; AXES] =
+            std::array::from_fn(|i| self.cfg.signs[i] * rob.aipos_deg[i].to_radians());
+        let qd = match self.last_q {
+            Some((q0, t0)) => {
+                let cycles = ((now_ns.saturating_sub(t0)) as f64 / self.cycle_ns as f64)
+                    .round()
+                    .max(1.0);
+                std::array::from_fn(|i| (q[i] - q0[i]) / (cycles * self.cycle_s))
+            }
+            None => [0.0; AXES],
+        };
+        self.last_q = Some((q, now_ns));
+        self.pending = Some(Pending {
+            ipoc: rob.ipoc,
+            stamp_ns: now_ns,
+        });
+        self.sequence += 1;
+        Some(JointState::new(self.sequence, now_ns, q, qd))
+    }
+
+    /// The stamp of the joint state awaiting its set-point, if a packet awaits a reply.
+    pub fn awaiting(&self) -> Option<u64> {
+        self.pending.map(|p| p.stamp_ns)
+    }
+
+    /// When the reply is due at the latest (ns), if a packet awaits one.
+    pub fn deadline(&self) -> Option<u64> {
+        self.pending
+            .map(|p| p.stamp_ns + (self.cfg.reply_deadline_s * 1e9) as u64)
+    }
+
+    /// Whether `sp` is the daemon's answer to the packet awaiting its reply.
+    pub fn answers(&self, sp: &SetPointMsg) -> bool {
+        self.pending
+            .is_some_and(|p| sp.schema == SCHEMA_VERSION && sp.joint_stamp_ns == p.stamp_ns)
+    }
+
+    /// Why `sp` cannot be sent, if it cannot.
+    fn check(&self, sp: &SetPointMsg, start: &[f64; AXES]) -> Result<[f64; AXES], Hold> {
+        let mut cmd = [0.0; AXES];
+        for i in 0..AXES {
+            let deg = self.cfg.signs[i] * sp.positions_rad[i].to_degrees();
+            if !deg.is_finite() {
+                return Err(Hold::NonFinite);
+            }
+            if (deg - self.commanded_deg[i]).abs() > self.step_deg[i] * (1.0 + 1e-6) + 1e-9 {
+                return Err(Hold::Jump { axis: i });
+            }
+            if (deg - start[i]).abs() > self.cfg.ak_limit_deg[i] {
+                return Err(Hold::Window { axis: i });
+            }
+            cmd[i] = deg;
+        }
+        Ok(cmd)
+    }
+
+    /// The reply to the packet awaiting one: the daemon's set-point `sp` if it answers this
+    /// packet and is safe to send, else the last commanded position (a hold; in the
+    /// absolute mode never a zero correction, which would send the arm to its start).
+    pub fn reply(&mut self, sp: Option<&SetPointMsg>) -> Option<&[u8]> {
+        let p = self.pending.take()?;
+        let start = self.start_deg?;
+        let decision = match sp.filter(|s| s.joint_stamp_ns == p.stamp_ns) {
+            Some(s) => self.check(s, &start),
+            None => Err(Hold::NoSetPoint),
+        };
+        let previous = self.commanded_deg;
+        match decision {
+            Ok(cmd) => {
+                self.commanded_deg = cmd;
+                if self.holding.take().is_some() {
+                    self.tell(Event::Resumed {
+                        held_cycles: self.held_cycles,
+                    });
+                }
+                self.held_cycles = 0;
+            }
+            Err(h) => {
+                self.counts.holds += 1;
+                self.held_cycles += 1;
+                match h {
+                    Hold::NoSetPoint => self.counts.holds_no_setpoint += 1,
+                    Hold::Jump { .. } | Hold::NonFinite => self.counts.holds_jump += 1,
+                    Hold::Window { .. } => self.counts.holds_window += 1,
+                }
+                let changed = self.holding.map(|h| std::mem::discriminant(&h))
+                    != Some(std::mem::discriminant(&h));
+                if changed {
+                    self.tell(Event::Holding(h));
+                }
+                self.holding = Some(h);
+            }
+        }
+        let ak: [f64; AXES] = match self.cfg.correction {
+            Correction::Absolute => std::array::from_fn(|i| self.commanded_deg[i] - start[i]),
+            Correction::Relative => std::array::from_fn(|i| self.commanded_deg[i] - previous[i]),
+        };
+        write_sen(&mut self.reply, &self.cfg.sen_type, &ak, p.ipoc);
+        self.counts.replies += 1;
+        // kept for `sent`
+        self.last_reply_stamp = p.stamp_ns;
+        Some(&self.reply)
+    }
+
+    /// The reply just built went out at `sent_ns`: its time from the packet's arrival.
+    pub fn sent(&mut self, sent_ns: u64) {
+        let took = sent_ns.saturating_sub(self.last_reply_stamp);
+        if took > self.cycle_ns {
+            self.counts.late_replies += 1;
+        }
+        if self.reply_us.len() < self.reply_us.capacity() {
+            self.reply_us.push(took as f64 * 1e-3);
+        }
+    }
+
+    /// What happened since the last call, for the shell to log.
+    pub fn events(&mut self) -> impl Iterator<Item = Event> + '_ {
+        self.events.iter_mut().filter_map(Option::take)
+    }
+
+    pub fn counts(&self) -> Counts {
+        self.counts
+    }
+
+    /// Why the last reply held, if it did.
+    pub fn holding(&self) -> Option<Hold> {
+        self.holding
+    }
+
+    /// The controller's axis angles at the first packet (deg).
+    pub fn start_deg(&self) -> Option<[f64; AXES]> {
+        self.start_deg
+    }
+
+    /// The absolute commanded angles last sent (deg).
+    pub fn commanded_deg(&self) -> [f64; AXES] {
+        self.commanded_deg
+    }
+
+    /// Packet in → reply out (µs) over the session.
+    pub fn reply_times(&mut self) -> Percentiles {
+        percentiles(&mut self.reply_us)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::rsi::{write_rob, Parser};
+    use std::net::Ipv4Addr;
+
+    const CTL: IpAddr = IpAddr::V4(Ipv4Addr::LOCALHOST);
+    const MS: u64 = 1_000_000;
+
+    fn driver(correction: Correction) -> RsiDriver {
+        let mut cfg = crate::config::rsi::load_rsi(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/rsi.toml"),
+        )
+        .unwrap();
+        cfg.correction = correction;
+        cfg.signs = [1.0, -1.0, 1.0, 1.0, 1.0, 1.0];
+        // 1 rad/s on every axis: 0.229° per 4 ms cycle
+        RsiDriver::new(cfg, 0.004, [1.0; AXES], 1000)
+    }
+
+    fn rob(q: [f64; AXES], ipoc: u64) -> Vec<u8> {
+        let mut out = Vec::new();
+        write_rob(&mut out, &q, &q, 0, ipoc);
+        out
+    }
+
+    fn ak(reply: &[u8]) -> [f64; AXES] {
+        Parser::sen().parse_sen(reply).unwrap().ak_deg
+    }
+
+    fn answer(stamp: u64, q_rad: [f64; AXES]) -> SetPointMsg {
+        SetPointMsg {
+            schema: SCHEMA_VERSION,
+            state: 1,
+            sequence: 1,
+            stamp_ns: stamp,
+            positions_rad: q_rad,
+            velocities_rad_s: [0.0; AXES],
+            accelerations_rad_s2: [0.0; AXES],
+            joint_stamp_ns: stamp,
+        }
+    }
+
+    #[test]
+    fn the_arm_starts_where_it_stands_and_holds_without_a_set_point() {
+        let mut d = driver(Correction::Absolute);
+        let start = [10.0, -80.0, 85.0, 1.0, 2.0, 3.0];
+        let js = d.packet(&rob(start, 100), CTL, 5 * MS).unwrap();
+        assert_eq!(js.stamp_ns, 5 * MS);
+        assert!((js.positions_rad[0] - 10f64.to_radians()).abs() < 1e-12);
+        assert!((js.positions_rad[1] - 80f64.to_radians()).abs() < 1e-12, "sign −1 on A2");
+        assert_eq!(d.start_deg(), Some(start));
+        assert_eq!(ak(d.reply(None).unwrap()), [0.0; AXES], "hold at the start");
+        assert_eq!(d.counts().holds_no_setpoint, 1);
+        // a set-point for this packet: AK = commanded − start
+        let js = d.packet(&rob(start, 104), CTL, 9 * MS).unwrap();
+        let mut q = js.positions_rad;
+        q[0] += 0.002; // 0.115°, inside one cycle at 1 rad/s
+        let a = ak(d.reply(Some(&answer(js.stamp_ns, q))).unwrap());
+        assert!((a[0] - 0.002f64.to_degrees()).abs() < 1e-6, "{a:?}");
+        // the daemon dies: holds repeat the last AK — never zero, which would jump to start
+        for k in 0..3 {
+            d.packet(&rob(start, 108 + 4 * k), CTL, (13 + 4 * k) * MS).unwrap();
+            assert_eq!(ak(d.reply(None).unwrap()), a);
+        }
+        assert!(matches!(
+            d.events().last(),
+            Some(Event::Holding(Hold::NoSetPoint))
+        ));
+    }
+
+    #[test]
+    fn a_set_point_for_another_packet_a_jump_or_beyond_the_window_is_held() {
+        let mut d = driver(Correction::Absolute);
+        let start = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0];
+        let js = d.packet(&rob(start, 1), CTL, MS).unwrap();
+        // the answer to an older packet: not this cycle's
+        let mut stale = answer(js.stamp_ns - 1, js.positions_rad);
+        stale.positions_rad[0] += 0.001;
+        assert_eq!(ak(d.reply(Some(&stale)).unwrap()), [0.0; AXES]);
+        // a jump: 0.01 rad is 2.5 cycles at 1 rad/s
+        let js = d.packet(&rob(start, 2), CTL, 5 * MS).unwrap();
+        let mut q = js.positions_rad;
+        q[3] += 0.01;
+        assert_eq!(ak(d.reply(Some(&answer(js.stamp_ns, q))).unwrap()), [0.0; AXES]);
+        assert_eq!(d.holding(), Some(Hold::Jump { axis: 3 }));
+        // the window: walk A1 out at the speed limit until the 90° window holds it
+        let mut cmd = js.positions_rad;
+        let mut t = 5 * MS;
+        let mut last = [0.0; AXES];
+        for k in 0..2000u64 {
+            t += 4 * MS;
+            let js = d.packet(&rob(start, 3 + k), CTL, t).unwrap();
+            cmd[0] += 0.0039;
+            last = ak(d.reply(Some(&answer(js.stamp_ns, cmd))).unwrap());
+        }
+        // held at the window's edge; the set-points walking on beyond it are then more
+        // than a cycle from the commanded position too, and stay held
+        assert!(last[0] <= 90.0 && last[0] > 89.0, "{last:?}");
+        assert_eq!(d.counts().holds_window, 1);
+        assert!(d.counts().holds_jump > 1);
+    }
+
+    #[test]
+    fn foreign_malformed_and_backward_packets_are_refused_and_counted() {
+        let mut d = driver(Correction::Absolute);
+        let q = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0];
+        let other = IpAddr::V4(Ipv4Addr::new(10, 0, 0, 9));
+        assert!(d.packet(&rob(q, 10), other, MS).is_none());
+        assert!(d.packet(b"<Rob><AIPos A1='1'/>", CTL, MS).is_none());
+        assert!(d.packet(&rob(q, 10), CTL, MS).is_some());
+        d.reply(None);
+        assert!(d.packet(&rob(q, 10), CTL, 5 * MS).is_none(), "IPOC repeated");
+        assert!(d.packet(&rob(q, 6), CTL, 5 * MS).is_none(), "IPOC backwards");
+        assert!(d.reply(None).is_none(), "nothing to answer");
+        let c = d.counts();
+        assert_eq!((c.foreign, c.malformed, c.ipoc_backwards, c.packets), (1, 1, 2, 1));
+        let told: Vec<Event> = d.events().collect();
+        assert_eq!(told.len(), 4, "{told:?}"); // started, and the first of each refusal
+    }
+
+    #[test]
+    fn relative_corrections_are_the_cycle_s_change_and_a_hold_is_zero() {
+        let mut d = driver(Correction::Relative);
+        let start = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0];
+        let js = d.packet(&rob(start, 1), CTL, MS).unwrap();
+        let mut q = js.positions_rad;
+        q[2] += 0.003;
+        let a = ak(d.reply(Some(&answer(js.stamp_ns, q))).unwrap());
+        assert!((a[2] - 0.003f64.to_degrees()).abs() < 1e-6);
+        d.packet(&rob(start, 2), CTL, 5 * MS).unwrap();
+        assert_eq!(ak(d.reply(None).unwrap()), [0.0; AXES]);
+    }
+
+    #[test]
+    fn a_reply_after_the_cycle_is_late() {
+        let mut d = driver(Correction::Absolute);
+        let q = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0];
+        d.packet(&rob(q, 1), CTL, MS).unwrap();
+        d.reply(None);
+        d.sent(MS + 200_000);
+        d.packet(&rob(q, 2), CTL, 5 * MS).unwrap();
+        d.reply(None);
+        d.sent(10 * MS);
+        assert_eq!(d.counts().late_replies, 1);
+        let p = d.reply_times();
+        assert_eq!(p.count, 2);
+        assert!((p.max - 5000.0).abs() < 1e-6);
+    }
+}
