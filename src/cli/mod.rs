@@ -11,6 +11,7 @@ mod evaluate;
 mod export;
 mod launch;
 mod replay;
+mod rsi;
 mod sim;
 mod simulate;
 mod volume;
@@ -64,6 +65,14 @@ pub enum Command {
     /// A simulated robot driver: follows set-points with a servo lag within its limits and
     /// publishes its joint state each robot cycle (the rig's cycle_ms).
     SimDriver(sim::DriverArgs),
+    /// The KUKA RSI driver: answers a KR C4's RSI packets (UDP, each 4 or 12 ms) with the
+    /// daemon's set-points, publishing the measured axes as the joint state that clocks the
+    /// daemon; holds when no safe set-point came in time (docs/rsi.md).
+    RsiDriver(rsi::DriverArgs),
+    /// A simulated KR C4 on loopback: sends RSI packets each cycle, applies the replies with
+    /// a servo lag within the joint limits, and stops like the real controller after too
+    /// many late replies.
+    SimRsi(rsi::SimArgs),
     /// A simulated mobile Mocap: plays a recording as the subject and publishes what the
     /// moving bar sees, from the robot state it reads; exits at the end of the recording.
     SimMocap(sim::MocapArgs),
@@ -260,6 +269,8 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Daemon(a) => daemon::run(&a),
         Command::SimDriver(a) => sim::driver(&a),
         Command::SimMocap(a) => sim::mocap(&a),
+        Command::RsiDriver(a) => rsi::driver(&a),
+        Command::SimRsi(a) => rsi::sim(&a),
         Command::Launch(a) => launch::run(&a),
         Command::Export(a) => export::run(&a),
         Command::Command(a) => command::run(&a),

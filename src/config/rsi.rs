@@ -48,17 +48,25 @@ pub fn load_rsi(path: &Path) -> Result<RsiConfig, ConfigError> {
     let bad = |key: &str, value: &dyn std::fmt::Display, what: &str| {
         ConfigError::invalid(path, "", key, value, what)
     };
-    let listen: SocketAddr = f
-        .listen
-        .parse()
-        .map_err(|_| bad("listen", &f.listen, "an IP address and port, such as \"127.0.0.1:49152\""))?;
-    let controller: IpAddr = f
-        .controller
-        .parse()
-        .map_err(|_| bad("controller", &f.controller, "an IP address, such as \"192.168.1.1\""))?;
+    let listen: SocketAddr = f.listen.parse().map_err(|_| {
+        bad(
+            "listen",
+            &f.listen,
+            "an IP address and port, such as \"127.0.0.1:49152\"",
+        )
+    })?;
+    let controller: IpAddr = f.controller.parse().map_err(|_| {
+        bad(
+            "controller",
+            &f.controller,
+            "an IP address, such as \"192.168.1.1\"",
+        )
+    })?;
     let type_ok = !f.sen_type.is_empty()
         && f.sen_type.len() <= 64
-        && f.sen_type.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+        && f.sen_type
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_');
     if !type_ok {
         return Err(bad(
             "sen_type",
@@ -85,7 +93,11 @@ pub fn load_rsi(path: &Path) -> Result<RsiConfig, ConfigError> {
         ));
     }
     if !f.signs.iter().all(|s| *s == 1 || *s == -1) {
-        return Err(bad("signs", &format!("{:?}", f.signs), "six values, each 1 or -1"));
+        return Err(bad(
+            "signs",
+            &format!("{:?}", f.signs),
+            "six values, each 1 or -1",
+        ));
     }
     Ok(RsiConfig {
         listen,
@@ -113,12 +125,24 @@ mod tests {
         let p = dir.path().join("rsi.toml");
         for (from, to, key) in [
             ("\"127.0.0.1:49152\"", "\"localhost\"", "listen"),
-            ("controller = \"127.0.0.1\"", "controller = \"kuka\"", "controller"),
+            (
+                "controller = \"127.0.0.1\"",
+                "controller = \"kuka\"",
+                "controller",
+            ),
             ("\"ImFree\"", "\"Im\\\"Free\"", "sen_type"),
-            ("reply_deadline_ms = 1.0", "reply_deadline_ms = 5.0", "reply_deadline_ms"),
+            (
+                "reply_deadline_ms = 1.0",
+                "reply_deadline_ms = 5.0",
+                "reply_deadline_ms",
+            ),
             ("[90.0, 60.0", "[-1.0, 60.0", "ak_limit_deg"),
             ("[1, 1, 1, 1, 1, 1]", "[1, 2, 1, 1, 1, 1]", "signs"),
-            ("correction = \"absolute\"", "correction = \"both\"", "correction"),
+            (
+                "correction = \"absolute\"",
+                "correction = \"both\"",
+                "correction",
+            ),
         ] {
             assert!(text.contains(from), "{from}");
             std::fs::write(&p, text.replacen(from, to, 1)).unwrap();

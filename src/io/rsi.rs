@@ -347,10 +347,22 @@ mod tests {
         for (bad, want) in [
             (cut.to_vec(), ""),
             (KUKA.replace("</Rob>", "").into_bytes(), "truncated"),
-            (KUKA.replace("A2=\"-90.0\"", "A2=\"abc\"").into_bytes(), "AIPos A2"),
-            (KUKA.replace("A2=\"-90.0\"", "A2=\"NaN\"").into_bytes(), "AIPos A2"),
-            (KUKA.replace(" A5=\"0.0\" A6", " A6").into_bytes(), "AIPos A5"),
-            (KUKA.replace("<IPOC>4208163280</IPOC>", "").into_bytes(), "no IPOC"),
+            (
+                KUKA.replace("A2=\"-90.0\"", "A2=\"abc\"").into_bytes(),
+                "AIPos A2",
+            ),
+            (
+                KUKA.replace("A2=\"-90.0\"", "A2=\"NaN\"").into_bytes(),
+                "AIPos A2",
+            ),
+            (
+                KUKA.replace(" A5=\"0.0\" A6", " A6").into_bytes(),
+                "AIPos A5",
+            ),
+            (
+                KUKA.replace("<IPOC>4208163280</IPOC>", "").into_bytes(),
+                "no IPOC",
+            ),
             (KUKA.replace("4208163280", "-4").into_bytes(), "IPOC"),
             (KUKA.replace("Rob", "Sen").into_bytes(), "not <Rob>"),
             (vec![b' '; MAX_DATAGRAM + 1], "over the"),
@@ -370,7 +382,10 @@ mod tests {
         let ak = [0.5, -1.25, 3.0, 0.0, -0.000001, 170.0];
         write_sen(&mut out, "ImFree", &ak, 99);
         let s = std::str::from_utf8(&out).unwrap();
-        assert!(s.starts_with("<Sen Type=\"ImFree\"><AK A1=\"0.500000\""), "{s}");
+        assert!(
+            s.starts_with("<Sen Type=\"ImFree\"><AK A1=\"0.500000\""),
+            "{s}"
+        );
         assert!(s.ends_with("<IPOC>99</IPOC></Sen>"), "{s}");
         let back = Parser::sen().parse_sen(&out).unwrap();
         assert_eq!(back.ipoc, 99);

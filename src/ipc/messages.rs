@@ -184,6 +184,33 @@ pub struct GlobalMarkers {
     pub valid: [u8; MAX_MARKERS],
 }
 
+/// The RSI driver's status, once per controller packet (`robcap rsi-driver`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robcap::DriverStatus::v2")]
+pub struct DriverStatus {
+    pub schema: u32,
+    /// This cycle's reply: 0 the daemon's set-point, 1 held (no set-point in time), 2 held
+    /// (a jump beyond one cycle at the speed limit, or a non-finite value), 3 held (outside
+    /// the AXISCORR window).
+    pub hold: u32,
+    /// Packets answered since start.
+    pub sequence: u64,
+    /// When the reply went out (ns, CLOCK_MONOTONIC).
+    pub stamp_ns: u64,
+    /// The controller's IPOC this reply echoed.
+    pub ipoc: u64,
+    /// Packet in → reply out (ns).
+    pub reply_ns: u64,
+    pub holds: u64,
+    pub late_replies: u64,
+    pub malformed: u64,
+    pub foreign: u64,
+    pub ipoc_backwards: u64,
+    /// The controller's own late-packet count (`<Delay D=…>`).
+    pub controller_delay: u64,
+}
+
 /// Service names under a prefix (default `robcap`; tests use unique ones).
 pub struct ServiceNames {
     pub markers: String,
@@ -192,6 +219,7 @@ pub struct ServiceNames {
     pub status: String,
     pub command: String,
     pub global_markers: String,
+    pub driver_status: String,
 }
 
 impl ServiceNames {
@@ -204,6 +232,7 @@ impl ServiceNames {
             status: n("status"),
             command: n("command"),
             global_markers: n("global_markers"),
+            driver_status: n("driver_status"),
         }
     }
 }

@@ -6,6 +6,7 @@ pub mod daemon;
 pub mod demo;
 pub mod launch;
 pub mod messages;
+pub mod rsi;
 pub mod session;
 pub mod sim;
 
@@ -65,6 +66,12 @@ pub enum IpcError {
         sequence: u64,
         waited_ms: u64,
     },
+    /// A UDP socket (the RSI edge) could not be opened or used.
+    #[error("{what}: {detail}")]
+    Udp { what: String, detail: String },
+    /// The (simulated) controller stopped RSI: too many replies in a row missed their cycle.
+    #[error("RSI stopped the arm: {late_in_a_row} replies in a row missed their cycle (the timeout), as a KR C4 does")]
+    RsiStopped { late_in_a_row: u64 },
     /// Waiting for an event (WaitSet, listener) failed.
     #[error("{what}: {detail}")]
     Wait { what: String, detail: String },
@@ -420,32 +427,35 @@ pub fn listener(
 /// Wakes a process when a listener is notified or a timeout passes, at the precision of
 /// the WaitSet's select(2): a listener's own timed wait is a socket timeout, which the kernel
 /// rounds up to its tick (up to 4 ms — a whole robot cycle).
-pub struct Wake<'l> {
+pub struct Wake {
     waitset: WaitSet<ipc::Service>,
-    listener: &'l iceoryx2::port::listener::Listener<ipc::Service>,
 }
 
-impl<'l> Wake<'l> {
-    pub fn new(listener: &'l iceoryx2::port::listener::Listener<ipc::Service>) -> IpcResult<Self> {
+impl Wake {
+    pub fn new() -> IpcResult<Self> {
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(wait_error("cannot create the WaitSet"))?;
-        Ok(Self { waitset, listener })
+        Ok(Self { waitset })
     }
 
-    /// Sleeps until a notification or `timeout`; `false` on a termination request (SIGINT,
-    /// SIGTERM), reported once. Any other interruption just returns.
-    pub fn wait(&self, timeout: std::time::Duration) -> IpcResult<bool> {
+    /// Sleeps until `listener` is notified or `timeout` passes; `false` on a termination
+    /// request (SIGINT, SIGTERM), reported once. Any other interruption just returns.
+    pub fn wait(
+        &self,
+        listener: &iceoryx2::port::listener::Listener<ipc::Service>,
+        timeout: std::time::Duration,
+    ) -> IpcResult<bool> {
         let guard = self
             .waitset
-            .attach_notification(self.listener)
+            .attach_notification(listener)
             .map_err(wait_error("cannot attach the listener to the WaitSet"))?;
         let r = self
             .waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout);
         drop(guard);
         // consume the notifications, or the next wait returns at once
-        let _ = self.listener.try_wait(|_| {});
+        let _ = listener.try_wait(|_| {});
         match r {
             Ok(WaitSetRunResult::TerminationRequest) => Ok(false),
             Ok(_) => Ok(true),
@@ -510,6 +520,49 @@ pub fn run_waitset(
             other => return other,
         }
     }
+}
+
+/// A termination request (SIGINT, SIGTERM) for a process without an iceoryx2 node (the
+/// simulated controller): set by a signal handler, read by its loop.
+pub fn termination_requested() -> bool {
+    TERMINATE.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+static TERMINATE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+extern "C" fn on_terminate(_: libc::c_int) {
+    TERMINATE.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Installs the handler behind [`termination_requested`].
+pub fn handle_termination() {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(
+            libc::SIGINT,
+            on_terminate as *const () as libc::sighandler_t,
+        );
+        libc::signal(
+            libc::SIGTERM,
+            on_terminate as *const () as libc::sighandler_t,
+        );
+    }
+}
+
+/// Waits up to `timeout_ns` for `fd` to be readable, at ppoll(2)'s nanosecond precision (a
+/// socket's receive timeout is rounded to the kernel's tick, up to 4 ms).
+pub fn readable(fd: std::os::fd::RawFd, timeout_ns: u64) -> bool {
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+    unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) > 0 }
 }
 
 /// SIGHUP (a closed terminal, a killed launcher) must not end a process that drives an arm.

@@ -87,7 +87,7 @@ pub fn run_driver(
         servo_lag_ms = servo_lag_s * 1e3,
         "simulated driver ready at the start pose"
     );
-    let woken = super::Wake::new(&setpoint_ready)?;
+    let woken = super::Wake::new()?;
     let mut running = true;
     let mut cycle_start = monotonic_ns();
     while running {
@@ -119,7 +119,7 @@ pub fn run_driver(
             if now >= next || !running {
                 break;
             }
-            running = woken.wait(Duration::from_nanos(next - now))?;
+            running = woken.wait(&setpoint_ready, Duration::from_nanos(next - now))?;
         }
         match answers {
             0 => pending_none += 1,

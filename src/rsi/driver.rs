@@ -96,6 +96,7 @@ pub struct RsiDriver {
     refused_told: u8,
     events: [Option<Event>; 4],
     reply_us: Vec<f64>,
+    answered_us: Vec<f64>,
 }
 
 impl RsiDriver {
@@ -122,6 +123,7 @@ impl RsiDriver {
             refused_told: 0,
             events: [None, None, None, None],
             reply_us: Vec::with_capacity(record),
+            answered_us: Vec::with_capacity(record),
         }
     }
 
@@ -295,11 +297,25 @@ impl RsiDriver {
         if self.reply_us.len() < self.reply_us.capacity() {
             self.reply_us.push(took as f64 * 1e-3);
         }
+        if self.holding.is_none() && self.answered_us.len() < self.answered_us.capacity() {
+            self.answered_us.push(took as f64 * 1e-3);
+        }
+    }
+
+    /// Packet in → reply out (µs) of the replies that carried the daemon's set-point: the
+    /// round trip through the daemon (holds wait out the deadline, or go at once).
+    pub fn answered_reply_times(&mut self) -> Percentiles {
+        percentiles(&mut self.answered_us)
     }
 
     /// What happened since the last call, for the shell to log.
     pub fn events(&mut self) -> impl Iterator<Item = Event> + '_ {
         self.events.iter_mut().filter_map(Option::take)
+    }
+
+    /// The IPOC of the last packet taken.
+    pub fn ipoc(&self) -> Option<u64> {
+        self.last_ipoc
     }
 
     pub fn counts(&self) -> Counts {
@@ -377,7 +393,10 @@ mod tests {
         let js = d.packet(&rob(start, 100), CTL, 5 * MS).unwrap();
         assert_eq!(js.stamp_ns, 5 * MS);
         assert!((js.positions_rad[0] - 10f64.to_radians()).abs() < 1e-12);
-        assert!((js.positions_rad[1] - 80f64.to_radians()).abs() < 1e-12, "sign −1 on A2");
+        assert!(
+            (js.positions_rad[1] - 80f64.to_radians()).abs() < 1e-12,
+            "sign −1 on A2"
+        );
         assert_eq!(d.start_deg(), Some(start));
         assert_eq!(ak(d.reply(None).unwrap()), [0.0; AXES], "hold at the start");
         assert_eq!(d.counts().holds_no_setpoint, 1);
@@ -389,7 +408,8 @@ mod tests {
         assert!((a[0] - 0.002f64.to_degrees()).abs() < 1e-6, "{a:?}");
         // the daemon dies: holds repeat the last AK — never zero, which would jump to start
         for k in 0..3 {
-            d.packet(&rob(start, 108 + 4 * k), CTL, (13 + 4 * k) * MS).unwrap();
+            d.packet(&rob(start, 108 + 4 * k), CTL, (13 + 4 * k) * MS)
+                .unwrap();
             assert_eq!(ak(d.reply(None).unwrap()), a);
         }
         assert!(matches!(
@@ -411,7 +431,10 @@ mod tests {
         let js = d.packet(&rob(start, 2), CTL, 5 * MS).unwrap();
         let mut q = js.positions_rad;
         q[3] += 0.01;
-        assert_eq!(ak(d.reply(Some(&answer(js.stamp_ns, q))).unwrap()), [0.0; AXES]);
+        assert_eq!(
+            ak(d.reply(Some(&answer(js.stamp_ns, q))).unwrap()),
+            [0.0; AXES]
+        );
         assert_eq!(d.holding(), Some(Hold::Jump { axis: 3 }));
         // the window: walk A1 out at the speed limit until the 90° window holds it
         let mut cmd = js.positions_rad;
@@ -439,11 +462,20 @@ mod tests {
         assert!(d.packet(b"<Rob><AIPos A1='1'/>", CTL, MS).is_none());
         assert!(d.packet(&rob(q, 10), CTL, MS).is_some());
         d.reply(None);
-        assert!(d.packet(&rob(q, 10), CTL, 5 * MS).is_none(), "IPOC repeated");
-        assert!(d.packet(&rob(q, 6), CTL, 5 * MS).is_none(), "IPOC backwards");
+        assert!(
+            d.packet(&rob(q, 10), CTL, 5 * MS).is_none(),
+            "IPOC repeated"
+        );
+        assert!(
+            d.packet(&rob(q, 6), CTL, 5 * MS).is_none(),
+            "IPOC backwards"
+        );
         assert!(d.reply(None).is_none(), "nothing to answer");
         let c = d.counts();
-        assert_eq!((c.foreign, c.malformed, c.ipoc_backwards, c.packets), (1, 1, 2, 1));
+        assert_eq!(
+            (c.foreign, c.malformed, c.ipoc_backwards, c.packets),
+            (1, 1, 2, 1)
+        );
         let told: Vec<Event> = d.events().collect();
         assert_eq!(told.len(), 4, "{told:?}"); // started, and the first of each refusal
     }

@@ -226,6 +226,9 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let joint_sub = subscriber::<JointState>(&node, &names.joint_state, 2, Role::Daemon)?;
     let joint_ready = listener(&node, &names.joint_state, Role::Daemon)?;
     let command_sub = subscriber::<Command>(&node, &names.command, 4, Role::Daemon)?;
+    // not read here: created so that a robot driver (and monitors) find it, as every service
+    let _driver_status =
+        super::service::<DriverStatus>(&node, &names.driver_status, 2, Role::Daemon)?;
     tracing::info!(prefix = %opts.prefix, cycle_ms = rig.cycle_s * 1e3, clock = ?opts.clock, robot = %rig.chain.name, mocap = %rig.mocap.name, busy_poll = opts.busy_poll, enabled = opts.enable, "daemon ready; services {}, {}, {}", names.markers, names.joint_state, names.setpoint);
 
     let log = match &opts.log {
@@ -273,7 +276,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let stop_limit = Duration::from_secs(30);
     let mut stop_deadline: Option<u64> = None;
     let mut spins = 0u32;
-    let woken = super::Wake::new(&joint_ready)?;
+    let woken = super::Wake::new()?;
 
     loop {
         let now = monotonic_ns();
@@ -333,7 +336,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
             // until the driver's notification, the silence deadline (robot clock) or the
             // next cycle (timer clock)
             let wake = core.next_wake(now).saturating_sub(now);
-            !woken.wait(Duration::from_nanos(wake))?
+            !woken.wait(&joint_ready, Duration::from_nanos(wake))?
         };
         if terminate && stop_deadline.is_none() {
             say(Line::Terminating);

@@ -1,0 +1,366 @@
+//! The RSI processes: `robcap rsi-driver` (UDP from a KR C4 ↔ the daemon's services) and
+//! `robcap sim-rsi` (the simulated KR C4 on loopback). Both are shells around their sans-IO
+//! cores in [`crate::rsi`]; the wire format is [`crate::io::rsi`]; docs/rsi.md the robot side.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::os::fd::AsRawFd;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crossbeam_channel::{bounded, Receiver};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use serde::Serialize;
+
+use super::messages::*;
+use super::{
+    clean_dead_nodes, listener, node, notifier, publisher, readable, subscriber, IpcError,
+    IpcResult, Role,
+};
+use crate::config::rig::Rig;
+use crate::config::rsi::RsiConfig;
+use crate::core::stats::Percentiles;
+use crate::io::rsi::{AXES, MAX_DATAGRAM};
+use crate::rsi::controller::{ControllerSummary, SimController};
+use crate::rsi::driver::{Counts, Event, Hold, Refusal, RsiDriver};
+
+/// How long the driver spins for the daemon's answer before it sleeps until the deadline.
+const SPIN_NS: u64 = 500_000;
+
+/// What `rsi-driver --summary` writes.
+#[derive(Debug, Clone, Serialize)]
+pub struct RsiDriverSummary {
+    #[serde(flatten)]
+    pub counts: Counts,
+    /// Packet in → reply out (µs), every reply.
+    pub reply_time_us: Percentiles,
+    /// The same, of the replies that carried the daemon's set-point.
+    pub answered_reply_time_us: Percentiles,
+    /// The controller's axes at the first packet (deg): the reference of every AK.
+    pub start_deg: Option<[f64; AXES]>,
+}
+
+/// The daemon's services, as the driver holds them (opened once the daemon created them).
+struct Ports {
+    joint: Publisher<ipc::Service, JointState, ()>,
+    joint_ready: Notifier<ipc::Service>,
+    setpoint: Subscriber<ipc::Service, SetPointMsg, ()>,
+    setpoint_ready: Listener<ipc::Service>,
+    status: Publisher<ipc::Service, DriverStatus, ()>,
+}
+
+fn open_ports(node: &Node<ipc::Service>, names: &ServiceNames) -> IpcResult<Ports> {
+    Ok(Ports {
+        joint: publisher::<JointState>(node, &names.joint_state, 2, Role::Peer)?,
+        joint_ready: notifier(node, &names.joint_state, Role::Peer)?,
+        setpoint: subscriber::<SetPointMsg>(node, &names.setpoint, 1, Role::Peer)?,
+        setpoint_ready: listener(node, &names.setpoint, Role::Peer)?,
+        status: publisher::<DriverStatus>(node, &names.driver_status, 2, Role::Peer)?,
+    })
+}
+
+fn io_error(what: &str, addr: impl std::fmt::Display) -> impl FnOnce(std::io::Error) -> IpcError {
+    let what = format!("{what} {addr}");
+    move |e| IpcError::Udp {
+        what,
+        detail: e.to_string(),
+    }
+}
+
+fn log_events(rx: Receiver<Event>) {
+    for e in rx {
+        match e {
+            Event::Started { start_deg, ipoc } => tracing::info!(
+                ipoc,
+                "the controller's first packet: the arm stands at {start_deg:?} deg; every AK is relative to it"
+            ),
+            Event::Refused(Refusal::Foreign(ip)) => tracing::warn!(
+                %ip,
+                "a datagram from {ip}, not the configured controller: ignored (later ones only counted)"
+            ),
+            Event::Refused(Refusal::Malformed(e)) => {
+                tracing::warn!("a malformed packet ignored: {e} (later ones only counted)")
+            }
+            Event::Refused(Refusal::IpocBackwards { last, got }) => tracing::warn!(
+                last,
+                got,
+                "a packet whose IPOC does not move on: ignored (later ones only counted)"
+            ),
+            Event::Holding(Hold::NoSetPoint) => tracing::warn!(
+                "holding: no set-point from the daemon within the reply deadline (no daemon yet, or a dead, paused or restarted one)"
+            ),
+            Event::Holding(Hold::Jump { axis }) => tracing::warn!(
+                axis = axis + 1,
+                "holding: the daemon's set-point moved A{} further than one cycle at its speed limit",
+                axis + 1
+            ),
+            Event::Holding(Hold::Window { axis }) => tracing::warn!(
+                axis = axis + 1,
+                "holding: the daemon's set-point leaves the AXISCORR window on A{} (ak_limit_deg)",
+                axis + 1
+            ),
+            Event::Holding(Hold::NonFinite) => {
+                tracing::warn!("holding: a non-finite set-point")
+            }
+            Event::Resumed { held_cycles } => tracing::info!(
+                held_cycles,
+                "sending the daemon's set-points again"
+            ),
+        }
+    }
+}
+
+/// Runs the RSI driver until SIGINT/SIGTERM; then it goes on answering until the daemon's
+/// set-points are at rest (or the controller stopped sending), so that a stop is never cut.
+pub fn run_driver(
+    rig: &Rig,
+    cfg: &RsiConfig,
+    prefix: &str,
+    summary: Option<PathBuf>,
+) -> IpcResult<RsiDriverSummary> {
+    super::ignore_hangup();
+    clean_dead_nodes();
+    let socket = UdpSocket::bind(cfg.listen).map_err(io_error("cannot listen on", cfg.listen))?;
+    let names = ServiceNames::new(prefix);
+    let node = node("robcap-rsi-driver")?;
+    let vel: [f64; AXES] = std::array::from_fn(|i| rig.chain.joints[i].limits.vel_rad_s);
+    let mut core = RsiDriver::new(cfg.clone(), rig.cycle_s, vel, 1 << 20);
+    let cycle_ns = (rig.cycle_s * 1e9).round() as u64;
+    let (tx, rx) = bounded::<Event>(64);
+    let logger = std::thread::Builder::new()
+        .name("robcap-rsi-log".into())
+        .spawn(move || log_events(rx))
+        .map_err(io_error("cannot start the log thread", ""))?;
+    let wake = super::Wake::new()?;
+    tracing::info!(listen = %cfg.listen, controller = %cfg.controller, correction = ?cfg.correction, deadline_ms = cfg.reply_deadline_s * 1e3, prefix, "RSI driver ready");
+    let mut ports: Option<Ports> = None;
+    let mut last_try = 0u64;
+    let mut buf = vec![0u8; MAX_DATAGRAM + 1];
+    let mut stopping_since: Option<u64> = None;
+    let mut last_packet = monotonic_ns();
+    let mut at_rest = true;
+    let mut said_waiting = false;
+    loop {
+        let now = monotonic_ns();
+        if ports.is_none() && now.saturating_sub(last_try) > 100_000_000 {
+            last_try = now;
+            match open_ports(&node, &names) {
+                Ok(p) => {
+                    tracing::info!("connected to the daemon's services");
+                    ports = Some(p);
+                }
+                Err(IpcError::NoService { service, .. }) => {
+                    if !said_waiting {
+                        said_waiting = true;
+                        tracing::info!(
+                            "waiting for the daemon to create {service}; holding meanwhile"
+                        );
+                    }
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        if readable(socket.as_raw_fd(), 100_000_000) {
+            let Ok((n, from)) = socket.recv_from(&mut buf) else {
+                continue;
+            };
+            let arrived = monotonic_ns();
+            last_packet = arrived;
+            let datagram = if n > MAX_DATAGRAM {
+                &buf[..]
+            } else {
+                &buf[..n]
+            };
+            if let Some(js) = core.packet(datagram, from.ip(), arrived) {
+                let mut answer: Option<SetPointMsg> = None;
+                if let Some(p) = &ports {
+                    let _ = p.joint.send_copy(js);
+                    let _ = p.joint_ready.notify();
+                    let deadline = core.deadline().unwrap_or(arrived);
+                    loop {
+                        while let Ok(Some(s)) = p.setpoint.receive() {
+                            if core.answers(&s) {
+                                answer = Some(*s);
+                            }
+                            at_rest = matches!(s.state, 0 | 4)
+                                && s.velocities_rad_s.iter().all(|v| v.abs() < 1e-6);
+                        }
+                        let now = monotonic_ns();
+                        if answer.is_some() || now >= deadline {
+                            break;
+                        }
+                        // The answer comes within ~0.1 ms: spin for it rather than sleep
+                        // (a wake-up would add its own latency to every reply); sleep only
+                        // while the daemon is silent (dead, paused), until the deadline.
+                        if now - arrived < SPIN_NS {
+                            std::hint::spin_loop();
+                        } else if !wake
+                            .wait(&p.setpoint_ready, Duration::from_nanos(deadline - now))?
+                        {
+                            stopping_since.get_or_insert(now);
+                        }
+                    }
+                }
+                if let Some(reply) = core.reply(answer.as_ref()) {
+                    let _ = socket.send_to(reply, from);
+                }
+                let sent = monotonic_ns();
+                core.sent(sent);
+                if let Some(p) = &ports {
+                    let c = core.counts();
+                    let _ = p.status.send_copy(DriverStatus {
+                        schema: SCHEMA_VERSION,
+                        hold: match core.holding() {
+                            None => 0,
+                            Some(Hold::NoSetPoint) => 1,
+                            Some(Hold::Jump { .. } | Hold::NonFinite) => 2,
+                            Some(Hold::Window { .. }) => 3,
+                        },
+                        sequence: c.replies,
+                        stamp_ns: sent,
+                        ipoc: core.ipoc().unwrap_or(0),
+                        reply_ns: sent - arrived,
+                        holds: c.holds,
+                        late_replies: c.late_replies,
+                        malformed: c.malformed,
+                        foreign: c.foreign,
+                        ipoc_backwards: c.ipoc_backwards,
+                        controller_delay: c.controller_delay,
+                    });
+                }
+            }
+            for e in core.events() {
+                let _ = tx.try_send(e);
+            }
+        }
+        let now = monotonic_ns();
+        if stopping_since.is_none() {
+            if let Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) =
+                node.wait(Duration::ZERO)
+            {
+                tracing::info!("termination requested: answering until the arm is at rest");
+                stopping_since = Some(now);
+            }
+        }
+        if let Some(since) = stopping_since {
+            let silent = now.saturating_sub(last_packet) > 10 * cycle_ns;
+            if at_rest || silent || now - since > 30_000_000_000 {
+                break;
+            }
+        }
+    }
+    drop(tx);
+    let _ = logger.join();
+    let s = RsiDriverSummary {
+        counts: core.counts(),
+        reply_time_us: core.reply_times(),
+        answered_reply_time_us: core.answered_reply_times(),
+        start_deg: core.start_deg(),
+    };
+    tracing::info!(
+        packets = s.counts.packets,
+        holds = s.counts.holds,
+        late = s.counts.late_replies,
+        malformed = s.counts.malformed,
+        foreign = s.counts.foreign,
+        p99_us = s.reply_time_us.p99,
+        "RSI driver exits"
+    );
+    if let Some(path) = summary {
+        super::write_json(&path, &s)?;
+    }
+    Ok(s)
+}
+
+/// How `robcap sim-rsi` runs.
+#[derive(Debug, Clone)]
+pub struct SimRsiOptions {
+    /// Where the driver listens.
+    pub driver: SocketAddr,
+    /// Where this controller sends from.
+    pub bind: SocketAddr,
+    pub cycle_s: f64,
+    pub servo_lag_s: f64,
+    /// Late or missing replies in a row that stop RSI.
+    pub timeout: u64,
+    /// The arm's axes at start (deg).
+    pub start_deg: [f64; AXES],
+    pub summary: Option<PathBuf>,
+}
+
+/// Plays the KR C4 until SIGINT/SIGTERM, or until RSI stops on too many late replies (an
+/// error, as on the real controller).
+pub fn run_sim_controller(
+    rig: &Rig,
+    cfg: &RsiConfig,
+    o: &SimRsiOptions,
+) -> IpcResult<ControllerSummary> {
+    super::ignore_hangup();
+    super::handle_termination();
+    let socket = UdpSocket::bind(o.bind).map_err(io_error("cannot bind", o.bind))?;
+    let mut ctl = SimController::new(
+        &rig.chain,
+        o.cycle_s,
+        o.servo_lag_s,
+        cfg.correction,
+        o.timeout,
+        o.start_deg,
+        1_000_000,
+    );
+    let cycle_ns = (o.cycle_s * 1e9).round() as u64;
+    let mut buf = vec![0u8; MAX_DATAGRAM];
+    tracing::info!(driver = %o.driver, cycle_ms = o.cycle_s * 1e3, timeout = o.timeout, start_deg = ?o.start_deg, "simulated KR C4: RSI running");
+    let mut cycle_start = monotonic_ns();
+    let mut overruns = 0u64;
+    while !super::termination_requested() {
+        let Some(packet) = ctl.next_packet() else {
+            break;
+        };
+        let _ = socket.send_to(packet, o.driver);
+        let next = cycle_start + cycle_ns;
+        loop {
+            let now = monotonic_ns();
+            // at the cycle's end, take what already arrived (this process may have been
+            // run late), then judge
+            let wait = next.saturating_sub(now);
+            if readable(socket.as_raw_fd(), wait) {
+                if let Ok((n, from)) = socket.recv_from(&mut buf) {
+                    if from == o.driver || from.ip() == o.driver.ip() {
+                        ctl.reply(&buf[..n]);
+                    }
+                }
+            } else if wait == 0 {
+                break;
+            }
+            if monotonic_ns() >= next && !readable(socket.as_raw_fd(), 0) {
+                break;
+            }
+        }
+        cycle_start = next;
+        let now = monotonic_ns();
+        if now >= cycle_start + cycle_ns {
+            overruns += 1;
+            cycle_start = now;
+        }
+    }
+    let s = ctl.summary();
+    tracing::info!(
+        cycles = s.cycles,
+        late = s.late_replies,
+        largest_ak_step_of_limit = s.largest_ak_step_of_limit,
+        overruns,
+        "simulated KR C4 ends"
+    );
+    if let Some(path) = &o.summary {
+        super::write_json(path, &s)?;
+    }
+    if s.stopped.is_some() {
+        return Err(IpcError::RsiStopped {
+            late_in_a_row: s.largest_late_run,
+        });
+    }
+    Ok(s)
+}
