@@ -11,11 +11,21 @@ pub struct Args {
     /// Output folder.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
+    /// Drive a simulated KUKA KR C4 over RSI (UDP on loopback, through `rsi-driver`)
+    /// instead of the shared-memory `sim-driver` (launch/rsi.toml).
+    #[arg(long)]
+    pub rsi: bool,
 }
 
 pub fn live(a: &Args) -> CliResult {
-    println!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — robot driver, daemon and Mocap as three processes over shared memory");
-    let r = crate::ipc::demo::run(&a.out)?;
+    let robot = if a.rsi {
+        println!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — a simulated KR C4 over RSI (UDP), the RSI driver, the daemon and the Mocap as four processes");
+        crate::ipc::demo::Robot::Rsi
+    } else {
+        println!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — robot driver, daemon and Mocap as three processes over shared memory");
+        crate::ipc::demo::Robot::SimDriver
+    };
+    let r = crate::ipc::demo::run(&a.out, robot)?;
     super::launch::report(&r.launch)?;
     println!("{}", r.render());
     Ok(())

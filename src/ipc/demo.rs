@@ -19,8 +19,9 @@ pub struct DemoReport {
     pub launch: LaunchOutcome,
     pub daemon: Value,
     pub mocap: Value,
-    /// How the driver saw its cycles answered.
-    pub driver: Value,
+    /// How the driver saw its cycles answered: `sim-driver`'s summary, or the RSI driver's
+    /// and the simulated KR C4's.
+    pub driver: Vec<Value>,
     pub files: Vec<PathBuf>,
 }
 
@@ -34,23 +35,48 @@ fn config_dir() -> PathBuf {
 }
 
 /// Runs the closed loop over shared memory on the bundled recording, writing into `out`.
-pub fn run(out: &Path) -> IpcResult<DemoReport> {
+/// Which robot the demo drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Robot {
+    /// `sim-driver` over shared memory (`launch/sim.toml`).
+    SimDriver,
+    /// A simulated KR C4 over RSI through `rsi-driver` (`launch/rsi.toml`).
+    Rsi,
+}
+
+/// The summaries each launch leaves, besides the daemon's and the Mocap's.
+fn driver_files(robot: Robot) -> &'static [&'static str] {
+    match robot {
+        Robot::SimDriver => &["driver_summary.json"],
+        Robot::Rsi => &["rsi_driver_summary.json", "sim_rsi_summary.json"],
+    }
+}
+
+pub fn run(out: &Path, robot: Robot) -> IpcResult<DemoReport> {
     let recording = out.join("Vicon.c3d");
     write_output(&recording, crate::io::BUNDLED_RECORDING)?;
     let config = config_dir();
     let rig = crate::config::rig::load_rig(&config.join("rig.toml"))?;
     for f in [
         "driver_summary.json",
+        "rsi_driver_summary.json",
+        "sim_rsi_summary.json",
         "daemon_summary.json",
         "mocap_summary.json",
         "mocap_truth.csv",
     ] {
         let _ = std::fs::remove_file(out.join(f));
     }
-    let launch = crate::config::launch::parse_launch(
-        include_str!("../../launch/sim.toml"),
-        Path::new("launch/sim.toml (embedded)"),
-    )?;
+    let launch = match robot {
+        Robot::SimDriver => crate::config::launch::parse_launch(
+            include_str!("../../launch/sim.toml"),
+            Path::new("launch/sim.toml (embedded)"),
+        )?,
+        Robot::Rsi => crate::config::launch::parse_launch(
+            include_str!("../../launch/rsi.toml"),
+            Path::new("launch/rsi.toml (embedded)"),
+        )?,
+    };
     let vars: BTreeMap<String, String> = [
         ("CONFIG", config.display().to_string()),
         ("PREFIX", format!("robcap-demo-{}", std::process::id())),
@@ -72,20 +98,26 @@ pub fn run(out: &Path) -> IpcResult<DemoReport> {
         serde_json::from_str(&t).map_err(|e| missing(e.to_string()))
     };
     let (daemon, mocap) = (read("daemon_summary.json")?, read("mocap_summary.json")?);
-    let driver = read("driver_summary.json")?;
+    let driver: Vec<Value> = driver_files(robot)
+        .iter()
+        .map(|f| read(f))
+        .collect::<IpcResult<_>>()?;
     let plot = plot(out, &rig)?;
     Ok(DemoReport {
         launch: outcome,
         daemon,
         mocap,
         driver,
-        files: vec![
-            out.join("driver_summary.json"),
+        files: driver_files(robot)
+            .iter()
+            .map(|f| out.join(f))
+            .chain([
             out.join("daemon_summary.json"),
             out.join("mocap_summary.json"),
             out.join("mocap_truth.csv"),
             plot,
-        ],
+            ])
+            .collect(),
     })
 }
 
@@ -94,7 +126,11 @@ impl DemoReport {
     pub fn render(&self) -> String {
         let (d, m) = (&self.daemon, &self.mocap);
         let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
-        let mut s = String::from("\n== robcap demo: the closed loop over shared memory ==\n");
+        let mut s = String::from(if self.driver.len() == 2 {
+            "\n== robcap demo: the closed loop over KUKA RSI (a simulated KR C4) ==\n"
+        } else {
+            "\n== robcap demo: the closed loop over shared memory ==\n"
+        });
         s += &format!("frames played by the Mocap        {}\n", m["frames"]);
         s += &format!(
             "frames received by the daemon     {}\n",
@@ -127,18 +163,54 @@ impl DemoReport {
             f(&d["tick_compute_us"]["max"]),
             d["missed_cycles"]
         );
-        let r = &self.driver;
-        s += &format!(
-            "robot cycles (seen by the driver) {} answered once, {} with none, {} with more than one\n",
-            r["answered_once"], r["unanswered"], r["answered_more_than_once"]
-        );
-        s += &format!(
-            "joint state → set-point           p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs\n",
-            f(&r["answer_latency_us"]["p50"]),
-            f(&r["answer_latency_us"]["p99"]),
-            f(&r["answer_latency_us"]["p999"]),
-            f(&r["answer_latency_us"]["max"])
-        );
+        let pct = |v: &Value| {
+            format!(
+                "p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs",
+                f(&v["p50"]),
+                f(&v["p99"]),
+                f(&v["p999"]),
+                f(&v["max"])
+            )
+        };
+        match self.driver.as_slice() {
+            [r] => {
+                s += &format!(
+                    "robot cycles (seen by the driver) {} answered once, {} with none, {} with more than one\n",
+                    r["answered_once"], r["unanswered"], r["answered_more_than_once"]
+                );
+                s += &format!(
+                    "joint state → set-point           {}\n",
+                    pct(&r["answer_latency_us"])
+                );
+            }
+            [d, c] => {
+                s += &format!(
+                    "RSI packets answered              {} ({} held: {} without a set-point in time, {} jumps, {} outside the window)\n",
+                    d["replies"], d["holds"], d["holds_no_setpoint"], d["holds_jump"], d["holds_window"]
+                );
+                s += &format!(
+                    "RSI reply time (with set-point)   {}\n",
+                    pct(&d["answered_reply_time_us"])
+                );
+                s += &format!(
+                    "RSI reply time (every reply)      {}\n",
+                    pct(&d["reply_time_us"])
+                );
+                s += &format!(
+                    "late replies (controller, driver) {}, {}; refused datagrams {}\n",
+                    c["late_replies"],
+                    d["late_replies"],
+                    f(&d["malformed"]) + f(&d["foreign"]) + f(&d["ipoc_backwards"])
+                );
+                s += &format!(
+                    "largest AK step                   {:.3}° = {:.2} of one cycle at the speed limit; {} cycles at a joint limit\n",
+                    f(&c["largest_ak_step_deg"]),
+                    f(&c["largest_ak_step_of_limit"]),
+                    c["position_limit_cycles"]
+                );
+            }
+            _ => {}
+        }
         s += &format!(
             "wrote {}",
             self.files
