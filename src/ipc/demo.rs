@@ -112,10 +112,10 @@ pub fn run(out: &Path, robot: Robot) -> IpcResult<DemoReport> {
             .iter()
             .map(|f| out.join(f))
             .chain([
-            out.join("daemon_summary.json"),
-            out.join("mocap_summary.json"),
-            out.join("mocap_truth.csv"),
-            plot,
+                out.join("daemon_summary.json"),
+                out.join("mocap_summary.json"),
+                out.join("mocap_truth.csv"),
+                plot,
             ])
             .collect(),
     })

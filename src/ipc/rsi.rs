@@ -52,14 +52,71 @@ struct Ports {
     status: Publisher<ipc::Service, DriverStatus, ()>,
 }
 
-fn open_ports(node: &Node<ipc::Service>, names: &ServiceNames) -> IpcResult<Ports> {
-    Ok(Ports {
-        joint: publisher::<JointState>(node, &names.joint_state, 2, Role::Peer)?,
-        joint_ready: notifier(node, &names.joint_state, Role::Peer)?,
-        setpoint: subscriber::<SetPointMsg>(node, &names.setpoint, 1, Role::Peer)?,
-        setpoint_ready: listener(node, &names.setpoint, Role::Peer)?,
-        status: publisher::<DriverStatus>(node, &names.driver_status, 2, Role::Peer)?,
-    })
+/// The ports being opened, one per call of [`Connecting::advance`]: opening all five takes
+/// several ms on this machine, more than a cycle's slack, so it is spread over the gaps after
+/// replies.
+#[derive(Default)]
+struct Connecting {
+    joint: Option<Publisher<ipc::Service, JointState, ()>>,
+    joint_ready: Option<Notifier<ipc::Service>>,
+    setpoint: Option<Subscriber<ipc::Service, SetPointMsg, ()>>,
+    setpoint_ready: Option<Listener<ipc::Service>>,
+    status: Option<Publisher<ipc::Service, DriverStatus, ()>>,
+}
+
+impl Connecting {
+    /// Opens the next missing port; all five open → the ports.
+    fn advance(
+        &mut self,
+        node: &Node<ipc::Service>,
+        names: &ServiceNames,
+    ) -> IpcResult<Option<Ports>> {
+        if self.joint.is_none() {
+            self.joint = Some(publisher::<JointState>(
+                node,
+                &names.joint_state,
+                2,
+                Role::Peer,
+            )?);
+        } else if self.joint_ready.is_none() {
+            self.joint_ready = Some(notifier(node, &names.joint_state, Role::Peer)?);
+        } else if self.setpoint.is_none() {
+            self.setpoint = Some(subscriber::<SetPointMsg>(
+                node,
+                &names.setpoint,
+                1,
+                Role::Peer,
+            )?);
+        } else if self.setpoint_ready.is_none() {
+            self.setpoint_ready = Some(listener(node, &names.setpoint, Role::Peer)?);
+        } else if self.status.is_none() {
+            self.status = Some(publisher::<DriverStatus>(
+                node,
+                &names.driver_status,
+                2,
+                Role::Peer,
+            )?);
+        }
+        Ok(match std::mem::take(self) {
+            Connecting {
+                joint: Some(joint),
+                joint_ready: Some(joint_ready),
+                setpoint: Some(setpoint),
+                setpoint_ready: Some(setpoint_ready),
+                status: Some(status),
+            } => Some(Ports {
+                joint,
+                joint_ready,
+                setpoint,
+                setpoint_ready,
+                status,
+            }),
+            partial => {
+                *self = partial;
+                None
+            }
+        })
+    }
 }
 
 fn io_error(what: &str, addr: impl std::fmt::Display) -> impl FnOnce(std::io::Error) -> IpcError {
@@ -137,6 +194,7 @@ pub fn run_driver(
     let wake = super::Wake::new()?;
     tracing::info!(listen = %cfg.listen, controller = %cfg.controller, correction = ?cfg.correction, deadline_ms = cfg.reply_deadline_s * 1e3, prefix, "RSI driver ready");
     let mut ports: Option<Ports> = None;
+    let mut connecting = Connecting::default();
     let mut last_try = 0u64;
     let mut buf = vec![0u8; MAX_DATAGRAM + 1];
     let mut stopping_since: Option<u64> = None;
@@ -144,25 +202,6 @@ pub fn run_driver(
     let mut at_rest = true;
     let mut said_waiting = false;
     loop {
-        let now = monotonic_ns();
-        if ports.is_none() && now.saturating_sub(last_try) > 100_000_000 {
-            last_try = now;
-            match open_ports(&node, &names) {
-                Ok(p) => {
-                    tracing::info!("connected to the daemon's services");
-                    ports = Some(p);
-                }
-                Err(IpcError::NoService { service, .. }) => {
-                    if !said_waiting {
-                        said_waiting = true;
-                        tracing::info!(
-                            "waiting for the daemon to create {service}; holding meanwhile"
-                        );
-                    }
-                }
-                Err(e) => return Err(e),
-            }
-        }
         if readable(socket.as_raw_fd(), 100_000_000) {
             let Ok((n, from)) = socket.recv_from(&mut buf) else {
                 continue;
@@ -237,6 +276,32 @@ pub fn run_driver(
             }
         }
         let now = monotonic_ns();
+        // between packets (right after a reply, or when none comes): open the next port
+        if ports.is_none()
+            && (connecting.joint.is_some() || now.saturating_sub(last_try) > 100_000_000)
+        {
+            last_try = now;
+            let t = monotonic_ns();
+            match connecting.advance(&node, &names) {
+                Ok(Some(p)) => {
+                    tracing::info!(
+                        last_port_us = (monotonic_ns() - t) / 1000,
+                        "connected to the daemon's services"
+                    );
+                    ports = Some(p);
+                }
+                Ok(None) => {}
+                Err(IpcError::NoService { service, .. }) => {
+                    if !said_waiting {
+                        said_waiting = true;
+                        tracing::info!(
+                            "waiting for the daemon to create {service}; holding meanwhile"
+                        );
+                    }
+                }
+                Err(e) => return Err(e),
+            }
+        }
         if stopping_since.is_none() {
             if let Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) =
                 node.wait(Duration::ZERO)
@@ -320,7 +385,10 @@ pub fn run_sim_controller(
             break;
         };
         let _ = socket.send_to(packet, o.driver);
-        let next = cycle_start + cycle_ns;
+        // The reply is due by the next cycle; if this process itself sent late (a host
+        // that is not real-time, unlike a KR C4), it still waits half a cycle from the send
+        // before it judges: the controller's own lateness is not the driver's.
+        let next = (cycle_start + cycle_ns).max(monotonic_ns() + cycle_ns / 2);
         loop {
             let now = monotonic_ns();
             // at the cycle's end, take what already arrived (this process may have been
@@ -346,7 +414,8 @@ pub fn run_sim_controller(
             cycle_start = now;
         }
     }
-    let s = ctl.summary();
+    let mut s = ctl.summary();
+    s.controller_overruns = overruns;
     tracing::info!(
         cycles = s.cycles,
         late = s.late_replies,

@@ -36,6 +36,8 @@ pub struct ControllerSummary {
     /// Cycles in which a commanded axis lay beyond its position limit (clamped).
     pub position_limit_cycles: u64,
     pub stopped: Option<Stop>,
+    /// Cycles this simulator itself started a whole cycle late (its host is not real-time).
+    pub controller_overruns: u64,
 }
 
 pub struct SimController {
@@ -99,6 +101,7 @@ impl SimController {
                 largest_ak_step_of_limit: 0.0,
                 position_limit_cycles: 0,
                 stopped: None,
+                controller_overruns: 0,
             },
         }
     }

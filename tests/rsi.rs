@@ -1,0 +1,470 @@
+//! The loop over KUKA RSI as real processes: `sim-rsi` (a simulated KR C4 on loopback),
+//! `rsi-driver`, the daemon and the Mocap — the faults of a real cell, each a test: the
+//! daemon killed, restarted and paused, the driver killed, hostile datagrams, a controller
+//! that starts elsewhere. Each test has its own UDP port and service prefix.
+
+use std::net::UdpSocket;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use robcap::ipc::messages::*;
+use robcap::ipc::{node, subscriber, Role};
+
+/// One test at a time: they start four processes each on a 2-core machine.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+struct Cell {
+    _serial: std::sync::MutexGuard<'static, ()>,
+    prefix: String,
+    port: u16,
+    dir: tempfile::TempDir,
+    rsi: PathBuf,
+    children: Vec<(String, Child)>,
+}
+
+impl Cell {
+    fn new(test: &str, port_offset: u16) -> Self {
+        let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let dir = tempfile::tempdir().unwrap();
+        let port = 40000 + (std::process::id() % 1000) as u16 * 10 + port_offset;
+        let text = std::fs::read_to_string(root().join("config/rsi.toml")).unwrap();
+        let rsi = dir.path().join("rsi.toml");
+        std::fs::write(
+            &rsi,
+            text.replace("127.0.0.1:49152", &format!("127.0.0.1:{port}")),
+        )
+        .unwrap();
+        Self {
+            _serial: serial,
+            prefix: format!("robcap-rsitest-{}-{test}", std::process::id()),
+            port,
+            dir,
+            rsi,
+            children: Vec::new(),
+        }
+    }
+    fn path(&self, name: &str) -> String {
+        self.dir.path().join(name).to_str().unwrap().to_string()
+    }
+    fn spawn(&mut self, name: &str, args: &[&str]) {
+        let log = std::fs::File::create(self.path(&format!("{name}.log"))).unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_robcap"))
+            .args(args)
+            .current_dir(root())
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap();
+        self.children.push((name.to_string(), child));
+    }
+    fn driver(&mut self) {
+        let (rsi, summary) = (
+            self.rsi.to_str().unwrap().to_string(),
+            self.path("driver.json"),
+        );
+        let p = self.prefix.clone();
+        self.spawn(
+            "driver",
+            &[
+                "rsi-driver",
+                "--config",
+                &rsi,
+                "--services",
+                &p,
+                "--summary",
+                &summary,
+            ],
+        );
+    }
+    fn controller(&mut self, extra: &[&str]) {
+        let (rsi, summary) = (
+            self.rsi.to_str().unwrap().to_string(),
+            self.path("kr-c4.json"),
+        );
+        let mut args = vec!["sim-rsi", "--config", &rsi, "--summary", &summary];
+        args.extend_from_slice(extra);
+        self.spawn("kr-c4", &args);
+    }
+    fn daemon(&mut self, enable: bool) {
+        let p = self.prefix.clone();
+        let mut args = vec!["daemon", "--services", &p, "--busy-poll"];
+        if enable {
+            args.push("--enable");
+        }
+        self.spawn("daemon", &args);
+    }
+    fn mocap(&mut self) {
+        let p = self.prefix.clone();
+        self.spawn(
+            "mocap",
+            &[
+                "sim-mocap",
+                "--services",
+                &p,
+                "--trajectory",
+                "data/Vicon.c3d",
+                "--marker",
+                "Daphnee:WRIST",
+            ],
+        );
+    }
+    fn child(&mut self, name: &str) -> &mut Child {
+        &mut self
+            .children
+            .iter_mut()
+            .rev()
+            .find(|(n, _)| n == name)
+            .unwrap()
+            .1
+    }
+    fn signal(&mut self, name: &str, sig: i32) {
+        let id = self.child(name).id();
+        // SAFETY: signalling our own child.
+        unsafe { libc::kill(id as i32, sig) };
+    }
+    fn wait(&mut self, name: &str, limit: Duration) -> Option<i32> {
+        let deadline = Instant::now() + limit;
+        loop {
+            if let Ok(Some(s)) = self.child(name).try_wait() {
+                return s.code();
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{name} did not exit\n{}",
+                self.logs()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    fn logs(&self) -> String {
+        ["kr-c4", "driver", "daemon", "mocap"]
+            .iter()
+            .map(|n| {
+                let t = std::fs::read_to_string(self.path(&format!("{n}.log"))).unwrap_or_default();
+                format!("--- {n}\n{t}")
+            })
+            .collect()
+    }
+    fn summary(&self, name: &str) -> serde_json::Value {
+        let p = self.path(name);
+        serde_json::from_str(
+            &std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p}: {e}\n{}", self.logs())),
+        )
+        .unwrap()
+    }
+    /// Stops the controller (RSI off), then the driver, and returns the controller's view.
+    fn finish(&mut self) -> serde_json::Value {
+        self.signal("kr-c4", libc::SIGINT);
+        assert_eq!(
+            self.wait("kr-c4", Duration::from_secs(10)),
+            Some(0),
+            "{}",
+            self.logs()
+        );
+        self.signal("driver", libc::SIGINT);
+        assert_eq!(
+            self.wait("driver", Duration::from_secs(10)),
+            Some(0),
+            "{}",
+            self.logs()
+        );
+        self.summary("kr-c4.json")
+    }
+}
+
+impl Drop for Cell {
+    fn drop(&mut self) {
+        for (_, c) in self.children.iter_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Waits (up to `limit`) for a message on `service` that satisfies `cond`.
+fn wait_for<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
+    cell: &Cell,
+    service: &str,
+    max_publishers: usize,
+    limit: Duration,
+    what: &str,
+    mut cond: impl FnMut(&T) -> bool,
+) -> T {
+    let n = node("robcap-rsitest").unwrap();
+    let deadline = Instant::now() + limit;
+    let sub = loop {
+        match subscriber::<T>(&n, service, max_publishers, Role::Peer) {
+            Ok(s) => break s,
+            Err(robcap::ipc::IpcError::NoService { .. }) if Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_millis(10))
+            }
+            Err(e) => panic!("{e}"),
+        }
+    };
+    loop {
+        while let Ok(Some(m)) = sub.receive() {
+            if cond(&m) {
+                return *m;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no {what} within {limit:?}\n{}",
+            cell.logs()
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+fn status(cell: &Cell, what: &str, cond: impl FnMut(&Status) -> bool) -> Status {
+    let s = ServiceNames::new(&cell.prefix).status;
+    wait_for(cell, &s, 1, Duration::from_secs(20), what, cond)
+}
+
+fn driver_status(cell: &Cell, what: &str, cond: impl FnMut(&DriverStatus) -> bool) -> DriverStatus {
+    let s = ServiceNames::new(&cell.prefix).driver_status;
+    wait_for(cell, &s, 2, Duration::from_secs(20), what, cond)
+}
+
+/// The controller saw no late reply and no AK step beyond one cycle at the speed limit.
+fn smooth(c: &serde_json::Value) {
+    assert_eq!(c["late_replies"], 0, "{c}");
+    assert!(
+        c["largest_ak_step_of_limit"].as_f64().unwrap() <= 1.0 + 1e-6,
+        "{c}"
+    );
+    assert_eq!(c["position_limit_cycles"], 0, "{c}");
+    assert!(c["stopped"].is_null(), "{c}");
+}
+
+/// The README's demo over RSI: the whole recording followed, no late reply, no AK jump, the
+/// joint limits held, and the reply time reported.
+#[test]
+fn the_demo_over_rsi_follows_without_late_replies_or_jumps() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let out = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(["demo", "--rsi", "--out", out.path().to_str().unwrap()])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(text.contains("RSI reply time (with set-point)"), "{text}");
+    let c: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.path().join("sim_rsi_summary.json")).unwrap(),
+    )
+    .unwrap();
+    smooth(&c);
+    let d: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.path().join("daemon_summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(d["states_s"]["following"].as_f64().unwrap() > 4.0, "{d}");
+    let r: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.path().join("rsi_driver_summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(r["late_replies"], 0, "{r}");
+    assert_eq!(r["holds_jump"], 0, "{r}");
+}
+
+/// The daemon killed mid-run: the driver holds (no jump, no late reply while it answers);
+/// restarted without --enable it sends the standing arm, and follows again only after the
+/// operator's enable, from where the arm stands.
+#[test]
+fn a_killed_then_restarted_daemon_holds_then_resumes_after_enable() {
+    let mut cell = Cell::new("restart", 1);
+    cell.driver();
+    cell.controller(&[]);
+    cell.daemon(true);
+    cell.mocap();
+    status(&cell, "following", |s| s.state == 1);
+    driver_status(&cell, "50 replies with the daemon's set-point", {
+        let mut n = 0;
+        move |d| {
+            n += (d.hold == 0) as u32;
+            n > 50
+        }
+    });
+    cell.signal("daemon", libc::SIGKILL);
+    cell.wait("daemon", Duration::from_secs(5));
+    let held = driver_status(&cell, "a hold without set-point", |d| d.hold == 1);
+    driver_status(&cell, "100 more held replies", |d| {
+        d.holds > held.holds + 100
+    });
+    cell.daemon(false);
+    let idle = status(&cell, "the restarted daemon idle", |s| {
+        s.joint_stamp_ns != 0
+    });
+    assert_eq!(idle.state, 0, "it must not follow before enable: {idle:?}");
+    driver_status(&cell, "the standing arm sent", |d| d.hold == 0);
+    let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args(["command", "enable", "--services", &cell.prefix])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    status(&cell, "following after enable", |s| s.state == 1);
+    cell.signal("mocap", libc::SIGINT);
+    cell.signal("daemon", libc::SIGINT);
+    assert_eq!(
+        cell.wait("daemon", Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        cell.logs()
+    );
+    smooth(&cell.finish());
+}
+
+/// A 50 ms freeze of the daemon process: the driver holds through it, then the daemon's
+/// set-points resume within one cycle at the speed limit of the last one sent.
+#[test]
+fn a_paused_daemon_is_held_through_and_resumes_smoothly() {
+    let mut cell = Cell::new("pause", 2);
+    cell.driver();
+    cell.controller(&[]);
+    cell.daemon(true);
+    cell.mocap();
+    status(&cell, "following", |s| s.state == 1);
+    let before = driver_status(&cell, "a reply", |_| true);
+    cell.signal("daemon", libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(50)); // the freeze under test
+    cell.signal("daemon", libc::SIGCONT);
+    driver_status(&cell, "holds during the pause", |d| d.holds > before.holds);
+    driver_status(&cell, "the daemon's set-points again", |d| d.hold == 0);
+    status(&cell, "following after the pause", |s| s.state == 1);
+    cell.signal("mocap", libc::SIGINT);
+    cell.signal("daemon", libc::SIGINT);
+    assert_eq!(
+        cell.wait("daemon", Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        cell.logs()
+    );
+    smooth(&cell.finish());
+}
+
+/// The driver killed: the controller gets no replies and stops after its timeout, like a
+/// KR C4 (an error exit, saying so).
+#[test]
+fn a_killed_driver_makes_the_controller_time_out_and_stop() {
+    let mut cell = Cell::new("nodriver", 3);
+    cell.driver();
+    cell.controller(&["--timeout", "25"]);
+    cell.daemon(false);
+    driver_status(&cell, "RSI running", |d| d.sequence > 10);
+    cell.signal("driver", libc::SIGKILL);
+    cell.wait("driver", Duration::from_secs(5));
+    let code = cell.wait("kr-c4", Duration::from_secs(5));
+    assert_eq!(code, Some(1), "{}", cell.logs());
+    let log = std::fs::read_to_string(cell.path("kr-c4.log")).unwrap();
+    assert!(log.contains("RSI stopped the arm"), "{log}");
+    let c = cell.summary("kr-c4.json");
+    assert_eq!(c["stopped"], "timeout", "{c}");
+    assert_eq!(c["largest_late_run"], 25, "{c}");
+}
+
+/// Datagrams from another address, truncated or non-numeric XML, an oversized datagram, an
+/// IPOC going backwards: each refused and counted, none disturbs the controller's cycle.
+#[test]
+fn hostile_datagrams_are_refused_and_counted_without_a_late_reply() {
+    let mut cell = Cell::new("hostile", 4);
+    cell.driver();
+    cell.controller(&[]);
+    cell.daemon(true);
+    status(&cell, "the daemon answering", |s| s.joint_stamp_ns != 0);
+    let to = format!("127.0.0.1:{}", cell.port);
+    let foreign = UdpSocket::bind("127.0.0.2:0").unwrap();
+    let local = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let good = "<Rob TYPE=\"KUKA\"><AIPos A1=\"0\" A2=\"-90\" A3=\"90\" A4=\"0\" A5=\"0\" A6=\"0\"/><IPOC>5</IPOC></Rob>";
+    foreign.send_to(good.as_bytes(), &to).unwrap();
+    for bad in [
+        b"<Rob TYPE=\"KUKA\"><AIPos A1=\"0\" A2=".to_vec(),
+        good.replace("A3=\"90\"", "A3=\"ninety\"").into_bytes(),
+        vec![b'<'; 10_000],
+        b"\x00\x01\x02".to_vec(),
+        good.as_bytes().to_vec(), // IPOC 5: long behind the controller's
+    ] {
+        local.send_to(&bad, &to).unwrap();
+    }
+    let d = driver_status(&cell, "every datagram counted", |d| {
+        d.foreign >= 1 && d.malformed >= 4 && d.ipoc_backwards >= 1
+    });
+    assert_eq!(d.late_replies, 0);
+    cell.signal("daemon", libc::SIGINT);
+    assert_eq!(
+        cell.wait("daemon", Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        cell.logs()
+    );
+    smooth(&cell.finish());
+    let s = cell.summary("driver.json");
+    assert_eq!(s["foreign"], 1, "{s}");
+    let log = std::fs::read_to_string(cell.path("driver.log")).unwrap();
+    for needle in [
+        "not the configured controller",
+        "malformed packet",
+        "IPOC does not move on",
+    ] {
+        assert!(log.contains(needle), "{needle:?} not logged:\n{log}");
+    }
+}
+
+/// A controller that starts away from the rig file's start pose: the first set-point is
+/// where it stands, and nothing jumps.
+#[test]
+fn a_controller_starting_elsewhere_is_followed_from_where_it_stands() {
+    let mut cell = Cell::new("elsewhere", 5);
+    let start = [20.0, -80.0, 85.0, 5.0, 10.0, -5.0];
+    let arg = start.map(|d: f64| d.to_string()).join(",");
+    cell.driver();
+    cell.controller(&["--start-joints-deg", &arg]);
+    cell.daemon(true);
+    cell.mocap();
+    let names = ServiceNames::new(&cell.prefix);
+    let first = wait_for::<SetPointMsg>(
+        &cell,
+        &names.setpoint,
+        1,
+        Duration::from_secs(20),
+        "a set-point",
+        |_| true,
+    );
+    for i in 0..6 {
+        let want = start[i].to_radians();
+        // the arm stands at `start`: the first set-point is within a cycle at the limit of it
+        assert!(
+            (first.positions_rad[i] - want).abs() < 0.01,
+            "A{}: {} rad, the arm stands at {want}: {first:?}",
+            i + 1,
+            first.positions_rad[i]
+        );
+    }
+    driver_status(&cell, "200 replies", |d| d.sequence > 200);
+    cell.signal("mocap", libc::SIGINT);
+    cell.signal("daemon", libc::SIGINT);
+    assert_eq!(
+        cell.wait("daemon", Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        cell.logs()
+    );
+    smooth(&cell.finish());
+    let d = cell.summary("driver.json");
+    let s = d["start_deg"].as_array().unwrap();
+    for i in 0..6 {
+        assert!((s[i].as_f64().unwrap() - start[i]).abs() < 1e-5, "{d}");
+    }
+}
