@@ -442,8 +442,8 @@ fn a_controller_starting_elsewhere_is_followed_from_where_it_stands() {
         "a set-point",
         |_| true,
     );
-    for i in 0..6 {
-        let want = start[i].to_radians();
+    for (i, deg) in start.iter().enumerate() {
+        let want = deg.to_radians();
         // the arm stands at `start`: the first set-point is within a cycle at the limit of it
         assert!(
             (first.positions_rad[i] - want).abs() < 0.01,
