@@ -755,6 +755,10 @@ fn message_layouts_match_docs_ipc_md() {
             "robcap::GlobalMarkers::v2",
             std::mem::size_of::<GlobalMarkers>(),
         ),
+        (
+            "robcap::DriverStatus::v2",
+            std::mem::size_of::<DriverStatus>(),
+        ),
     ] {
         let line = doc
             .lines()

@@ -144,6 +144,22 @@ fn the_daemon_core_is_sans_io_and_does_not_panic() {
     assert!(bad.is_empty(), "{}", bad.join("\n"));
 }
 
+/// The RSI driver's and the simulated controller's decisions: no clock, socket, log or
+/// iceoryx2 either (their shells are `ipc::rsi`).
+#[test]
+fn the_rsi_cores_are_sans_io() {
+    let mut banned = IMPURE.to_vec();
+    banned.extend([
+        "monotonic_ns",
+        "iceoryx2",
+        "UdpSocket",
+        ".unwrap()",
+        "panic!",
+    ]);
+    let bad = violations("rsi", &["config", "core", "io", "ipc", "rsi"], &banned);
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}
+
 #[test]
 fn nothing_in_the_library_uses_the_cli() {
     let mut files = Vec::new();

@@ -226,3 +226,56 @@ fn a_daemon_tick_allocates_nothing() {
         "the ticks must follow, hold and stop: {states:?}"
     );
 }
+
+/// The RSI driver's cycle: a controller packet parsed (a reused quick-xml reader), its joint
+/// state, the set-point checked and the reply written — nothing allocated per packet once
+/// built (a malformed packet may allocate its error; a good one never does).
+#[test]
+fn an_rsi_cycle_allocates_nothing() {
+    use robcap::io::rsi::write_rob;
+    use robcap::ipc::messages::{SetPointMsg, SCHEMA_VERSION};
+    use robcap::rsi::driver::RsiDriver;
+    let cfg = robcap::config::rsi::load_rsi(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rsi.toml"),
+    )
+    .unwrap();
+    let ctl = cfg.controller;
+    let mut d = RsiDriver::new(cfg, 0.004, [1.0; 6], 5000);
+    let mut packet = Vec::with_capacity(2048);
+    let mut q = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0];
+    let mut cycle = |k: u64, packet: &mut Vec<u8>, q: &mut [f64; 6]| -> usize {
+        let t = 1_000_000 + k * 4_000_000;
+        write_rob(packet, q, q, 0, 1000 + k * 4);
+        let Some(js) = d.packet(packet, ctl, t) else {
+            return 0;
+        };
+        let mut sp_q = js.positions_rad;
+        sp_q[0] += 0.001 * ((k as f64) * 0.1).sin();
+        let sp = SetPointMsg {
+            schema: SCHEMA_VERSION,
+            state: 1,
+            sequence: k,
+            stamp_ns: t,
+            positions_rad: sp_q,
+            velocities_rad_s: [0.0; 6],
+            accelerations_rad_s2: [0.0; 6],
+            joint_stamp_ns: if k % 10 == 0 { 0 } else { t }, // now and then: a hold
+        };
+        let n = d.reply(Some(&sp)).map_or(0, |r| r.len());
+        d.sent(t + 100_000);
+        q[0] = sp_q[0].to_degrees();
+        d.events().count();
+        n
+    };
+    for k in 0..10 {
+        cycle(k, &mut packet, &mut q);
+    }
+    let (bytes, n) = counted(|| {
+        (10..2000)
+            .map(|k| cycle(k, &mut packet, &mut q))
+            .sum::<usize>()
+    });
+    assert_eq!(n, 0, "{n} allocations in 1990 RSI cycles");
+    assert!(bytes > 1990 * 60, "replies were written: {bytes} bytes");
+    assert!(d.counts().holds > 100 && d.counts().replies >= 2000);
+}

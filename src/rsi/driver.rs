@@ -3,7 +3,7 @@
 //! daemon's set-point for this cycle if it came in time and is safe to send, else a hold.
 //! Time is an argument; nothing here allocates once built, logs or panics on input.
 
-use std::net::IpAddr;
+use ::core::net::IpAddr;
 
 use serde::Serialize;
 
