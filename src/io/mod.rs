@@ -2,6 +2,7 @@
 //! samples). Configuration files are in [`crate::config`].
 
 pub mod c3d;
+pub mod coda;
 pub mod csv;
 pub mod dataset;
 pub mod handeye;
