@@ -13,6 +13,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod cli;
+pub mod coda;
 pub mod config;
 pub mod control;
 pub mod core;

@@ -8,6 +8,7 @@
 //! validated. Every mistake is one [`ConfigError`] that names the file, and for a bad value
 //! the table, key and value at fault. Millimetres and degrees end here; the types are SI.
 
+pub mod coda;
 pub mod evaluate;
 pub mod follow;
 pub mod launch;
