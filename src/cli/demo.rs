@@ -13,12 +13,19 @@ pub struct Args {
     pub out: PathBuf,
     /// Drive a simulated KUKA KR C4 over RSI (UDP on loopback, through `rsi-driver`)
     /// instead of the shared-memory `sim-driver` (launch/rsi.toml).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "wire")]
     pub rsi: bool,
+    /// The whole chain over the real parts' protocols: a simulated CX1 over CODA RTnet
+    /// (`sim-coda` → `coda-bridge`) and the KR C4 over RSI (launch/wire.toml).
+    #[arg(long)]
+    pub wire: bool,
 }
 
 pub fn live(a: &Args) -> CliResult {
-    let robot = if a.rsi {
+    let robot = if a.wire {
+        println!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — a simulated CX1 over CODA RTnet, the bridge, the daemon, the RSI driver and a simulated KR C4: five processes over the real protocols");
+        crate::ipc::demo::Robot::Wire
+    } else if a.rsi {
         println!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — a simulated KR C4 over RSI (UDP), the RSI driver, the daemon and the Mocap as four processes");
         crate::ipc::demo::Robot::Rsi
     } else {

@@ -3,6 +3,7 @@
 //! an exit code. Nothing in the library imports this module.
 
 mod calibrate;
+mod coda;
 mod command;
 mod convert;
 mod daemon;
@@ -73,6 +74,13 @@ pub enum Command {
     /// a servo lag within the joint limits, and stops like the real controller after too
     /// many late replies.
     SimRsi(rsi::SimArgs),
+    /// The CODA RTnet bridge: the Codamotion CX1's 3D results (UDP from the RTnet server)
+    /// as robcap marker frames, exposure times from the device tick (docs/coda.md).
+    CodaBridge(coda::BridgeArgs),
+    /// A simulated CX1: plays a recording as sim-mocap does, sent as CODA RTnet
+    /// 3DRESULT_EXT datagrams to the bridge (byte order, units, drops, duplicates,
+    /// reordering on request).
+    SimCoda(coda::SimArgs),
     /// A simulated mobile Mocap: plays a recording as the subject and publishes what the
     /// moving bar sees, from the robot state it reads; exits at the end of the recording.
     SimMocap(sim::MocapArgs),
@@ -270,6 +278,8 @@ pub fn run(cli: Cli) -> CliResult {
         Command::SimDriver(a) => sim::driver(&a),
         Command::SimMocap(a) => sim::mocap(&a),
         Command::RsiDriver(a) => rsi::driver(&a),
+        Command::CodaBridge(a) => coda::bridge(&a),
+        Command::SimCoda(a) => coda::sim(&a),
         Command::SimRsi(a) => rsi::sim(&a),
         Command::Launch(a) => launch::run(&a),
         Command::Export(a) => export::run(&a),

@@ -103,6 +103,11 @@ pub fn driver(a: &DriverArgs) -> CliResult {
 }
 
 pub fn mocap(a: &MocapArgs) -> CliResult {
+    mocap_to(a, crate::ipc::sim::MocapOutput::Markers)
+}
+
+/// The simulated Mocap, its frames sent to `output`.
+pub fn mocap_to(a: &MocapArgs, output: crate::ipc::sim::MocapOutput) -> CliResult {
     let rig = crate::config::rig::load_rig(&a.config)?;
     for (flag, p) in [("--summary", &a.summary), ("--truth-csv", &a.truth_csv)] {
         if let Some(p) = p {
@@ -118,6 +123,7 @@ pub fn mocap(a: &MocapArgs) -> CliResult {
         a.seed,
         a.summary.clone(),
         a.truth_csv.clone(),
+        output,
     )?;
     tracing::info!(
         frames = s.frames,

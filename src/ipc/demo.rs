@@ -42,6 +42,9 @@ pub enum Robot {
     SimDriver,
     /// A simulated KR C4 over RSI through `rsi-driver` (`launch/rsi.toml`).
     Rsi,
+    /// Both real protocols: a simulated CX1 over CODA RTnet through `coda-bridge`, and the
+    /// KR C4 over RSI (`launch/wire.toml`).
+    Wire,
 }
 
 /// The summaries each launch leaves, besides the daemon's and the Mocap's.
@@ -49,6 +52,11 @@ fn driver_files(robot: Robot) -> &'static [&'static str] {
     match robot {
         Robot::SimDriver => &["driver_summary.json"],
         Robot::Rsi => &["rsi_driver_summary.json", "sim_rsi_summary.json"],
+        Robot::Wire => &[
+            "rsi_driver_summary.json",
+            "sim_rsi_summary.json",
+            "coda_bridge_summary.json",
+        ],
     }
 }
 
@@ -61,6 +69,7 @@ pub fn run(out: &Path, robot: Robot) -> IpcResult<DemoReport> {
         "driver_summary.json",
         "rsi_driver_summary.json",
         "sim_rsi_summary.json",
+        "coda_bridge_summary.json",
         "daemon_summary.json",
         "mocap_summary.json",
         "mocap_truth.csv",
@@ -75,6 +84,10 @@ pub fn run(out: &Path, robot: Robot) -> IpcResult<DemoReport> {
         Robot::Rsi => crate::config::launch::parse_launch(
             include_str!("../../launch/rsi.toml"),
             Path::new("launch/rsi.toml (embedded)"),
+        )?,
+        Robot::Wire => crate::config::launch::parse_launch(
+            include_str!("../../launch/wire.toml"),
+            Path::new("launch/wire.toml (embedded)"),
         )?,
     };
     let vars: BTreeMap<String, String> = [
@@ -126,10 +139,10 @@ impl DemoReport {
     pub fn render(&self) -> String {
         let (d, m) = (&self.daemon, &self.mocap);
         let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
-        let mut s = String::from(if self.driver.len() == 2 {
-            "\n== robcap demo: the closed loop over KUKA RSI (a simulated KR C4) ==\n"
-        } else {
-            "\n== robcap demo: the closed loop over shared memory ==\n"
+        let mut s = String::from(match self.driver.len() {
+            3 => "\n== robcap demo: the whole chain over CODA RTnet and KUKA RSI (a simulated CX1 and KR C4) ==\n",
+            2 => "\n== robcap demo: the closed loop over KUKA RSI (a simulated KR C4) ==\n",
+            _ => "\n== robcap demo: the closed loop over shared memory ==\n",
         });
         s += &format!("frames played by the Mocap        {}\n", m["frames"]);
         s += &format!(
@@ -183,7 +196,7 @@ impl DemoReport {
                     pct(&r["answer_latency_us"])
                 );
             }
-            [d, c] => {
+            [d, c, ..] => {
                 s += &format!(
                     "RSI packets answered              {} ({} held: {} without a set-point in time, {} jumps, {} outside the window)\n",
                     d["replies"], d["holds"], d["holds_no_setpoint"], d["holds_jump"], d["holds_window"]
@@ -210,6 +223,30 @@ impl DemoReport {
                 );
             }
             _ => {}
+        }
+        if let [_, _, b] = self.driver.as_slice() {
+            s += &format!(
+                "CODA datagrams → frames           {} → {} at {:.1} Hz ({} dropped: {} repeated ticks, {} malformed, {} foreign)\n",
+                b["datagrams"],
+                b["frames"],
+                f(&b["decoded_rate_hz"]),
+                f(&b["repeated_ticks"]) + f(&b["malformed"]) + f(&b["foreign"]) + f(&b["unknown_packets"]) + f(&b["other_unit"]),
+                b["repeated_ticks"],
+                f(&b["malformed"]) + f(&b["unknown_packets"]),
+                b["foreign"]
+            );
+            s += &format!(
+                "bridge: datagram → frame out      {}; inter-arrival p50 {:.1} ms, p99 {:.1} ms\n",
+                pct(&b["receipt_to_publish_us"]),
+                f(&b["inter_arrival_us"]["p50"]) * 1e-3,
+                f(&b["inter_arrival_us"]["p99"]) * 1e-3
+            );
+            s += &format!(
+                "exposure → RSI reply              ≈ p50 {:.2} ms (exposure → set-point p50 {:.2} ms + the RSI round trip p50 {:.2} ms)\n",
+                f(&d["end_to_end_latency_ms"]["p50"]) + f(&self.driver[0]["answered_reply_time_us"]["p50"]) * 1e-3,
+                f(&d["end_to_end_latency_ms"]["p50"]),
+                f(&self.driver[0]["answered_reply_time_us"]["p50"]) * 1e-3
+            );
         }
         s += &format!(
             "wrote {}",

@@ -195,6 +195,24 @@ pub struct MocapSummary {
     pub centring_error_mm: crate::core::stats::Percentiles,
     /// Frames where the driver's joint state had not yet arrived (the bar assumed at start).
     pub frames_without_robot: usize,
+    /// The first frame's exposure (ns, CLOCK_MONOTONIC); frame k (sequence k) was exposed
+    /// at this + (k − 1) / rate: the truth a bridge's exposure estimates are checked against.
+    pub first_exposure_ns: u64,
+    /// Frames a sink dropped on purpose (`sim-coda --drop-every`).
+    pub dropped_on_purpose: u64,
+}
+
+/// Where the simulated Mocap's frames go.
+pub enum MocapOutput {
+    /// robcap's marker service (`sim-mocap`).
+    Markers,
+    /// CODA RTnet datagrams over UDP, as a CX1 sends them (`sim-coda`).
+    Coda(super::coda::CodaSink),
+}
+
+enum Sink {
+    Markers(iceoryx2::port::publisher::Publisher<ipc::Service, MarkerFrame, ()>),
+    Coda(super::coda::CodaSink),
 }
 
 /// Plays `traj` (already placed in F) and exits at its end.
@@ -205,14 +223,24 @@ pub fn run_mocap(
     seed: u64,
     summary: Option<PathBuf>,
     truth_csv: Option<PathBuf>,
+    output: MocapOutput,
 ) -> IpcResult<MocapSummary> {
     super::ignore_hangup();
     clean_dead_nodes();
     let names = ServiceNames::new(prefix);
     let node = node("robcap-sim-mocap")?;
-    let Some((marker_pub, joint_sub)) = wait_for(&node, || {
+    let Some((mut sink, joint_sub)) = wait_for(&node, || {
+        let sink = match &output {
+            MocapOutput::Markers => Some(Sink::Markers(publisher::<MarkerFrame>(
+                &node,
+                &names.markers,
+                2,
+                Role::Peer,
+            )?)),
+            MocapOutput::Coda(_) => None,
+        };
         Ok((
-            publisher::<MarkerFrame>(&node, &names.markers, 2, Role::Peer)?,
+            sink,
             subscriber::<JointState>(&node, &names.joint_state, 2, Role::Peer)?,
         ))
     })?
@@ -222,6 +250,9 @@ pub fn run_mocap(
             detail: "stopped before the daemon created its services".into(),
         });
     };
+    if let MocapOutput::Coda(c) = output {
+        sink = Some(Sink::Coda(c));
+    }
     let mut mocap = MocapSim::new(rig.mocap.clone(), 1, seed);
     let period = 1.0 / rig.mocap.rate_hz;
     let t0 = monotonic_ns();
@@ -315,7 +346,13 @@ pub fn run_mocap(
         }
         while pending.front().is_some_and(|(arrival, _)| *arrival <= now) {
             if let Some((_, f)) = pending.pop_front() {
-                let _ = marker_pub.send_copy(f);
+                match sink.as_mut() {
+                    Some(Sink::Markers(p)) => {
+                        let _ = p.send_copy(f);
+                    }
+                    Some(Sink::Coda(c)) => c.send(&f),
+                    None => {}
+                }
             }
         }
         CallbackProgression::Continue
@@ -330,6 +367,11 @@ pub fn run_mocap(
         visible_fraction: seen as f64 / n,
         centring_error_mm: crate::core::stats::percentiles(&mut errs),
         frames_without_robot: no_robot,
+        first_exposure_ns: t0,
+        dropped_on_purpose: match &sink {
+            Some(Sink::Coda(c)) => c.dropped,
+            _ => 0,
+        },
     };
     if let Some(path) = &truth_csv {
         if let Some(e) = row_error {
