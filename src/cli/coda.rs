@@ -75,5 +75,5 @@ pub fn sim(a: &SimArgs) -> CliResult {
         },
         "127.0.0.1:0".parse().expect("a literal address"),
     )?;
-    super::sim::mocap_to(&a.mocap, crate::ipc::sim::MocapOutput::Coda(sink))
+    super::sim::mocap_to(&a.mocap, crate::ipc::sim::MocapOutput::Coda(Box::new(sink)))
 }

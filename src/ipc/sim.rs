@@ -207,12 +207,12 @@ pub enum MocapOutput {
     /// robcap's marker service (`sim-mocap`).
     Markers,
     /// CODA RTnet datagrams over UDP, as a CX1 sends them (`sim-coda`).
-    Coda(super::coda::CodaSink),
+    Coda(Box<super::coda::CodaSink>),
 }
 
 enum Sink {
     Markers(iceoryx2::port::publisher::Publisher<ipc::Service, MarkerFrame, ()>),
-    Coda(super::coda::CodaSink),
+    Coda(Box<super::coda::CodaSink>),
 }
 
 /// Plays `traj` (already placed in F) and exits at its end.
