@@ -23,11 +23,16 @@ pub struct TickClock {
     offset_ns: Option<f64>,
     first: Option<(f64, u64)>,
     last_exposure: u64,
+    far: u32,
+    /// Times the mapping started afresh on its own (ten frames far off it).
+    pub resets: u64,
 }
 
 /// Of the excess of a sample over the envelope, the share taken each frame: follows a
 /// drift of up to ~1e-3 of the excess per frame, ignores single late arrivals.
 const LEAK: f64 = 1e-3;
+/// Above the envelope by more than this, a frame is not late but mapped wrongly.
+const FAR_NS: f64 = 100e6;
 
 impl TickClock {
     pub fn new(tick_s: f64, latency_s: f64) -> Self {
@@ -37,6 +42,8 @@ impl TickClock {
             offset_ns: None,
             first: None,
             last_exposure: 0,
+            far: 0,
+            resets: 0,
         }
     }
 
@@ -44,12 +51,23 @@ impl TickClock {
     pub fn reset(&mut self) {
         self.offset_ns = None;
         self.first = None;
+        self.far = 0;
     }
 
     /// The exposure of `tick`, given its datagram arrived at `arrival_ns`.
     pub fn exposure(&mut self, tick: u32, arrival_ns: u64) -> u64 {
         let t_dev = tick as f64 * self.period_ns;
         let sample = arrival_ns as f64 - t_dev;
+        // ten frames in a row far above the envelope: the device's tick no longer maps as
+        // it did (a restart, a jump back), not jitter — start afresh
+        match self.offset_ns {
+            Some(o) if sample - o > FAR_NS => self.far += 1,
+            _ => self.far = 0,
+        }
+        if self.far >= 10 {
+            self.reset();
+            self.resets += 1;
+        }
         let offset = match self.offset_ns {
             Some(o) if sample < o => sample,
             Some(o) => o + LEAK * (sample - o),
@@ -111,7 +129,10 @@ pub struct Counts {
     pub not_markers: u64,
     pub other_unit: u64,
     pub repeated_ticks: u64,
+    /// The tick went back after a silence, or far back: a restarted server.
     pub tick_restarts: u64,
+    /// The tick clock started afresh because ten frames in a row were far off it.
+    pub clock_resets: u64,
 }
 
 pub struct Bridge {
@@ -224,8 +245,12 @@ impl Bridge {
         let tick = p.header.tick;
         if let Some(last) = self.last_tick {
             if tick <= last {
-                // far back: the server restarted its tick; near: a repeat or a reordering
-                if (last - tick) as f64 > self.cfg.rate_hz {
+                // far back, or back after a silence: the server restarted its tick; near
+                // and in the stream's flow: a repeat or a reordering
+                let silent = self
+                    .last_arrival
+                    .is_some_and(|a| arrival_ns.saturating_sub(a) > 200_000_000);
+                if (last - tick) as f64 > self.cfg.rate_hz || silent {
                     self.counts.tick_restarts += 1;
                     self.clock.reset();
                     self.tell(Event::TickRestart {
@@ -269,7 +294,10 @@ impl Bridge {
     }
 
     pub fn counts(&self) -> Counts {
-        self.counts
+        Counts {
+            clock_resets: self.clock.resets,
+            ..self.counts
+        }
     }
 
     pub fn byte_order(&self) -> Option<ByteOrder> {

@@ -357,6 +357,20 @@ pub fn run_mocap(
         }
         CallbackProgression::Continue
     });
+    // the frames still in flight (the Mocap's latency) are delivered, not lost
+    while let Some((arrival, f)) = pending.pop_front() {
+        let now = monotonic_ns();
+        if arrival > now {
+            std::thread::sleep(Duration::from_nanos(arrival - now));
+        }
+        match sink.as_mut() {
+            Some(Sink::Markers(p)) => {
+                let _ = p.send_copy(f);
+            }
+            Some(Sink::Coda(c)) => c.send(&f),
+            None => {}
+        }
+    }
     tracing::info!(?r, frames, "simulated Mocap finished the recording");
     let n = with_truth.max(1) as f64;
     let s = MocapSummary {

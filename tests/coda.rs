@@ -1,0 +1,341 @@
+//! The chain over CODA RTnet as real processes: `sim-coda` (a simulated CX1 over UDP) →
+//! `coda-bridge` → the daemon (→ `sim-driver`, or RSI in `demo --wire`). True exposures,
+//! no frame lost but on purpose, a stream that stops and resumes (its tick restarting),
+//! hostile datagrams, another byte order and several units.
+
+use std::net::UdpSocket;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use robcap::ipc::messages::*;
+use robcap::ipc::{node, subscriber, Role};
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+struct Chain {
+    _serial: std::sync::MutexGuard<'static, ()>,
+    prefix: String,
+    port: u16,
+    dir: tempfile::TempDir,
+    coda: String,
+    children: Vec<(String, Child)>,
+}
+
+impl Chain {
+    fn new(test: &str, offset: u16) -> Self {
+        let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let dir = tempfile::tempdir().unwrap();
+        let port = 30000 + (std::process::id() % 1000) as u16 * 10 + offset;
+        let text = std::fs::read_to_string(root().join("config/coda.toml")).unwrap();
+        let coda = dir.path().join("coda.toml");
+        std::fs::write(
+            &coda,
+            text.replace("127.0.0.1:7000", &format!("127.0.0.1:{port}")),
+        )
+        .unwrap();
+        Self {
+            _serial: serial,
+            prefix: format!("robcap-codatest-{}-{test}", std::process::id()),
+            port,
+            coda: coda.to_str().unwrap().to_string(),
+            dir,
+            children: Vec::new(),
+        }
+    }
+    fn path(&self, name: &str) -> String {
+        self.dir.path().join(name).to_str().unwrap().to_string()
+    }
+    fn spawn(&mut self, name: &str, args: &[&str]) {
+        let log = std::fs::File::create(self.path(&format!("{name}.log"))).unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_robcap"))
+            .args(args)
+            .args(["--services", &self.prefix])
+            .current_dir(root())
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap();
+        self.children.push((name.to_string(), child));
+    }
+    /// The daemon, the simulated robot and the bridge.
+    fn start(&mut self) {
+        let (d, b, c) = (
+            self.path("daemon.json"),
+            self.path("bridge.json"),
+            self.coda.clone(),
+        );
+        self.spawn("daemon", &["daemon", "--enable", "--summary", &d]);
+        self.spawn("driver", &["sim-driver"]);
+        self.spawn("bridge", &["coda-bridge", "--config", &c, "--summary", &b]);
+    }
+    fn cx1(&mut self, extra: &[&str]) {
+        let (m, c) = (self.path("cx1.json"), self.coda.clone());
+        let mut args = vec![
+            "sim-coda",
+            "--coda",
+            &c,
+            "--trajectory",
+            "data/Vicon.c3d",
+            "--marker",
+            "Daphnee:WRIST",
+            "--summary",
+            &m,
+        ];
+        args.extend_from_slice(extra);
+        self.spawn("cx1", &args);
+    }
+    fn child(&mut self, name: &str) -> &mut Child {
+        &mut self
+            .children
+            .iter_mut()
+            .rev()
+            .find(|(n, _)| n == name)
+            .unwrap()
+            .1
+    }
+    fn signal(&mut self, name: &str, sig: i32) {
+        let id = self.child(name).id();
+        // SAFETY: signalling our own child.
+        unsafe { libc::kill(id as i32, sig) };
+    }
+    fn wait(&mut self, name: &str, limit: Duration) -> Option<i32> {
+        let deadline = Instant::now() + limit;
+        loop {
+            if let Ok(Some(s)) = self.child(name).try_wait() {
+                return s.code();
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{name} did not exit\n{}",
+                self.logs()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    fn logs(&self) -> String {
+        ["cx1", "bridge", "daemon", "driver"]
+            .iter()
+            .map(|n| {
+                let t = std::fs::read_to_string(self.path(&format!("{n}.log"))).unwrap_or_default();
+                format!("--- {n}\n{t}")
+            })
+            .collect()
+    }
+    fn json(&self, name: &str) -> serde_json::Value {
+        let p = self.path(name);
+        let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p}: {e}\n{}", self.logs()));
+        serde_json::from_str(&t).unwrap()
+    }
+    /// Stops the bridge and the daemon; returns the bridge's summary.
+    fn finish(&mut self) -> serde_json::Value {
+        for n in ["bridge", "daemon"] {
+            self.signal(n, libc::SIGINT);
+            assert_eq!(
+                self.wait(n, Duration::from_secs(30)),
+                Some(0),
+                "{}",
+                self.logs()
+            );
+        }
+        self.json("bridge.json")
+    }
+}
+
+impl Drop for Chain {
+    fn drop(&mut self) {
+        for (_, c) in self.children.iter_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn wait_status(c: &Chain, what: &str, mut cond: impl FnMut(&Status) -> bool) -> Status {
+    let n = node("robcap-codatest").unwrap();
+    let name = ServiceNames::new(&c.prefix).status;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let sub = loop {
+        match subscriber::<Status>(&n, &name, 1, Role::Peer) {
+            Ok(s) => break s,
+            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
+            Err(e) => panic!("{e}"),
+        }
+    };
+    loop {
+        while let Ok(Some(s)) = sub.receive() {
+            if cond(&s) {
+                return *s;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no status where {what}\n{}",
+            c.logs()
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+/// Every frame sim-coda sent arrives, with the exposure it was taken at (within 1 ms after
+/// the first second), and the bridge's own time stays far under a cycle.
+#[test]
+fn exposures_are_true_and_no_frame_is_lost() {
+    let mut c = Chain::new("exposure", 1);
+    c.start();
+    wait_status(&c, "the daemon up", |_| true);
+    let n = node("robcap-codatest-markers").unwrap();
+    let names = ServiceNames::new(&c.prefix);
+    let markers = subscriber::<MarkerFrame>(&n, &names.markers, 2, Role::Peer).unwrap();
+    c.cx1(&[]);
+    let mut seen = Vec::new();
+    loop {
+        while let Ok(Some(f)) = markers.receive() {
+            seen.push((f.sequence, f.exposure_ns));
+        }
+        if let Ok(Some(code)) = c.child("cx1").try_wait() {
+            assert_eq!(code.code(), Some(0), "{}", c.logs());
+            std::thread::sleep(Duration::from_millis(50)); // the last frames in flight
+            while let Ok(Some(f)) = markers.receive() {
+                seen.push((f.sequence, f.exposure_ns));
+            }
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let truth = c.json("cx1.json");
+    let b = c.finish();
+    let frames = truth["frames"].as_u64().unwrap();
+    assert_eq!(b["frames"].as_u64().unwrap(), frames, "{b}\n{truth}");
+    assert_eq!(b["malformed"], 0);
+    let t0 = truth["first_exposure_ns"].as_u64().unwrap();
+    let mut checked = 0;
+    for (seq, exposure) in &seen {
+        let want = t0 + (seq - 1) * 10_000_000;
+        if want > t0 + 1_000_000_000 {
+            let err = exposure.abs_diff(want);
+            assert!(err < 1_000_000, "frame {seq}: exposure off by {err} ns");
+            checked += 1;
+        }
+    }
+    assert!(checked > 400, "{checked} frames checked");
+    assert!(
+        b["receipt_to_publish_us"]["p99"].as_f64().unwrap() < 1000.0,
+        "{b}"
+    );
+}
+
+/// The CX1 stops (killed) and a new one starts, its tick from the beginning again: the
+/// daemon holds, then follows; the bridge counts the restart.
+#[test]
+fn a_stream_that_stops_and_restarts_is_held_then_followed() {
+    let mut c = Chain::new("restart", 2);
+    c.start();
+    c.cx1(&[]);
+    wait_status(&c, "following", |s| s.state == 1);
+    c.signal("cx1", libc::SIGKILL);
+    c.wait("cx1", Duration::from_secs(5));
+    wait_status(&c, "holding", |s| s.state == 2);
+    c.cx1(&[]);
+    wait_status(&c, "following again", |s| s.state == 1);
+    c.signal("cx1", libc::SIGINT);
+    c.wait("cx1", Duration::from_secs(10));
+    let b = c.finish();
+    assert_eq!(b["tick_restarts"], 1, "{b}");
+}
+
+/// Garbage, a datagram from another address, an unknown packet ID: dropped and counted;
+/// the daemon goes on following.
+#[test]
+fn hostile_datagrams_are_dropped_and_counted() {
+    let mut c = Chain::new("hostile", 3);
+    c.start();
+    c.cx1(&[]);
+    wait_status(&c, "following", |s| s.state == 1);
+    let to = format!("127.0.0.1:{}", c.port);
+    let foreign = UdpSocket::bind("127.0.0.2:0").unwrap();
+    let local = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut good = Vec::new();
+    robcap::io::coda::encode_ext(
+        &mut good,
+        robcap::io::coda::ByteOrder::Big,
+        robcap::io::coda::Header {
+            device: 1,
+            packet: 2,
+            tick: 4_000_000_000,
+            page: 0,
+        },
+        &[robcap::io::coda::MarkerOut {
+            position_mm: Some([0.0, 0.0, 9000.0]),
+            intensities: &[90, 90, 90],
+            residuals_um: &[],
+        }],
+        [0; 4],
+    );
+    foreign.send_to(&good, &to).unwrap();
+    let mut unknown = good.clone();
+    unknown[3] = 99;
+    for bad in [vec![0u8; 7], vec![0xAB; 5000], good[..30].to_vec(), unknown] {
+        local.send_to(&bad, &to).unwrap();
+    }
+    let s = wait_status(&c, "following after", |s| s.state == 1);
+    assert_eq!(s.ignored_marker_frames, 0);
+    c.signal("cx1", libc::SIGINT);
+    c.wait("cx1", Duration::from_secs(10));
+    let b = c.finish();
+    assert_eq!(b["foreign"], 1, "{b}");
+    assert!(b["malformed"].as_u64().unwrap() >= 2, "{b}");
+    assert_eq!(b["unknown_packets"], 1, "{b}");
+}
+
+/// Little-endian, two units, frames dropped, duplicated and reordered on purpose: the
+/// order is detected, the other unit skipped, repeats and late ones dropped and counted,
+/// and every other frame arrives.
+#[test]
+fn another_byte_order_units_and_a_faulty_network() {
+    let mut c = Chain::new("faults", 4);
+    c.start();
+    wait_status(&c, "the daemon up", |_| true);
+    c.cx1(&[
+        "--byte-order",
+        "little",
+        "--units",
+        "2",
+        "--drop-every",
+        "50",
+        "--duplicate-every",
+        "30",
+        "--reorder-every",
+        "70",
+    ]);
+    assert_eq!(
+        c.wait("cx1", Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        c.logs()
+    );
+    let truth = c.json("cx1.json");
+    std::thread::sleep(Duration::from_millis(50)); // the last datagrams in flight
+    let b = c.finish();
+    assert_eq!(b["byte_order"], "little", "{b}");
+    let frames = truth["frames"].as_u64().unwrap();
+    let dropped = truth["dropped_on_purpose"].as_u64().unwrap();
+    assert!(dropped >= 10, "{truth}");
+    assert!(
+        b["other_unit"].as_u64().unwrap() >= frames - dropped - 10,
+        "{b}"
+    );
+    assert!(b["repeated_ticks"].as_u64().unwrap() > 0, "{b}");
+    // a reordered frame arrives after its successor: dropped as older, counted
+    let reordered = frames / 70;
+    let got = b["frames"].as_u64().unwrap();
+    assert!(
+        got + dropped + reordered >= frames && got + dropped <= frames,
+        "{got} frames of {frames}, {dropped} dropped on purpose, {reordered} reordered: {b}"
+    );
+}
