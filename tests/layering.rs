@@ -160,6 +160,22 @@ fn the_rsi_cores_are_sans_io() {
     assert!(bad.is_empty(), "{}", bad.join("\n"));
 }
 
+/// The CODA bridge's decisions: no clock, socket, log or iceoryx2 either (its shell is
+/// `ipc::coda`).
+#[test]
+fn the_coda_core_is_sans_io() {
+    let mut banned = IMPURE.to_vec();
+    banned.extend([
+        "monotonic_ns",
+        "iceoryx2",
+        "UdpSocket",
+        ".unwrap()",
+        "panic!",
+    ]);
+    let bad = violations("coda", &["config", "core", "io", "ipc"], &banned);
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}
+
 #[test]
 fn nothing_in_the_library_uses_the_cli() {
     let mut files = Vec::new();

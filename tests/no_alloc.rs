@@ -279,3 +279,51 @@ fn an_rsi_cycle_allocates_nothing() {
     assert!(bytes > 1990 * 60, "replies were written: {bytes} bytes");
     assert!(d.counts().holds > 100 && d.counts().replies >= 2000);
 }
+
+/// The CODA bridge's datagram → marker frame: decoded in place, the tick clock, the map
+/// into the camera frame — nothing allocated per datagram.
+#[test]
+fn a_coda_datagram_allocates_nothing() {
+    use robcap::io::coda::{encode_ext, ByteOrder, Header, MarkerOut};
+    let cfg = robcap::config::coda::load_coda(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/coda.toml"),
+    )
+    .unwrap();
+    let server = cfg.server;
+    let mut bridge = robcap::coda::Bridge::new(cfg, 5000);
+    let datagrams: Vec<Vec<u8>> = (0..2000u32)
+        .map(|k| {
+            let mut out = Vec::new();
+            encode_ext(
+                &mut out,
+                ByteOrder::Big,
+                Header {
+                    device: 1,
+                    packet: 2,
+                    tick: 100 + k,
+                    page: 0,
+                },
+                &[MarkerOut {
+                    position_mm: (k % 7 != 0).then_some([100.0, -5.0, 3000.0 + k as f32]),
+                    intensities: &[90, 90, 90],
+                    residuals_um: &[],
+                }],
+                [0; 4],
+            );
+            out
+        })
+        .collect();
+    let (frames, n) = counted(|| {
+        let mut valid = 0;
+        for (k, d) in datagrams.iter().enumerate() {
+            let t = 1_000_000_000 + k as u64 * 10_000_000 + (k as u64 % 3) * 500_000;
+            if let Some(f) = bridge.datagram(d, server, t) {
+                valid += f.valid[0] as usize;
+            }
+            bridge.events().count();
+        }
+        valid
+    });
+    assert_eq!(n, 0, "{n} allocations in 2000 datagrams");
+    assert!(frames > 1500 && frames < 2000, "{frames}");
+}

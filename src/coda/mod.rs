@@ -2,7 +2,7 @@
 //! exposure in the host's clock from the device tick, and the `MarkerFrame` it becomes.
 //! The shell is `ipc::coda` (`robcap coda-bridge`); the wire format `io::coda`.
 
-use std::net::IpAddr;
+use ::core::net::IpAddr;
 
 use nalgebra::{Rotation3, Vector3};
 use serde::Serialize;
