@@ -458,3 +458,38 @@ fn a_stale_robot_state_while_idle_does_not_flap() {
     assert_eq!(changes, 0);
     assert_eq!(last, State::Idle);
 }
+
+/// An arm that stops following its set-points (an RSI driver holding after a late answer,
+/// a stalled servo) while the plan moves on: the plan stops with a tracking-error fault
+/// within the limits, and once at rest the set-point is the arm again — the plan never
+/// runs away from the arm.
+#[test]
+fn an_arm_that_does_not_follow_stops_the_plan_with_a_fault() {
+    let mut b = Bench::new();
+    let target = b.rig.start_centre() + Vector3::new(0.0, -1.5, 0.0);
+    let mut prev = b.tick(Some(target), true, true, false).setpoint;
+    for _ in 0..100 {
+        prev = b.tick(Some(target), true, true, false).setpoint;
+    }
+    assert!(
+        prev.qd.iter().any(|v| v.abs() > 0.05),
+        "the plan should be moving"
+    );
+    // the arm freezes where it is
+    let frozen = b.q;
+    let mut reason = None;
+    let mut last = None;
+    for _ in 0..2000 {
+        b.q = frozen;
+        b.qd = [0.0; 6];
+        let r = b.tick(Some(target), true, true, false);
+        within_limits(&b.rig, &prev, &r.setpoint);
+        prev = r.setpoint;
+        reason = reason.or(r.stop_reason);
+        last = Some(r);
+    }
+    let last = last.unwrap();
+    assert_eq!(reason, Some(StopReason::TrackingError));
+    assert_eq!(last.state, State::Faulted);
+    assert_eq!(last.setpoint.q, frozen, "at rest, the set-point is the arm");
+}

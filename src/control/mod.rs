@@ -340,6 +340,7 @@ impl Controller {
                 SetPoint::default(),
             );
         };
+        self.check_tracking(&sp, robot);
         let rejected = self.estimate(inp.markers);
         let (prediction, fresh) = self.predict(now);
         let was = self.mode.state;
@@ -420,6 +421,25 @@ impl Controller {
             }
         }
         robot
+    }
+
+    /// While a plan is in motion, the measured arm must stay near it: one that does not
+    /// follow its set-points (a driver holding, a stalled servo) stops the plan with a
+    /// fault, and the set-point becomes the arm again once at rest.
+    fn check_tracking(&mut self, sp: &SetPoint, robot: Option<RobotState>) {
+        let Some(r) = robot else {
+            return;
+        };
+        if !matches!(
+            self.mode.state,
+            State::Following | State::Holding | State::Stopping
+        ) {
+            return;
+        }
+        let far = (0..N_JOINTS).any(|i| (sp.q[i] - r.q[i]).abs() > self.cfg.max_tracking_error_rad);
+        if far {
+            self.supervise(Event::Stop(StopReason::TrackingError));
+        }
     }
 
     /// Markers into the estimator, each at the bar pose of its exposure; returns how many

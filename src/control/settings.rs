@@ -47,6 +47,10 @@ pub struct FollowSettings {
     pub marker_timeout_s: f64,
     /// Robot states older than this: stop (s).
     pub robot_timeout_s: f64,
+    /// The measured arm this far from the plan on any joint while a plan is in motion
+    /// (rad): the arm is not following (a driver holding, a stalled servo) — stop, fault,
+    /// and re-anchor to the arm once at rest.
+    pub max_tracking_error_rad: f64,
     /// Estimator: acceleration noise density (m²/s³), measurement noise (m), outlier gate
     /// (standard deviations), and rejections in a row after which the track restarts.
     pub process_noise: f64,
@@ -83,6 +87,7 @@ impl Default for FollowSettings {
             separation_gain: 2.0,
             marker_timeout_s: 0.25,
             robot_timeout_s: 0.05,
+            max_tracking_error_rad: 0.15,
             process_noise: 5.0,
             measurement_noise_m: 0.0005,
             gate_sigma: 6.0,
@@ -150,7 +155,7 @@ impl FollowSettings {
         // inside a range a real rig can use (`config/follow.toml` states them).
         let g = self.gain;
         let d = self.dead_band_m;
-        let ranges: [(&'static str, f64, f64, f64, bool); 29] = [
+        let ranges: [(&'static str, f64, f64, f64, bool); 30] = [
             ("effect_latency_s", self.effect_latency_s, 0.0, 1.0, true),
             ("gain", g[0], 0.0, 100.0, true),
             ("gain", g[1], 0.0, 100.0, true),
@@ -204,6 +209,13 @@ impl FollowSettings {
             ("separation_gain", self.separation_gain, 0.0, 100.0, false),
             ("marker_timeout_s", self.marker_timeout_s, 0.0, 10.0, false),
             ("robot_timeout_s", self.robot_timeout_s, 0.001, 1.0, true),
+            (
+                "max_tracking_error_rad",
+                self.max_tracking_error_rad,
+                0.01,
+                1.0,
+                true,
+            ),
             ("process_noise", self.process_noise, 0.0, 1e6, false),
             (
                 "measurement_noise_m",

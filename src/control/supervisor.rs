@@ -47,6 +47,8 @@ pub enum StopReason {
     StaleRobotState,
     NonFiniteInput,
     TrajectoryError,
+    /// The measured arm left the plan by more than `max_tracking_error_rad`.
+    TrackingError,
 }
 
 /// The supervisor's whole state: where it is and, while stopping or faulted, why.
@@ -266,10 +268,19 @@ mod tests {
             Some(StaleRobotState),
             Some(NonFiniteInput),
             Some(TrajectoryError),
+            Some(TrackingError),
         ];
         let mut events = vec![Event::AtRest];
-        events
-            .extend([Disabled, StaleRobotState, NonFiniteInput, TrajectoryError].map(Event::Stop));
+        events.extend(
+            [
+                Disabled,
+                StaleRobotState,
+                NonFiniteInput,
+                TrajectoryError,
+                TrackingError,
+            ]
+            .map(Event::Stop),
+        );
         for bits in 0..8u8 {
             events.push(inputs(bits & 1 != 0, bits & 2 != 0, bits & 4 != 0));
         }

@@ -84,7 +84,7 @@ pub struct Status {
     pub markers_received: u64,
     pub markers_rejected: u64,
     /// Why the daemon is stopping or faulted: 0 none, 1 disabled, 2 stale robot state,
-    /// 3 non-finite input, 4 trajectory error.
+    /// 3 non-finite input, 4 trajectory error, 5 tracking error.
     pub stop_reason: u32,
     /// 1 while the operator's enable holds.
     pub enabled: u32,
@@ -152,7 +152,7 @@ impl From<crate::control::SolverReport> for SolverCode {
 }
 
 /// The wire code of why the daemon stops (`Status.stop_reason`): 0 none, 1 disabled, 2 stale
-/// robot state, 3 non-finite input, 4 trajectory error.
+/// robot state, 3 non-finite input, 4 trajectory error, 5 tracking error.
 pub struct StopCode(pub u32);
 
 impl From<Option<crate::control::StopReason>> for StopCode {
@@ -164,6 +164,7 @@ impl From<Option<crate::control::StopReason>> for StopCode {
             Some(StaleRobotState) => 2,
             Some(NonFiniteInput) => 3,
             Some(TrajectoryError) => 4,
+            Some(TrackingError) => 5,
         })
     }
 }
@@ -296,7 +297,7 @@ mod codes {
         .map(|s| SolverCode::from(s).0);
         assert_eq!(solvers, [0, 1, 2, 3]);
         assert!(doc.contains(
-            "0 none, 1 disabled, 2 stale robot state, 3 non-finite input, 4 trajectory error"
+            "0 none, 1 disabled, 2 stale robot state, 3 non-finite input, 4 trajectory error, 5 tracking error"
         ));
         use crate::control::StopReason::*;
         let stops = [
@@ -305,8 +306,9 @@ mod codes {
             Some(StaleRobotState),
             Some(NonFiniteInput),
             Some(TrajectoryError),
+            Some(TrackingError),
         ]
         .map(|r| StopCode::from(r).0);
-        assert_eq!(stops, [0, 1, 2, 3, 4]);
+        assert_eq!(stops, [0, 1, 2, 3, 4, 5]);
     }
 }

@@ -29,10 +29,13 @@ pub struct ControllerSummary {
     pub largest_late_run: u64,
     /// Replies that were not a `<Sen>` with AK and the right IPOC.
     pub bad_replies: u64,
-    /// The largest change of AK between consecutive cycles (deg) and as a fraction of one
-    /// cycle at that axis's speed limit (above 1: a jump).
+    /// The largest change of AK between consecutive cycles both answered in time (deg),
+    /// and as a fraction of one cycle at that axis's speed limit (above 1: a jump).
     pub largest_ak_step_deg: f64,
     pub largest_ak_step_of_limit: f64,
+    /// The same across a late reply (the reply lost, the arm held a cycle: the next AK may
+    /// legitimately carry two cycles of motion — a late reply's cost, not a driver's jump).
+    pub largest_ak_step_after_late_of_limit: f64,
     /// Cycles in which a commanded axis lay beyond its position limit (clamped).
     pub position_limit_cycles: u64,
     pub stopped: Option<Stop>,
@@ -51,7 +54,8 @@ pub struct SimController {
     q_deg: [f64; AXES],
     start_deg: [f64; AXES],
     target_deg: [f64; AXES],
-    last_ak: Option<[f64; AXES]>,
+    /// The last AK taken, and the cycle it answered.
+    last_ak: Option<([f64; AXES], u64)>,
     ipoc: u64,
     replied: bool,
     running: bool,
@@ -99,6 +103,7 @@ impl SimController {
                 bad_replies: 0,
                 largest_ak_step_deg: 0.0,
                 largest_ak_step_of_limit: 0.0,
+                largest_ak_step_after_late_of_limit: 0.0,
                 position_limit_cycles: 0,
                 stopped: None,
                 controller_overruns: 0,
@@ -153,7 +158,8 @@ impl SimController {
         self.running = true;
         self.late_run = 0;
         self.s.replies += 1;
-        if let Some(prev) = self.last_ak {
+        if let Some((prev, cycle)) = self.last_ak {
+            let consecutive = cycle + 1 == self.s.cycles;
             for i in 0..AXES {
                 let d = (sen.ak_deg[i] - prev[i]).abs();
                 let step = match self.correction {
@@ -161,12 +167,19 @@ impl SimController {
                     // relative: each AK is itself the cycle's step
                     Correction::Relative => sen.ak_deg[i].abs(),
                 };
-                self.s.largest_ak_step_deg = self.s.largest_ak_step_deg.max(step);
-                self.s.largest_ak_step_of_limit =
-                    self.s.largest_ak_step_of_limit.max(step / self.step_deg[i]);
+                if consecutive {
+                    self.s.largest_ak_step_deg = self.s.largest_ak_step_deg.max(step);
+                    self.s.largest_ak_step_of_limit =
+                        self.s.largest_ak_step_of_limit.max(step / self.step_deg[i]);
+                } else {
+                    self.s.largest_ak_step_after_late_of_limit = self
+                        .s
+                        .largest_ak_step_after_late_of_limit
+                        .max(step / self.step_deg[i]);
+                }
             }
         }
-        self.last_ak = Some(sen.ak_deg);
+        self.last_ak = Some((sen.ak_deg, self.s.cycles));
         let mut beyond = false;
         for i in 0..AXES {
             let t = match self.correction {
