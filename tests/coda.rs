@@ -5,7 +5,7 @@
 
 use std::net::UdpSocket;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use robcap::ipc::messages::*;
@@ -17,51 +17,45 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+mod common;
+use common::procs::Procs;
+
 struct Chain {
-    _serial: std::sync::MutexGuard<'static, ()>,
-    prefix: String,
+    p: Procs,
     port: u16,
-    dir: tempfile::TempDir,
     coda: String,
-    children: Vec<(String, Child)>,
+}
+
+impl std::ops::Deref for Chain {
+    type Target = Procs;
+    fn deref(&self) -> &Procs {
+        &self.p
+    }
+}
+
+impl std::ops::DerefMut for Chain {
+    fn deref_mut(&mut self) -> &mut Procs {
+        &mut self.p
+    }
 }
 
 impl Chain {
     fn new(test: &str, offset: u16) -> Self {
-        let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-        let dir = tempfile::tempdir().unwrap();
+        let p = Procs::new(
+            &SERIAL,
+            format!("robcap-codatest-{}-{test}", std::process::id()),
+            true,
+        );
         let port = 30000 + (std::process::id() % 1000) as u16 * 10 + offset;
         let text = std::fs::read_to_string(root().join("config/coda.toml")).unwrap();
-        let coda = dir.path().join("coda.toml");
+        let coda = p.dir.path().join("coda.toml");
         std::fs::write(
             &coda,
             text.replace("127.0.0.1:7000", &format!("127.0.0.1:{port}")),
         )
         .unwrap();
-        Self {
-            _serial: serial,
-            prefix: format!("robcap-codatest-{}-{test}", std::process::id()),
-            port,
-            coda: coda.to_str().unwrap().to_string(),
-            dir,
-            children: Vec::new(),
-        }
-    }
-    fn path(&self, name: &str) -> String {
-        self.dir.path().join(name).to_str().unwrap().to_string()
-    }
-    fn spawn(&mut self, name: &str, args: &[&str]) {
-        let log = std::fs::File::create(self.path(&format!("{name}.log"))).unwrap();
-        let child = Command::new(env!("CARGO_BIN_EXE_robcap"))
-            .args(args)
-            .args(["--services", &self.prefix])
-            .current_dir(root())
-            .stdin(Stdio::null())
-            .stdout(log.try_clone().unwrap())
-            .stderr(log)
-            .spawn()
-            .unwrap();
-        self.children.push((name.to_string(), child));
+        let coda = coda.to_str().unwrap().to_string();
+        Self { p, port, coda }
     }
     /// The daemon, the simulated robot and the bridge.
     fn start(&mut self) {
@@ -90,48 +84,6 @@ impl Chain {
         args.extend_from_slice(extra);
         self.spawn("cx1", &args);
     }
-    fn child(&mut self, name: &str) -> &mut Child {
-        &mut self
-            .children
-            .iter_mut()
-            .rev()
-            .find(|(n, _)| n == name)
-            .unwrap()
-            .1
-    }
-    fn signal(&mut self, name: &str, sig: i32) {
-        let id = self.child(name).id();
-        // SAFETY: signalling our own child.
-        unsafe { libc::kill(id as i32, sig) };
-    }
-    fn wait(&mut self, name: &str, limit: Duration) -> Option<i32> {
-        let deadline = Instant::now() + limit;
-        loop {
-            if let Ok(Some(s)) = self.child(name).try_wait() {
-                return s.code();
-            }
-            assert!(
-                Instant::now() < deadline,
-                "{name} did not exit\n{}",
-                self.logs()
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
-    }
-    fn logs(&self) -> String {
-        ["cx1", "bridge", "daemon", "driver"]
-            .iter()
-            .map(|n| {
-                let t = std::fs::read_to_string(self.path(&format!("{n}.log"))).unwrap_or_default();
-                format!("--- {n}\n{t}")
-            })
-            .collect()
-    }
-    fn json(&self, name: &str) -> serde_json::Value {
-        let p = self.path(name);
-        let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p}: {e}\n{}", self.logs()));
-        serde_json::from_str(&t).unwrap()
-    }
     /// Stops the bridge and the daemon; returns the bridge's summary.
     fn finish(&mut self) -> serde_json::Value {
         for n in ["bridge", "daemon"] {
@@ -144,15 +96,6 @@ impl Chain {
             );
         }
         self.json("bridge.json")
-    }
-}
-
-impl Drop for Chain {
-    fn drop(&mut self) {
-        for (_, c) in self.children.iter_mut() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
     }
 }
 

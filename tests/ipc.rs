@@ -4,7 +4,7 @@
 //! of a killed run cannot collide.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use robcap::config::rig::load_rig;
@@ -19,35 +19,30 @@ fn root() -> PathBuf {
 /// none starves another's robot driver past the daemon's 50 ms stale-state timeout.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-struct Procs {
-    _serial: std::sync::MutexGuard<'static, ()>,
-    prefix: String,
-    dir: tempfile::TempDir,
-    children: Vec<(String, Child)>,
+mod common;
+
+struct Procs(common::procs::Procs);
+
+impl std::ops::Deref for Procs {
+    type Target = common::procs::Procs;
+    fn deref(&self) -> &common::procs::Procs {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Procs {
+    fn deref_mut(&mut self) -> &mut common::procs::Procs {
+        &mut self.0
+    }
 }
 
 impl Procs {
     fn new(test: &str) -> Self {
-        Self {
-            _serial: SERIAL.lock().unwrap_or_else(|e| e.into_inner()),
-            prefix: format!("robcap-test-{}-{test}", std::process::id()),
-            dir: tempfile::tempdir().unwrap(),
-            children: Vec::new(),
-        }
-    }
-    fn log(&self, name: &str) -> PathBuf {
-        self.dir.path().join(format!("{name}.log"))
-    }
-    fn spawn(&mut self, name: &str, args: &[&str]) {
-        let log = std::fs::File::create(self.log(name)).unwrap();
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_robcap"));
-        cmd.args(args)
-            .args(["--services", &self.prefix])
-            .current_dir(root())
-            .stdin(Stdio::null())
-            .stdout(log.try_clone().unwrap())
-            .stderr(log);
-        self.children.push((name.to_string(), cmd.spawn().unwrap()));
+        Self(common::procs::Procs::new(
+            &SERIAL,
+            format!("robcap-test-{}-{test}", std::process::id()),
+            true,
+        ))
     }
     fn driver(&mut self) {
         let summary = self.dir.path().join("driver.json");
@@ -96,56 +91,6 @@ impl Procs {
                 "Daphnee:WRIST",
             ],
         );
-    }
-    fn child(&mut self, name: &str) -> &mut Child {
-        &mut self
-            .children
-            .iter_mut()
-            .rev()
-            .find(|(n, _)| n == name)
-            .unwrap()
-            .1
-    }
-    fn signal(&mut self, name: &str, sig: i32) {
-        let id = self.child(name).id();
-        // SAFETY: signalling our own child.
-        unsafe { libc::kill(id as i32, sig) };
-    }
-    fn wait(&mut self, name: &str, timeout: Duration) -> Option<i32> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Ok(Some(s)) = self.child(name).try_wait() {
-                return s.code();
-            }
-            if Instant::now() > deadline {
-                let _ = self.child(name).kill();
-                panic!(
-                    "{name} did not exit within {timeout:?}; its log:\n{}",
-                    std::fs::read_to_string(self.log(name)).unwrap_or_default()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-    fn logs(&self) -> String {
-        ["driver", "daemon", "mocap", "daemon2"]
-            .iter()
-            .map(|n| {
-                format!(
-                    "--- {n}\n{}",
-                    std::fs::read_to_string(self.log(n)).unwrap_or_default()
-                )
-            })
-            .collect()
-    }
-}
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for (_, c) in self.children.iter_mut() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
     }
 }
 

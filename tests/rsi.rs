@@ -5,7 +5,7 @@
 
 use std::net::UdpSocket;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use robcap::ipc::messages::*;
@@ -18,50 +18,44 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+mod common;
+use common::procs::Procs;
+
 struct Cell {
-    _serial: std::sync::MutexGuard<'static, ()>,
-    prefix: String,
+    p: Procs,
     port: u16,
-    dir: tempfile::TempDir,
     rsi: PathBuf,
-    children: Vec<(String, Child)>,
+}
+
+impl std::ops::Deref for Cell {
+    type Target = Procs;
+    fn deref(&self) -> &Procs {
+        &self.p
+    }
+}
+
+impl std::ops::DerefMut for Cell {
+    fn deref_mut(&mut self) -> &mut Procs {
+        &mut self.p
+    }
 }
 
 impl Cell {
     fn new(test: &str, port_offset: u16) -> Self {
-        let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-        let dir = tempfile::tempdir().unwrap();
+        let p = Procs::new(
+            &SERIAL,
+            format!("robcap-rsitest-{}-{test}", std::process::id()),
+            false,
+        );
         let port = 40000 + (std::process::id() % 1000) as u16 * 10 + port_offset;
         let text = std::fs::read_to_string(root().join("config/rsi.toml")).unwrap();
-        let rsi = dir.path().join("rsi.toml");
+        let rsi = p.dir.path().join("rsi.toml");
         std::fs::write(
             &rsi,
             text.replace("127.0.0.1:49152", &format!("127.0.0.1:{port}")),
         )
         .unwrap();
-        Self {
-            _serial: serial,
-            prefix: format!("robcap-rsitest-{}-{test}", std::process::id()),
-            port,
-            dir,
-            rsi,
-            children: Vec::new(),
-        }
-    }
-    fn path(&self, name: &str) -> String {
-        self.dir.path().join(name).to_str().unwrap().to_string()
-    }
-    fn spawn(&mut self, name: &str, args: &[&str]) {
-        let log = std::fs::File::create(self.path(&format!("{name}.log"))).unwrap();
-        let child = Command::new(env!("CARGO_BIN_EXE_robcap"))
-            .args(args)
-            .current_dir(root())
-            .stdin(Stdio::null())
-            .stdout(log.try_clone().unwrap())
-            .stderr(log)
-            .spawn()
-            .unwrap();
-        self.children.push((name.to_string(), child));
+        Self { p, port, rsi }
     }
     fn driver(&mut self) {
         let (rsi, summary) = (
@@ -114,49 +108,8 @@ impl Cell {
             ],
         );
     }
-    fn child(&mut self, name: &str) -> &mut Child {
-        &mut self
-            .children
-            .iter_mut()
-            .rev()
-            .find(|(n, _)| n == name)
-            .unwrap()
-            .1
-    }
-    fn signal(&mut self, name: &str, sig: i32) {
-        let id = self.child(name).id();
-        // SAFETY: signalling our own child.
-        unsafe { libc::kill(id as i32, sig) };
-    }
-    fn wait(&mut self, name: &str, limit: Duration) -> Option<i32> {
-        let deadline = Instant::now() + limit;
-        loop {
-            if let Ok(Some(s)) = self.child(name).try_wait() {
-                return s.code();
-            }
-            assert!(
-                Instant::now() < deadline,
-                "{name} did not exit\n{}",
-                self.logs()
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
-    }
-    fn logs(&self) -> String {
-        ["kr-c4", "driver", "daemon", "mocap"]
-            .iter()
-            .map(|n| {
-                let t = std::fs::read_to_string(self.path(&format!("{n}.log"))).unwrap_or_default();
-                format!("--- {n}\n{t}")
-            })
-            .collect()
-    }
     fn summary(&self, name: &str) -> serde_json::Value {
-        let p = self.path(name);
-        serde_json::from_str(
-            &std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p}: {e}\n{}", self.logs())),
-        )
-        .unwrap()
+        self.json(name)
     }
     /// Stops the controller (RSI off), then the driver, and returns the controller's view.
     fn finish(&mut self) -> serde_json::Value {
@@ -175,15 +128,6 @@ impl Cell {
             self.logs()
         );
         self.summary("kr-c4.json")
-    }
-}
-
-impl Drop for Cell {
-    fn drop(&mut self) {
-        for (_, c) in self.children.iter_mut() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
     }
 }
 

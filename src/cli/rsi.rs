@@ -87,32 +87,10 @@ pub fn sim(a: &SimArgs) -> CliResult {
             "must be ≥ 0",
         ));
     }
-    let mut start_deg: [f64; AXES] = rig.start_q.map(f64::to_degrees);
-    if let Some(deg) = &a.start_joints_deg {
-        if deg.len() != AXES {
-            return Err(CliError::flag(
-                "--start-joints-deg",
-                format!("{deg:?}"),
-                "six angles, A1 to A6, comma-separated",
-            ));
-        }
-        for (i, d) in deg.iter().enumerate() {
-            let l = &rig.chain.joints[i].limits;
-            if !(d.is_finite() && d.to_radians() >= l.min_rad && d.to_radians() <= l.max_rad) {
-                return Err(CliError::flag(
-                    "--start-joints-deg",
-                    d,
-                    format!(
-                        "A{} must lie within its limits, {:.1}° to {:.1}°",
-                        i + 1,
-                        l.min_rad.to_degrees(),
-                        l.max_rad.to_degrees()
-                    ),
-                ));
-            }
-            start_deg[i] = *d;
-        }
-    }
+    let start_deg: [f64; AXES] = match &a.start_joints_deg {
+        Some(deg) => super::sim::start_joints(&rig, deg)?.map(f64::to_degrees),
+        None => rig.start_q.map(f64::to_degrees),
+    };
     crate::ipc::rsi::run_sim_controller(
         &rig,
         &cfg,

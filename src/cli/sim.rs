@@ -73,30 +73,7 @@ pub fn driver(a: &DriverArgs) -> CliResult {
     }
     let mut rig = rig;
     if let Some(deg) = &a.start_joints_deg {
-        if deg.len() != JOINTS {
-            return Err(super::CliError::flag(
-                "--start-joints-deg",
-                format!("{deg:?}"),
-                "six angles, A1 to A6, comma-separated",
-            ));
-        }
-        for (i, d) in deg.iter().enumerate() {
-            let l = &rig.chain.joints[i].limits;
-            let r = d.to_radians();
-            if !(r.is_finite() && r >= l.min_rad && r <= l.max_rad) {
-                return Err(super::CliError::flag(
-                    "--start-joints-deg",
-                    d,
-                    format!(
-                        "A{} must lie within its limits, {:.1}° to {:.1}°",
-                        i + 1,
-                        l.min_rad.to_degrees(),
-                        l.max_rad.to_degrees()
-                    ),
-                ));
-            }
-            rig.start_q[i] = r;
-        }
+        rig.start_q = start_joints(&rig, deg)?;
     }
     crate::ipc::sim::run_driver(&rig, &a.services, a.servo_lag_ms * 1e-3, a.summary.clone())?;
     Ok(())
@@ -131,4 +108,37 @@ pub fn mocap_to(a: &MocapArgs, output: crate::ipc::sim::MocapOutput) -> CliResul
         "recording played"
     );
     Ok(())
+}
+
+/// `--start-joints-deg A1,…,A6`: six angles, each inside its joint's limits; in radians.
+pub(super) fn start_joints(
+    rig: &crate::config::rig::Rig,
+    deg: &[f64],
+) -> Result<[f64; JOINTS], super::CliError> {
+    if deg.len() != JOINTS {
+        return Err(super::CliError::flag(
+            "--start-joints-deg",
+            format!("{deg:?}"),
+            "six angles, A1 to A6, comma-separated",
+        ));
+    }
+    let mut q = [0.0; JOINTS];
+    for (i, d) in deg.iter().enumerate() {
+        let l = &rig.chain.joints[i].limits;
+        let r = d.to_radians();
+        if !(r.is_finite() && r >= l.min_rad && r <= l.max_rad) {
+            return Err(super::CliError::flag(
+                "--start-joints-deg",
+                d,
+                format!(
+                    "A{} must lie within its limits, {:.1}° to {:.1}°",
+                    i + 1,
+                    l.min_rad.to_degrees(),
+                    l.max_rad.to_degrees()
+                ),
+            ));
+        }
+        q[i] = r;
+    }
+    Ok(q)
 }

@@ -74,3 +74,111 @@ pub mod crafted {
         b
     }
 }
+
+/// Processes a test starts: each with its log in the test's folder, all killed when the
+/// test ends; one test at a time per binary (they start several processes on 2 cores).
+#[allow(dead_code)]
+pub mod procs {
+    use std::path::PathBuf;
+    use std::process::{Child, Command, Stdio};
+    use std::time::{Duration, Instant};
+
+    pub struct Procs {
+        _serial: std::sync::MutexGuard<'static, ()>,
+        /// The service prefix of this test.
+        pub prefix: String,
+        pub dir: tempfile::TempDir,
+        pub children: Vec<(String, Child)>,
+        /// Append `--services PREFIX` to every robcap command.
+        services: bool,
+    }
+
+    impl Procs {
+        pub fn new(serial: &'static std::sync::Mutex<()>, prefix: String, services: bool) -> Self {
+            Self {
+                _serial: serial.lock().unwrap_or_else(|e| e.into_inner()),
+                prefix,
+                dir: tempfile::tempdir().unwrap(),
+                children: Vec::new(),
+                services,
+            }
+        }
+        pub fn log(&self, name: &str) -> PathBuf {
+            self.dir.path().join(format!("{name}.log"))
+        }
+        pub fn path(&self, name: &str) -> String {
+            self.dir.path().join(name).to_str().unwrap().to_string()
+        }
+        /// Starts `robcap ARGS…` as `name` (its output to `name.log`).
+        pub fn spawn(&mut self, name: &str, args: &[&str]) {
+            let log = std::fs::File::create(self.log(name)).unwrap();
+            let mut cmd = Command::new(env!("CARGO_BIN_EXE_robcap"));
+            cmd.args(args);
+            if self.services {
+                cmd.args(["--services", &self.prefix]);
+            }
+            cmd.current_dir(env!("CARGO_MANIFEST_DIR"))
+                .stdin(Stdio::null())
+                .stdout(log.try_clone().unwrap())
+                .stderr(log);
+            self.children.push((name.to_string(), cmd.spawn().unwrap()));
+        }
+        pub fn child(&mut self, name: &str) -> &mut Child {
+            &mut self
+                .children
+                .iter_mut()
+                .rev()
+                .find(|(n, _)| n == name)
+                .unwrap()
+                .1
+        }
+        pub fn signal(&mut self, name: &str, sig: i32) {
+            let id = self.child(name).id();
+            // SAFETY: signalling our own child.
+            unsafe { libc::kill(id as i32, sig) };
+        }
+        /// Its exit code; a process still running after `limit` fails the test.
+        pub fn wait(&mut self, name: &str, limit: Duration) -> Option<i32> {
+            let deadline = Instant::now() + limit;
+            loop {
+                if let Ok(Some(s)) = self.child(name).try_wait() {
+                    return s.code();
+                }
+                if Instant::now() > deadline {
+                    let _ = self.child(name).kill();
+                    panic!("{name} did not exit within {limit:?}\n{}", self.logs());
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        /// Every process's log.
+        pub fn logs(&self) -> String {
+            let mut names: Vec<&String> = self.children.iter().map(|(n, _)| n).collect();
+            names.sort();
+            names.dedup();
+            names
+                .iter()
+                .map(|n| {
+                    let t = std::fs::read_to_string(self.log(n)).unwrap_or_default();
+                    format!("--- {n}\n{t}")
+                })
+                .collect()
+        }
+        /// A JSON file a process left in the folder.
+        pub fn json(&self, name: &str) -> serde_json::Value {
+            let p = self.path(name);
+            let t =
+                std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p}: {e}\n{}", self.logs()));
+            serde_json::from_str(&t).unwrap()
+        }
+    }
+
+    impl Drop for Procs {
+        fn drop(&mut self) {
+            for (_, c) in self.children.iter_mut() {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}
