@@ -144,10 +144,9 @@ fn the_daemon_core_is_sans_io_and_does_not_panic() {
     assert!(bad.is_empty(), "{}", bad.join("\n"));
 }
 
-/// The RSI driver's and the simulated controller's decisions: no clock, socket, log or
-/// iceoryx2 either (their shells are `ipc::rsi`).
-#[test]
-fn the_rsi_cores_are_sans_io() {
+/// What a sans-IO edge core may not touch besides the impure: the clock the shell reads,
+/// iceoryx2, sockets, and a panic.
+fn sans_io_edge(layer: &str, allowed: &[&str]) {
     let mut banned = IMPURE.to_vec();
     banned.extend([
         "monotonic_ns",
@@ -156,24 +155,20 @@ fn the_rsi_cores_are_sans_io() {
         ".unwrap()",
         "panic!",
     ]);
-    let bad = violations("rsi", &["config", "core", "io", "ipc", "rsi"], &banned);
+    let bad = violations(layer, allowed, &banned);
     assert!(bad.is_empty(), "{}", bad.join("\n"));
 }
 
-/// The CODA bridge's decisions: no clock, socket, log or iceoryx2 either (its shell is
-/// `ipc::coda`).
+/// The RSI driver's and the simulated controller's decisions (their shells: `ipc::rsi`).
+#[test]
+fn the_rsi_cores_are_sans_io() {
+    sans_io_edge("rsi", &["config", "core", "io", "ipc", "rsi"]);
+}
+
+/// The CODA bridge's decisions (its shell: `ipc::coda`).
 #[test]
 fn the_coda_core_is_sans_io() {
-    let mut banned = IMPURE.to_vec();
-    banned.extend([
-        "monotonic_ns",
-        "iceoryx2",
-        "UdpSocket",
-        ".unwrap()",
-        "panic!",
-    ]);
-    let bad = violations("coda", &["config", "core", "io", "ipc"], &banned);
-    assert!(bad.is_empty(), "{}", bad.join("\n"));
+    sans_io_edge("coda", &["config", "core", "io", "ipc"]);
 }
 
 #[test]

@@ -176,6 +176,20 @@ fn driver_status(cell: &Cell, what: &str, cond: impl FnMut(&DriverStatus) -> boo
     wait_for(cell, &s, 2, Duration::from_secs(20), what, cond)
 }
 
+/// Stops the Mocap and the daemon (which brings the arm to rest), then RSI and the driver,
+/// and checks the controller's view.
+fn end(cell: &mut Cell) {
+    cell.signal("mocap", libc::SIGINT);
+    cell.signal("daemon", libc::SIGINT);
+    assert_eq!(
+        cell.wait("daemon", Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        cell.logs()
+    );
+    smooth(&cell.finish());
+}
+
 /// The controller saw no AK step beyond one cycle at the speed limit between cycles answered
 /// in time, no joint limit reached, and never stopped. (Late replies are this machine's
 /// timing, not behaviour: reported, measured by `demo --rsi`, never asserted.)
@@ -260,15 +274,7 @@ fn a_killed_then_restarted_daemon_holds_then_resumes_after_enable() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     status(&cell, "following after enable", |s| s.state == 1);
-    cell.signal("mocap", libc::SIGINT);
-    cell.signal("daemon", libc::SIGINT);
-    assert_eq!(
-        cell.wait("daemon", Duration::from_secs(30)),
-        Some(0),
-        "{}",
-        cell.logs()
-    );
-    smooth(&cell.finish());
+    end(&mut cell);
 }
 
 /// A 50 ms freeze of the daemon process: the driver holds through it, then the daemon's
@@ -288,15 +294,7 @@ fn a_paused_daemon_is_held_through_and_resumes_smoothly() {
     driver_status(&cell, "holds during the pause", |d| d.holds > before.holds);
     driver_status(&cell, "the daemon's set-points again", |d| d.hold == 0);
     status(&cell, "following after the pause", |s| s.state == 1);
-    cell.signal("mocap", libc::SIGINT);
-    cell.signal("daemon", libc::SIGINT);
-    assert_eq!(
-        cell.wait("daemon", Duration::from_secs(30)),
-        Some(0),
-        "{}",
-        cell.logs()
-    );
-    smooth(&cell.finish());
+    end(&mut cell);
 }
 
 /// The driver killed: the controller gets no replies and stops after its timeout, like a
