@@ -24,7 +24,7 @@ use clap::{Parser, Subcommand, ValueEnum};
     name = "robcap",
     version,
     about = "A motion-capture bar carried by a robot arm: a real-time follow daemon, its simulated rig, and the offline global reconstruction, calibration and evaluation.",
-    long_about = "robcap turns a Mocap bar carried by an industrial robot into a mobile capture rig.\n\nOnline: `daemon` steers the robot to keep the subject's wrist marker centred in the bar's capture volume (iceoryx2 shared memory; `sim-driver` and `sim-mocap` simulate the robot and the bar, `launch` starts them together, `command` enables or disables following). Offline: `replay` runs the same controller against a recorded subject on a simulated rig; `evaluate` expresses the bar's markers in the fixed frame through the frame markers O, A, B, calibrates against a fixed Mocap and reports the paper's Table I and Fig. 4; `volume`, `calibrate hand-eye` and the simulators model the rig.\n\nRun `robcap demo` for the embedded example (the closed loop over shared memory on a bundled real recording)."
+    long_about = "robcap turns a Mocap bar carried by an industrial robot into a mobile capture rig.\n\nOnline: `daemon` steers the robot to keep the subject's wrist marker centred in the bar's capture volume (iceoryx2 shared memory, ticking on the robot's clock; `rsi-driver` connects a KUKA KR C4 over RSI and `coda-bridge` a Codamotion CX1 over CODA RTnet; `sim-driver`, `sim-rsi`, `sim-mocap` and `sim-coda` simulate the robot and the bar; `launch` starts them together; `command` enables or disables following). Offline: `replay` runs the same controller against a recorded subject on a simulated rig; `evaluate` expresses the bar's markers in the fixed frame through the frame markers O, A, B, calibrates against a fixed Mocap and reports the paper's Table I and Fig. 4; `volume`, `calibrate hand-eye` and the simulators model the rig.\n\nRun `robcap demo` for the embedded example (the closed loop over shared memory on a bundled real recording; `--rsi`, `--wire` over the real protocols)."
 )]
 pub struct Cli {
     /// More log output (-v debug, -vv trace); logs go to stderr. RUST_LOG overrides.
@@ -63,8 +63,9 @@ pub enum Command {
     /// shared memory (markers and joint state in, set-points, status and global markers
     /// out). SIGINT/SIGTERM bring the arm to rest before it exits.
     Daemon(daemon::Args),
-    /// A simulated robot driver: follows set-points with a servo lag within its limits and
-    /// publishes its joint state each robot cycle (the rig's cycle_ms).
+    /// A simulated robot driver: each robot cycle (the rig's cycle_ms) it publishes its
+    /// joint state, waits for the daemon's answer as an RSI robot does, and follows it with
+    /// a servo lag within its limits; --summary says how its cycles were answered.
     SimDriver(sim::DriverArgs),
     /// The KUKA RSI driver: answers a KR C4's RSI packets (UDP, each 4 or 12 ms) with the
     /// daemon's set-points, publishing the measured axes as the joint state that clocks the
@@ -89,7 +90,8 @@ pub enum Command {
     Launch(launch::Args),
     /// Turn a daemon's session log into the global trajectories (C3D or CSV, by extension).
     Export(export::Args),
-    /// Send an operator command to a running daemon.
+    /// Send an operator command (enable, disable) to a running daemon and wait for its
+    /// acknowledgement; exit 1 if no daemon received it or it did not acknowledge.
     Command(command::Args),
     /// Calibrations that need the robot.
     #[command(subcommand)]
@@ -98,8 +100,9 @@ pub enum Command {
     /// `calibrate hand-eye` with.
     SimulateHandEye(simulate::HandEyeArgs),
     /// The embedded example: the simulated rig as three processes over shared memory
-    /// (launch/sim.toml) following the bundled real recording's wrist; prints frames
-    /// followed, time inside the nominal volume, centring error and end-to-end latency, and
+    /// (launch/sim.toml) following the bundled real recording's wrist — or over KUKA RSI
+    /// (--rsi) or both real protocols (--wire); prints frames followed, time inside the
+    /// nominal volume, centring error, latency and how the robot's cycles were answered, and
     /// writes plots to `--out`.
     Demo(demo::Args),
     /// The offline example: simulate a dataset around the bundled real recording, evaluate
