@@ -143,15 +143,20 @@ fn exposures_are_true_and_no_frame_is_lost() {
         }
         if let Ok(Some(code)) = c.child("cx1").try_wait() {
             assert_eq!(code.code(), Some(0), "{}", c.logs());
-            std::thread::sleep(Duration::from_millis(50)); // the last frames in flight
-            while let Ok(Some(f)) = markers.receive() {
-                seen.push((f.sequence, f.exposure_ns));
-            }
             break;
         }
         std::thread::sleep(Duration::from_millis(1));
     }
+    // the last frames: sent before sim-coda exited, published by the bridge on arrival
     let truth = c.json("cx1.json");
+    let played = truth["frames"].as_u64().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while seen.last().is_none_or(|(s, _)| *s < played) && Instant::now() < deadline {
+        while let Ok(Some(f)) = markers.receive() {
+            seen.push((f.sequence, f.exposure_ns));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let b = c.finish();
     let frames = truth["frames"].as_u64().unwrap();
     assert_eq!(b["frames"].as_u64().unwrap(), frames, "{b}\n{truth}");
@@ -263,7 +268,7 @@ fn another_byte_order_units_and_a_faulty_network() {
         c.logs()
     );
     let truth = c.json("cx1.json");
-    std::thread::sleep(Duration::from_millis(50)); // the last datagrams in flight
+    // the bridge takes what already arrived before it ends
     let b = c.finish();
     assert_eq!(b["byte_order"], "little", "{b}");
     let frames = truth["frames"].as_u64().unwrap();

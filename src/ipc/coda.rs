@@ -114,8 +114,15 @@ pub fn run_bridge(
     let mut publish_us: Vec<f64> = Vec::with_capacity(1 << 20);
     let mut buf = vec![0u8; MAX_DATAGRAM + 1];
     let (mut first, mut last) = (None::<u64>, 0u64);
+    // on a termination request, what already arrived is still taken, then the loop ends
+    let mut stopping = false;
     loop {
-        if readable(socket.as_raw_fd(), 100_000_000) {
+        let wait = if stopping { 0 } else { 100_000_000 };
+        if !readable(socket.as_raw_fd(), wait) {
+            if stopping {
+                break;
+            }
+        } else {
             if let Ok((n, from)) = socket.recv_from(&mut buf) {
                 let arrival = monotonic_ns();
                 if let Some(f) = bridge.datagram(&buf[..n], from.ip(), arrival) {
@@ -153,9 +160,12 @@ pub fn run_bridge(
                 Err(e) => return Err(e),
             }
         }
-        if let Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) = node.wait(Duration::ZERO)
-        {
-            break;
+        if !stopping {
+            if let Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) =
+                node.wait(Duration::ZERO)
+            {
+                stopping = true;
+            }
         }
     }
     let counts = bridge.counts();
