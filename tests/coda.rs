@@ -99,30 +99,9 @@ impl Chain {
     }
 }
 
-fn wait_status(c: &Chain, what: &str, mut cond: impl FnMut(&Status) -> bool) -> Status {
-    let n = node("robcap-codatest").unwrap();
+fn wait_status(c: &Chain, what: &str, cond: impl FnMut(&Status) -> bool) -> Status {
     let name = ServiceNames::new(&c.prefix).status;
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let sub = loop {
-        match subscriber::<Status>(&n, &name, 1, Role::Peer) {
-            Ok(s) => break s,
-            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
-            Err(e) => panic!("{e}"),
-        }
-    };
-    loop {
-        while let Ok(Some(s)) = sub.receive() {
-            if cond(&s) {
-                return *s;
-            }
-        }
-        assert!(
-            Instant::now() < deadline,
-            "no status where {what}\n{}",
-            c.logs()
-        );
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    c.wait_for(&name, 1, Duration::from_secs(20), what, cond)
 }
 
 /// Every frame sim-coda sent arrives, with the exposure it was taken at (within 1 ms after

@@ -94,18 +94,9 @@ impl Procs {
     }
 }
 
-/// Opens a service the daemon creates, waiting (up to 20 s) for the daemon to create it.
-fn open<T>(mut f: impl FnMut() -> Result<T, robcap::ipc::IpcError>) -> T {
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        match f() {
-            Ok(t) => return t,
-            Err(robcap::ipc::IpcError::NoService { .. }) if Instant::now() < deadline => {
-                std::thread::sleep(Duration::from_millis(10))
-            }
-            Err(e) => panic!("{e}"),
-        }
-    }
+/// Opens a port on a service the daemon creates, waiting up to 20 s for the daemon.
+fn open<T>(f: impl FnMut() -> Result<T, robcap::ipc::IpcError>) -> T {
+    common::procs::open(Instant::now() + Duration::from_secs(20), f)
 }
 
 /// Waits (up to `limit`) for a status that satisfies `cond`, and returns it.
@@ -113,27 +104,9 @@ fn wait_status(
     p: &Procs,
     limit: Duration,
     what: &str,
-    mut cond: impl FnMut(&Status) -> bool,
+    cond: impl FnMut(&Status) -> bool,
 ) -> Status {
-    let names = ServiceNames::new(&p.prefix);
-    let n = node("robcap-test-status").unwrap();
-    let st = open(|| subscriber::<Status>(&n, &names.status, 1, Role::Peer));
-    let deadline = Instant::now() + limit;
-    let mut last = None;
-    loop {
-        while let Ok(Some(s)) = st.receive() {
-            if cond(&s) {
-                return *s;
-            }
-            last = Some(*s);
-        }
-        assert!(
-            Instant::now() < deadline,
-            "no status within {limit:?} where {what}; the last: {last:?}\n{}",
-            p.logs()
-        );
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    p.wait_for(&ServiceNames::new(&p.prefix).status, 1, limit, what, cond)
 }
 
 /// Receives set-points and statuses until `done` says so (or `limit` passes: a failure),

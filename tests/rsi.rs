@@ -6,10 +6,9 @@
 use std::net::UdpSocket;
 use std::path::PathBuf;
 use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use robcap::ipc::messages::*;
-use robcap::ipc::{node, subscriber, Role};
 
 /// One test at a time: they start four processes each on a 2-core machine.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -108,6 +107,14 @@ impl Cell {
             ],
         );
     }
+    /// The whole loop — driver, controller, daemon enabled, Mocap — until it follows.
+    fn following(&mut self) {
+        self.driver();
+        self.controller(&[]);
+        self.daemon(true);
+        self.mocap();
+        status(self, "following", |s| s.state == 1);
+    }
     fn summary(&self, name: &str) -> serde_json::Value {
         self.json(name)
     }
@@ -131,49 +138,14 @@ impl Cell {
     }
 }
 
-/// Waits (up to `limit`) for a message on `service` that satisfies `cond`.
-fn wait_for<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
-    cell: &Cell,
-    service: &str,
-    max_publishers: usize,
-    limit: Duration,
-    what: &str,
-    mut cond: impl FnMut(&T) -> bool,
-) -> T {
-    let n = node("robcap-rsitest").unwrap();
-    let deadline = Instant::now() + limit;
-    let sub = loop {
-        match subscriber::<T>(&n, service, max_publishers, Role::Peer) {
-            Ok(s) => break s,
-            Err(robcap::ipc::IpcError::NoService { .. }) if Instant::now() < deadline => {
-                std::thread::sleep(Duration::from_millis(10))
-            }
-            Err(e) => panic!("{e}"),
-        }
-    };
-    loop {
-        while let Ok(Some(m)) = sub.receive() {
-            if cond(&m) {
-                return *m;
-            }
-        }
-        assert!(
-            Instant::now() < deadline,
-            "no {what} within {limit:?}\n{}",
-            cell.logs()
-        );
-        std::thread::sleep(Duration::from_millis(1));
-    }
-}
-
 fn status(cell: &Cell, what: &str, cond: impl FnMut(&Status) -> bool) -> Status {
     let s = ServiceNames::new(&cell.prefix).status;
-    wait_for(cell, &s, 1, Duration::from_secs(20), what, cond)
+    cell.wait_for(&s, 1, Duration::from_secs(20), what, cond)
 }
 
 fn driver_status(cell: &Cell, what: &str, cond: impl FnMut(&DriverStatus) -> bool) -> DriverStatus {
     let s = ServiceNames::new(&cell.prefix).driver_status;
-    wait_for(cell, &s, 2, Duration::from_secs(20), what, cond)
+    cell.wait_for(&s, 2, Duration::from_secs(20), what, cond)
 }
 
 /// Stops the Mocap and the daemon (which brings the arm to rest), then RSI and the driver,
@@ -243,11 +215,7 @@ fn the_demo_over_rsi_follows_without_jumps() {
 #[test]
 fn a_killed_then_restarted_daemon_holds_then_resumes_after_enable() {
     let mut cell = Cell::new("restart", 1);
-    cell.driver();
-    cell.controller(&[]);
-    cell.daemon(true);
-    cell.mocap();
-    status(&cell, "following", |s| s.state == 1);
+    cell.following();
     driver_status(&cell, "50 replies with the daemon's set-point", {
         let mut n = 0;
         move |d| {
@@ -282,11 +250,7 @@ fn a_killed_then_restarted_daemon_holds_then_resumes_after_enable() {
 #[test]
 fn a_paused_daemon_is_held_through_and_resumes_smoothly() {
     let mut cell = Cell::new("pause", 2);
-    cell.driver();
-    cell.controller(&[]);
-    cell.daemon(true);
-    cell.mocap();
-    status(&cell, "following", |s| s.state == 1);
+    cell.following();
     let before = driver_status(&cell, "a reply", |_| true);
     cell.signal("daemon", libc::SIGSTOP);
     std::thread::sleep(Duration::from_millis(50)); // the freeze under test
@@ -375,8 +339,7 @@ fn a_controller_starting_elsewhere_is_followed_from_where_it_stands() {
     cell.daemon(true);
     cell.mocap();
     let names = ServiceNames::new(&cell.prefix);
-    let first = wait_for::<SetPointMsg>(
-        &cell,
+    let first = cell.wait_for::<SetPointMsg>(
         &names.setpoint,
         1,
         Duration::from_secs(20),

@@ -164,12 +164,59 @@ pub mod procs {
                 })
                 .collect()
         }
+        /// Waits (up to `limit`) for a message on the daemon's `service` that satisfies
+        /// `cond`; the service may not exist yet (the daemon is starting).
+        pub fn wait_for<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
+            &self,
+            service: &str,
+            max_publishers: usize,
+            limit: Duration,
+            what: &str,
+            mut cond: impl FnMut(&T) -> bool,
+        ) -> T {
+            let n = robcap::ipc::node("robcap-test-wait").unwrap();
+            let deadline = Instant::now() + limit;
+            let sub = open(deadline, || {
+                robcap::ipc::subscriber::<T>(&n, service, max_publishers, robcap::ipc::Role::Peer)
+            });
+            loop {
+                while let Ok(Some(m)) = sub.receive() {
+                    if cond(&m) {
+                        return *m;
+                    }
+                }
+                assert!(
+                    Instant::now() < deadline,
+                    "no {what} within {limit:?}\n{}",
+                    self.logs()
+                );
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+
         /// A JSON file a process left in the folder.
         pub fn json(&self, name: &str) -> serde_json::Value {
             let p = self.path(name);
             let t =
                 std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p}: {e}\n{}", self.logs()));
             serde_json::from_str(&t).unwrap()
+        }
+    }
+
+    /// Opens a port on a service the daemon creates, retrying until `deadline` while it
+    /// does not exist yet; any other error fails the test.
+    pub fn open<T>(
+        deadline: Instant,
+        mut f: impl FnMut() -> Result<T, robcap::ipc::IpcError>,
+    ) -> T {
+        loop {
+            match f() {
+                Ok(t) => return t,
+                Err(robcap::ipc::IpcError::NoService { .. }) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(10))
+                }
+                Err(e) => panic!("{e}"),
+            }
         }
     }
 
