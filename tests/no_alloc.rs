@@ -166,6 +166,23 @@ fn a_daemon_tick_allocates_nothing() {
     );
     let c = rig.mocap.nominal.centre();
     let mut q = rig.start_q;
+    // the stages timed as the daemon's shell does: a probe reading a clock into HDR
+    // histograms, inside the counted ticks
+    struct Timed {
+        last: std::time::Instant,
+        hist: [robcap::core::stats::Latency; 5],
+    }
+    impl robcap::control::Probe for Timed {
+        fn mark(&mut self, stage: robcap::control::Stage) {
+            let now = std::time::Instant::now();
+            self.hist[stage as usize].record_ns((now - self.last).as_nanos() as u64);
+            self.last = now;
+        }
+    }
+    let mut probe = Timed {
+        last: std::time::Instant::now(),
+        hist: std::array::from_fn(|_| robcap::core::stats::Latency::new()),
+    };
     let t0 = 1_000_000_000_000u64;
     let ms = 1_000_000u64;
     let mut tick = |k: u64, q: &mut [f64; 6]| -> u32 {
@@ -197,7 +214,8 @@ fn a_daemon_tick_allocates_nothing() {
         }
         let mut state = 0;
         if d.due(t) {
-            if let Some(sp) = d.tick(t) {
+            probe.last = std::time::Instant::now();
+            if let Some(sp) = d.tick_probed(t, &mut probe) {
                 *q = sp.positions_rad;
                 state = sp.state;
             }
@@ -225,6 +243,10 @@ fn a_daemon_tick_allocates_nothing() {
         states[1] > 0 && states[2] > 0 && states[3] > 0,
         "the ticks must follow, hold and stop: {states:?}"
     );
+    drop(tick);
+    // every stage was timed on every tick that reached the controller's plan
+    let counts: Vec<u64> = probe.hist.iter().map(|h| h.count()).collect();
+    assert!(counts.iter().all(|&c| c >= 2000), "{counts:?}");
 }
 
 /// The RSI driver's cycle: a controller packet parsed (a reused quick-xml reader), its joint

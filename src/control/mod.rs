@@ -157,6 +157,52 @@ fn anchored(sp: SetPoint, robot: Option<RobotState>, action: Action, was: State)
 }
 
 /// The controller and every buffer it needs, allocated once.
+/// The stages of a tick, in order, as [`Controller::step_probed`] reports their ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// The robot state taken, the markers into the estimator, the prediction, supervision.
+    Estimator = 0,
+    /// The camera pose and Jacobian at the measured joints (forward kinematics).
+    Kinematics,
+    /// The follow law's QP (skipped unless following).
+    Qp,
+    /// Ruckig's jerk-limited step towards the QP's velocities.
+    Ruckig,
+    /// The check that a time-optimal stop from the step stays inside the joint limits (and
+    /// the braking step if not).
+    Braking,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 5] = [
+        Stage::Estimator,
+        Stage::Kinematics,
+        Stage::Qp,
+        Stage::Ruckig,
+        Stage::Braking,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Estimator => "estimator",
+            Stage::Kinematics => "kinematics",
+            Stage::Qp => "qp",
+            Stage::Ruckig => "ruckig",
+            Stage::Braking => "braking_check",
+        }
+    }
+}
+
+/// Told as each stage of a tick ends; `()` is told nothing. A probe must not allocate,
+/// block or panic: it runs inside the tick.
+pub trait Probe {
+    fn mark(&mut self, stage: Stage);
+}
+
+impl Probe for () {
+    #[inline(always)]
+    fn mark(&mut self, _: Stage) {}
+}
+
 pub struct Controller {
     cfg: FollowConfig,
     cycle_s: f64,
@@ -324,6 +370,12 @@ impl Controller {
 
     /// One control tick. Never allocates, never logs, never panics on input.
     pub fn step(&mut self, inp: &TickInputs) -> Report {
+        self.step_probed(inp, &mut ())
+    }
+
+    /// [`Controller::step`], telling `probe` as each stage ends (the caller's clock, if it
+    /// wants the stages timed: this module reads none).
+    pub fn step_probed<P: Probe>(&mut self, inp: &TickInputs, probe: &mut P) -> Report {
         let now = inp.now;
         let robot = self.accept_robot(inp.robot, now);
         if !now.is_finite() {
@@ -350,12 +402,15 @@ impl Controller {
             robot: robot.is_some(),
         });
         let sp = anchored(sp, robot, action, was);
+        probe.mark(Stage::Estimator);
         let task = self.task_frame(robot.map_or(sp.q, |r| r.q), prediction);
+        probe.mark(Stage::Kinematics);
         let (target, solver, mut active) = match (action, prediction) {
             (Action::Follow, Some((p, v))) => self.plan(&sp, &task, &p, &v),
             _ => ([0.0; N_JOINTS], SolverReport::None, Constraints::empty()),
         };
-        let next = self.smooth_within_limits(&sp, &target, &mut active);
+        probe.mark(Stage::Qp);
+        let next = self.smooth_within_limits(&sp, &target, &mut active, probe);
         self.setpoint = Some(next);
         if resting(&next) {
             self.supervise(Event::AtRest);
@@ -531,19 +586,22 @@ impl Controller {
     /// of a time-optimal stop is the time-optimal stop), so the position limits hold whatever
     /// the QP, the marker or the operator do. If Ruckig refuses, hold the position and stop
     /// with a fault.
-    fn smooth_within_limits(
+    fn smooth_within_limits<P: Probe>(
         &mut self,
         sp: &SetPoint,
         target: &Joints,
         active: &mut Constraints,
+        probe: &mut P,
     ) -> SetPoint {
         let mut next = self.smooth(sp, target);
+        probe.mark(Stage::Ruckig);
         if let Some(n) = next {
             if target.iter().any(|v| *v != 0.0) && !self.stoppable(&n) {
                 next = self.smooth(sp, &[0.0; N_JOINTS]);
                 *active |= Constraints::BRAKING;
             }
         }
+        probe.mark(Stage::Braking);
         match next {
             Some(n) => n,
             None => {

@@ -149,6 +149,77 @@ pub fn percentiles(v: &mut [f64]) -> Percentiles {
     }
 }
 
+/// A latency distribution recorded per sample in nanoseconds, 1 ns to 100 s at three
+/// significant figures (an HDR histogram, preallocated): recording never allocates, so it
+/// may sit in a real-time path, and memory does not grow with the length of a run. A value
+/// over 100 s is recorded as 100 s.
+#[derive(Debug, Clone)]
+pub struct Latency(hdrhistogram::Histogram<u64>);
+
+impl Default for Latency {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Latency {
+    pub const MAX_NS: u64 = 100_000_000_000;
+
+    pub fn new() -> Self {
+        // both bounds and the precision are constants inside the library's accepted ranges
+        match hdrhistogram::Histogram::new_with_bounds(1, Self::MAX_NS, 3) {
+            Ok(h) => Self(h),
+            Err(e) => unreachable!("constant histogram bounds: {e:?}"),
+        }
+    }
+
+    #[inline]
+    pub fn record_ns(&mut self, ns: u64) {
+        self.0.saturating_record(ns);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.0.len()
+    }
+
+    /// The value (µs) at quantile `q` (0 for an empty histogram).
+    pub fn quantile_us(&self, q: f64) -> f64 {
+        if self.0.is_empty() {
+            return 0.0;
+        }
+        self.0.value_at_quantile(q) as f64 * 1e-3
+    }
+
+    pub fn figures(&self) -> LatencyFigures {
+        LatencyFigures {
+            p50_us: self.quantile_us(0.5),
+            p99_us: self.quantile_us(0.99),
+            p999_us: self.quantile_us(0.999),
+            max_us: if self.0.is_empty() {
+                0.0
+            } else {
+                self.0.max() as f64 * 1e-3
+            },
+            samples: self.count(),
+        }
+    }
+
+    /// Adds `other`'s samples (same bounds, so it cannot fail).
+    pub fn merge(&mut self, other: &Latency) {
+        let _ = self.0.add(&other.0);
+    }
+}
+
+/// A latency's tail as reported (µs); the names are those of `robcap bench latency`'s JSON.
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize, PartialEq, Default)]
+pub struct LatencyFigures {
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+    pub samples: u64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -165,6 +236,31 @@ mod tests {
         assert!((s.std - (32.0f64 / 7.0).sqrt()).abs() < 1e-12);
         assert_eq!(s.max, 9.0);
         assert!(Running::default().summary(1.0).is_none());
+    }
+
+    #[test]
+    fn latency_histogram_reads_known_quantiles_within_its_precision() {
+        let mut h = Latency::new();
+        assert_eq!(h.figures(), LatencyFigures::default());
+        // 1..=10 000 µs once each: p50 5000 µs, p99 9900 µs, p99.9 9990 µs, max 10 000 µs
+        for us in 1..=10_000u64 {
+            h.record_ns(us * 1000);
+        }
+        let f = h.figures();
+        for (got, want) in [
+            (f.p50_us, 5000.0),
+            (f.p99_us, 9900.0),
+            (f.p999_us, 9990.0),
+            (f.max_us, 10_000.0),
+        ] {
+            assert!((got - want).abs() <= want * 1e-3 + 1e-9, "{got} vs {want}");
+        }
+        assert_eq!(f.samples, 10_000);
+        h.record_ns(u64::MAX);
+        assert!((h.figures().max_us - Latency::MAX_NS as f64 * 1e-3).abs() < 1e5);
+        let mut g = Latency::new();
+        g.merge(&h);
+        assert_eq!(g.count(), 10_001);
     }
 
     #[test]

@@ -23,7 +23,8 @@ use super::{
 };
 use crate::config::rig::Rig;
 use crate::control::FollowConfig;
-use crate::core::stats::Percentiles;
+use crate::control::{Probe, Stage};
+use crate::core::stats::{Latency, LatencyFigures, Percentiles};
 pub use sans_io::Clock;
 use sans_io::{Daemon, Notice, Settings};
 
@@ -133,6 +134,81 @@ pub struct DaemonSummary {
     pub log_records_dropped: u64,
     /// Why the session log stopped being written, if it did (a full disk).
     pub log_error: Option<String>,
+    /// Each stage of the ticks, timed in this process (HDR histograms, µs): `drain` (taking
+    /// the inputs from shared memory), the controller's `estimator`, `kinematics`, `qp`,
+    /// `ruckig`, `braking_check`, then `publish` (set-point, notification, markers in F,
+    /// session record, status), and `tick` (all of them).
+    pub stages_us: std::collections::BTreeMap<String, LatencyFigures>,
+    /// Joint state's stamp → its set-point published, as recorded per sample (µs).
+    pub cycle_reply_us: LatencyFigures,
+    /// |interval between consecutive tick starts − the robot cycle| (µs): with the robot's
+    /// clock this is the driver's jitter and the daemon's wake-up together.
+    pub tick_jitter_us: LatencyFigures,
+}
+
+/// The per-stage histograms of a run: filled in the loop without allocating.
+struct Stages {
+    drain: Latency,
+    controller: [Latency; 5],
+    publish: Latency,
+    tick: Latency,
+    cycle_reply: Latency,
+    jitter: Latency,
+    last_tick_start: Option<u64>,
+}
+
+/// The controller's probe: the time since the previous stage ended, read from this
+/// process's clock (the controller reads none).
+struct StageClock<'a> {
+    last_ns: u64,
+    hist: &'a mut [Latency; 5],
+}
+
+impl Probe for StageClock<'_> {
+    #[inline]
+    fn mark(&mut self, stage: Stage) {
+        let now = monotonic_ns();
+        self.hist[stage as usize].record_ns(now.saturating_sub(self.last_ns));
+        self.last_ns = now;
+    }
+}
+
+impl Stages {
+    fn new() -> Self {
+        Self {
+            drain: Latency::new(),
+            controller: std::array::from_fn(|_| Latency::new()),
+            publish: Latency::new(),
+            tick: Latency::new(),
+            cycle_reply: Latency::new(),
+            jitter: Latency::new(),
+            last_tick_start: None,
+        }
+    }
+
+    fn tick_started(&mut self, start_ns: u64, cycle_ns: u64) {
+        if let Some(prev) = self.last_tick_start {
+            self.jitter
+                .record_ns(start_ns.saturating_sub(prev).abs_diff(cycle_ns));
+        }
+        self.last_tick_start = Some(start_ns);
+    }
+
+    fn into_summary(self, s: &mut DaemonSummary) {
+        let mut m = std::collections::BTreeMap::new();
+        m.insert("drain".to_string(), self.drain.figures());
+        for st in Stage::ALL {
+            m.insert(
+                st.name().to_string(),
+                self.controller[st as usize].figures(),
+            );
+        }
+        m.insert("publish".to_string(), self.publish.figures());
+        m.insert("tick".to_string(), self.tick.figures());
+        s.stages_us = m;
+        s.cycle_reply_us = self.cycle_reply.figures();
+        s.tick_jitter_us = self.jitter.figures();
+    }
 }
 
 /// What the loop has to say: the core's notices, and the shell's own few.
@@ -278,6 +354,9 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let mut spins = 0u32;
     let woken = super::Wake::new()?;
 
+    let mut stages = Stages::new();
+    let cycle_ns = (rig.cycle_s * 1e9).round() as u64;
+
     loop {
         let now = monotonic_ns();
         // joint state in → markers → commands → step → set-point out
@@ -292,9 +371,22 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
         }
         if core.due(now) {
             let start = monotonic_ns();
-            if let Some(sp) = core.tick(start) {
+            stages.drain.record_ns(start.saturating_sub(now));
+            stages.tick_started(start, cycle_ns);
+            let mut probe = StageClock {
+                last_ns: start,
+                hist: &mut stages.controller,
+            };
+            let answer = core.tick_probed(start, &mut probe);
+            let computed = probe.last_ns;
+            if let Some(sp) = answer {
                 let _ = setpoint_pub.send_copy(sp);
                 let _ = setpoint_ready.notify();
+                if sp.joint_stamp_ns != 0 {
+                    stages
+                        .cycle_reply
+                        .record_ns(monotonic_ns().saturating_sub(sp.joint_stamp_ns));
+                }
             }
             for g in core.globals() {
                 let _ = global_pub.send_copy(*g);
@@ -310,6 +402,9 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
                 }
             }
             let _ = status_pub.send_copy(core.finish(monotonic_ns()));
+            let done = monotonic_ns();
+            stages.publish.record_ns(done.saturating_sub(computed));
+            stages.tick.record_ns(done.saturating_sub(now));
             for n in core.notices() {
                 say(Line::Core(*n));
             }
@@ -375,6 +470,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     summary.log_records_written = written;
     summary.log_records_dropped = dropped;
     summary.log_error = log_error;
+    stages.into_summary(&mut summary);
     if let Some(path) = &opts.summary {
         super::write_json(path, &summary)?;
     }

@@ -13,7 +13,8 @@ use nalgebra::{Point3, Vector3};
 
 use crate::config::rig::Rig;
 use crate::control::{
-    Controller, FollowConfig, MarkerSample, RobotState, SetPoint, State, StopReason, TickInputs,
+    Controller, FollowConfig, MarkerSample, Probe, RobotState, SetPoint, State, StopReason,
+    TickInputs,
 };
 use crate::core::mocap::Volume;
 use crate::core::stats::percentiles;
@@ -498,6 +499,11 @@ impl Daemon {
     /// [`Daemon::globals`], [`Daemon::tick_log`] hold the tick's other outputs, and
     /// [`Daemon::finish`] its status once published.
     pub fn tick(&mut self, now_ns: u64) -> Option<SetPointMsg> {
+        self.tick_probed(now_ns, &mut ())
+    }
+
+    /// [`Daemon::tick`], with the controller's stages told to `probe`.
+    pub fn tick_probed<P: Probe>(&mut self, now_ns: u64, probe: &mut P) -> Option<SetPointMsg> {
         self.t0_ns.get_or_insert(now_ns);
         let answers = self.clock == Clock::Robot && self.pending_joint;
         self.pending_joint = false;
@@ -554,12 +560,15 @@ impl Daemon {
             }
         }
         let enable = self.enable && !self.shutting_down;
-        let r = self.ctl.step(&TickInputs {
-            now,
-            markers: &batch[..n],
-            robot: self.robot,
-            enable,
-        });
+        let r = self.ctl.step_probed(
+            &TickInputs {
+                now,
+                markers: &batch[..n],
+                robot: self.robot,
+                enable,
+            },
+            probe,
+        );
         // The frames in F, each with the bar pose at its exposure (after the step, whose
         // joint history now covers this tick). Only what was seen is flagged valid.
         self.n_globals = 0;
@@ -781,6 +790,10 @@ impl Daemon {
             log_records_written: 0,
             log_records_dropped: 0,
             log_error: None,
+            // timed by the shell, which reads the clock
+            stages_us: Default::default(),
+            cycle_reply_us: Default::default(),
+            tick_jitter_us: Default::default(),
         }
     }
 }
