@@ -243,7 +243,6 @@ fn a_daemon_tick_allocates_nothing() {
         states[1] > 0 && states[2] > 0 && states[3] > 0,
         "the ticks must follow, hold and stop: {states:?}"
     );
-    drop(tick);
     // every stage was timed on every tick that reached the controller's plan
     let counts: Vec<u64> = probe.hist.iter().map(|h| h.count()).collect();
     assert!(counts.iter().all(|&c| c >= 2000), "{counts:?}");
