@@ -22,6 +22,10 @@ pub struct Args {
     /// Service-name prefix: processes that talk share it (services are PREFIX/v2/…).
     #[arg(long, default_value = "robcap")]
     pub services: String,
+    /// Tick at this robot cycle instead of the rig file's cycle_ms (1–100 ms): for a driver
+    /// on another cycle, and `robcap bench latency --rate`. The driver must use the same.
+    #[arg(long, value_name = "MS")]
+    pub cycle_ms: Option<f64>,
     /// Follow from the start instead of waiting for `robcap command enable`.
     #[arg(long)]
     pub enable: bool,
@@ -56,7 +60,17 @@ pub struct Args {
 }
 
 pub fn run(a: &Args) -> CliResult {
-    let rig = crate::config::rig::load_rig(&a.config)?;
+    let mut rig = crate::config::rig::load_rig(&a.config)?;
+    if let Some(ms) = a.cycle_ms {
+        if !(ms.is_finite() && (1.0..=100.0).contains(&ms)) {
+            return Err(CliError::flag(
+                "--cycle-ms",
+                ms,
+                "a robot cycle is 1 to 100 ms (as cycle_ms in the rig file)",
+            ));
+        }
+        rig.cycle_s = ms * 1e-3;
+    }
     if let Some(p) = &a.summary {
         super::check_out_file("--summary", p)?;
     }

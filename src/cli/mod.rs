@@ -2,6 +2,7 @@
 //! module that does the work. `main` calls [`run`] and turns a [`CliError`] into a message and
 //! an exit code. Nothing in the library imports this module.
 
+mod bench;
 mod calibrate;
 mod coda;
 mod command;
@@ -93,6 +94,9 @@ pub enum Command {
     /// Send an operator command (enable, disable) to a running daemon and wait for its
     /// acknowledgement; exit 1 if no daemon received it or it did not acknowledge.
     Command(command::Args),
+    /// Benchmarks of the live loop on this PC.
+    #[command(subcommand)]
+    Bench(bench::Command),
     /// Calibrations that need the robot.
     #[command(subcommand)]
     Calibrate(calibrate::Command),
@@ -289,6 +293,7 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Command(a) => command::run(&a),
         Command::Calibrate(c) => calibrate::run(&c),
         Command::SimulateHandEye(a) => simulate::hand_eye(&a),
+        Command::Bench(c) => bench::run(&c),
         Command::Demo(a) => demo::live(&a),
         Command::DemoEvaluate(a) => demo::offline(&a),
     }

@@ -204,6 +204,23 @@ impl Latency {
         }
     }
 
+    /// The distribution as (quantile, µs) points from the median out to the largest
+    /// sample, for a percentile plot; the last point is the maximum at 1 − 1/n.
+    pub fn curve(&self) -> Vec<[f64; 2]> {
+        let n = self.count();
+        if n == 0 {
+            return Vec::new();
+        }
+        let last = 1.0 - 1.0 / n as f64;
+        let mut c: Vec<[f64; 2]> = [0.5, 0.75, 0.9, 0.95, 0.99, 0.995, 0.999, 0.9995, 0.9999, 0.99999]
+            .into_iter()
+            .filter(|q| *q < last)
+            .map(|q| [q, self.quantile_us(q)])
+            .collect();
+        c.push([last.max(0.5), self.figures().max_us]);
+        c
+    }
+
     /// Adds `other`'s samples (same bounds, so it cannot fail).
     pub fn merge(&mut self, other: &Latency) {
         let _ = self.0.add(&other.0);

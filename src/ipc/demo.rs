@@ -26,7 +26,7 @@ pub struct DemoReport {
 }
 
 /// The folder of `rig.toml` and `follow.toml`: `config/` here, else the crate's own.
-fn config_dir() -> PathBuf {
+pub fn config_dir() -> PathBuf {
     if Path::new("config/rig.toml").exists() {
         PathBuf::from("config")
     } else {

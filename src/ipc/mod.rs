@@ -2,6 +2,7 @@
 //! the simulated robot driver and Mocap as separate processes, the session log, and the
 //! launcher that starts a rig's processes together (and the demo built on it).
 
+pub mod bench;
 pub mod coda;
 pub mod daemon;
 pub mod demo;

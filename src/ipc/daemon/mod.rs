@@ -144,6 +144,8 @@ pub struct DaemonSummary {
     /// |interval between consecutive tick starts − the robot cycle| (µs): with the robot's
     /// clock this is the driver's jitter and the daemon's wake-up together.
     pub tick_jitter_us: LatencyFigures,
+    /// The same distributions as (quantile, µs) points, for percentile plots.
+    pub curves_us: std::collections::BTreeMap<String, Vec<[f64; 2]>>,
 }
 
 /// The per-stage histograms of a run: filled in the loop without allocating.
@@ -195,17 +197,22 @@ impl Stages {
     }
 
     fn into_summary(self, s: &mut DaemonSummary) {
-        let mut m = std::collections::BTreeMap::new();
-        m.insert("drain".to_string(), self.drain.figures());
+        let mut all: Vec<(&str, &Latency)> = vec![("drain", &self.drain)];
         for st in Stage::ALL {
-            m.insert(
-                st.name().to_string(),
-                self.controller[st as usize].figures(),
-            );
+            all.push((st.name(), &self.controller[st as usize]));
         }
-        m.insert("publish".to_string(), self.publish.figures());
-        m.insert("tick".to_string(), self.tick.figures());
-        s.stages_us = m;
+        all.push(("publish", &self.publish));
+        all.push(("tick", &self.tick));
+        s.stages_us = all
+            .iter()
+            .map(|(n, h)| (n.to_string(), h.figures()))
+            .collect();
+        all.push(("cycle_reply", &self.cycle_reply));
+        all.push(("jitter", &self.jitter));
+        s.curves_us = all
+            .iter()
+            .map(|(n, h)| (n.to_string(), h.curve()))
+            .collect();
         s.cycle_reply_us = self.cycle_reply.figures();
         s.tick_jitter_us = self.jitter.figures();
     }

@@ -794,6 +794,7 @@ impl Daemon {
             stages_us: Default::default(),
             cycle_reply_us: Default::default(),
             tick_jitter_us: Default::default(),
+            curves_us: Default::default(),
         }
     }
 }
