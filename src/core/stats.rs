@@ -212,11 +212,13 @@ impl Latency {
             return Vec::new();
         }
         let last = 1.0 - 1.0 / n as f64;
-        let mut c: Vec<[f64; 2]> = [0.5, 0.75, 0.9, 0.95, 0.99, 0.995, 0.999, 0.9995, 0.9999, 0.99999]
-            .into_iter()
-            .filter(|q| *q < last)
-            .map(|q| [q, self.quantile_us(q)])
-            .collect();
+        let mut c: Vec<[f64; 2]> = [
+            0.5, 0.75, 0.9, 0.95, 0.99, 0.995, 0.999, 0.9995, 0.9999, 0.99999,
+        ]
+        .into_iter()
+        .filter(|q| *q < last)
+        .map(|q| [q, self.quantile_us(q)])
+        .collect();
         c.push([last.max(0.5), self.figures().max_us]);
         c
     }

@@ -87,8 +87,15 @@ pub struct BenchReport {
 struct Measured {
     cycle_reply: Latency,
     loop_: Latency,
+    /// How late the peer itself woke for its cycles (the host's scheduling, not robcap's).
+    peer_wake: Latency,
     cycles: u64,
     deadline_misses: u64,
+    /// Misses in a cycle the peer started more than a quarter cycle late, or right after
+    /// one: the daemon ticks at most once per cycle on average, so a state sent early after
+    /// a late one may be held back (docs/ipc.md) — a host that does not run the peer in
+    /// time, as a real robot controller would.
+    misses_after_peer_late: u64,
     late_answers: u64,
     frames: u64,
     elapsed_s: f64,
@@ -136,8 +143,7 @@ fn stop(procs: &mut [Proc]) {
             // SAFETY: a signal to our own child.
             unsafe { libc::kill(p.child.id() as libc::pid_t, libc::SIGINT) };
             let deadline = std::time::Instant::now() + Duration::from_secs(20);
-            while std::time::Instant::now() < deadline && matches!(p.child.try_wait(), Ok(None))
-            {
+            while std::time::Instant::now() < deadline && matches!(p.child.try_wait(), Ok(None)) {
                 std::thread::sleep(Duration::from_millis(10));
             }
             if matches!(p.child.try_wait(), Ok(None)) {
@@ -168,10 +174,14 @@ fn sleep_until(t_ns: u64) {
 
 /// The machine, as far as this process can read it.
 pub fn machine() -> Value {
-    let read = |p: &str| std::fs::read_to_string(p).ok().map(|s| s.trim().to_string());
+    let read = |p: &str| {
+        std::fs::read_to_string(p)
+            .ok()
+            .map(|s| s.trim().to_string())
+    };
     let version = read("/proc/sys/kernel/version").unwrap_or_default();
-    let rt = read("/sys/kernel/realtime").is_some_and(|s| s == "1")
-        || version.contains("PREEMPT_RT");
+    let rt =
+        read("/sys/kernel/realtime").is_some_and(|s| s == "1") || version.contains("PREEMPT_RT");
     let model = read("/proc/cpuinfo").and_then(|c| {
         c.lines()
             .find(|l| l.starts_with("model name"))
@@ -254,12 +264,7 @@ fn fmt_s(s: f64) -> String {
 
 /// The peer: publishes marker frames of the subject as the bar at the last set-point sees
 /// them and (with `--driver sim`) the robot's joint state each cycle, and times the answers.
-fn peer(
-    rig: &Rig,
-    traj: &Trajectory,
-    prefix: &str,
-    o: &BenchOptions,
-) -> IpcResult<Measured> {
+fn peer(rig: &Rig, traj: &Trajectory, prefix: &str, o: &BenchOptions) -> IpcResult<Measured> {
     let names = ServiceNames::new(prefix);
     let node = node("robcap-bench-peer")?;
     let robot = o.driver == Driver::Sim;
@@ -296,8 +301,10 @@ fn peer(
     let mut m = Measured {
         cycle_reply: Latency::new(),
         loop_: Latency::new(),
+        peer_wake: Latency::new(),
         cycles: 0,
         deadline_misses: 0,
+        misses_after_peer_late: 0,
         late_answers: 0,
         frames: 0,
         elapsed_s: 0.0,
@@ -326,6 +333,7 @@ fn peer(
     // frames published and not yet answered (rsi: the first set-point ticked after them)
     let mut frame_pub: Option<u64> = None;
     let mut cycle = 0u64;
+    let mut was_late = false;
     loop {
         cycle += 1;
         // Ctrl-C: iceoryx2's node holds the termination request (checked every 64 cycles:
@@ -353,6 +361,11 @@ fn peer(
         }
         sleep_until(next_cycle);
         let cycle_start = monotonic_ns();
+        let lateness = cycle_start.saturating_sub(next_cycle);
+        let peer_late = lateness > cycle_ns / 4;
+        if start_ns.is_some() {
+            m.peer_wake.record_ns(lateness);
+        }
         next_cycle += cycle_ns;
         if cycle_start >= next_cycle {
             // this process was not run for a whole cycle: start again from now
@@ -443,8 +456,12 @@ fn peer(
             m.cycles += 1;
             if !answered {
                 m.deadline_misses += 1;
+                if peer_late || was_late {
+                    m.misses_after_peer_late += 1;
+                }
             }
         }
+        was_late = peer_late;
         for i in 0..JOINTS {
             let l = &rig.chain.joints[i].limits;
             let next = (q[i] + (target[i] - q[i]) * alpha).clamp(l.min_rad, l.max_rad);
@@ -598,6 +615,7 @@ pub fn run(rig: &Rig, traj: &Trajectory, o: &BenchOptions) -> IpcResult<BenchRep
     let mut curves = d["curves_us"].clone();
     if let Some(c) = curves.as_object_mut() {
         c.insert("loop".into(), curve(&m.loop_));
+        c.insert("peer_wake_late".into(), curve(&m.peer_wake));
         if o.driver == Driver::Sim {
             c.insert("cycle_reply".into(), curve(&m.cycle_reply));
         } else {
@@ -613,7 +631,10 @@ pub fn run(rig: &Rig, traj: &Trajectory, o: &BenchOptions) -> IpcResult<BenchRep
     };
     let mut all_refusals: Vec<Value> = refusals.into_iter().map(Value::from).collect();
     if let Some(a) = d["realtime_refusals"].as_array() {
-        all_refusals.extend(a.iter().map(|r| json!(format!("daemon: {}", r.as_str().unwrap_or("")))));
+        all_refusals.extend(
+            a.iter()
+                .map(|r| json!(format!("daemon: {}", r.as_str().unwrap_or("")))),
+        );
     }
     let json = json!({
         "rate_hz": o.rate_hz,
@@ -623,6 +644,8 @@ pub fn run(rig: &Rig, traj: &Trajectory, o: &BenchOptions) -> IpcResult<BenchRep
         "samples": cycles,
         "deadline_us": 1e6 / o.rate_hz,
         "deadline_misses": deadline_misses,
+        "deadline_misses_after_peer_late": m.misses_after_peer_late,
+        "peer_wake_late": m.peer_wake.figures(),
         "late_answers": m.late_answers,
         "marker_frames": m.frames,
         "wakeup": format!("{:?}", o.wakeup).to_lowercase(),
@@ -660,7 +683,12 @@ pub fn render(j: &Value) -> String {
     let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
     let mut s = format!(
         "robcap bench latency: {} Hz, {:.0} s, driver {}, wake-up {}, clock {}, {} load threads\n",
-        j["rate_hz"], f(&j["duration_s"]), j["driver"].as_str().unwrap_or("?"), j["wakeup"].as_str().unwrap_or("?"), j["clock"].as_str().unwrap_or("?"), j["load_threads"]
+        j["rate_hz"],
+        f(&j["duration_s"]),
+        j["driver"].as_str().unwrap_or("?"),
+        j["wakeup"].as_str().unwrap_or("?"),
+        j["clock"].as_str().unwrap_or("?"),
+        j["load_threads"]
     );
     let m = &j["machine"];
     s += &format!(
@@ -669,11 +697,15 @@ pub fn render(j: &Value) -> String {
         m["cpu"].as_str().unwrap_or("?"),
         m["kernel"].as_str().unwrap_or("?"),
         m["governor"].as_str().unwrap_or("unreadable"),
-        if m["preempt_rt"].as_bool() == Some(true) { "yes" } else { "no" }
+        if m["preempt_rt"].as_bool() == Some(true) {
+            "yes"
+        } else {
+            "no"
+        }
     );
     s += &format!(
-        "cycles {}, deadline {:.0} µs, deadline misses {}\n\n",
-        j["samples"], f(&j["deadline_us"]), j["deadline_misses"]
+        "cycles {}, deadline {:.0} µs, deadline misses {} ({} in or right after a cycle the timing peer itself started over a quarter cycle late)\n\n",
+        j["samples"], f(&j["deadline_us"]), j["deadline_misses"], j["deadline_misses_after_peer_late"]
     );
     s += &format!(
         "{:<26} {:>10} {:>10} {:>10} {:>10} {:>10}\n",
@@ -703,6 +735,7 @@ pub fn render(j: &Value) -> String {
     row("rsi_reply", &j["rsi_reply"]);
     row("cycle_reply (daemon)", &j["cycle_reply_daemon"]);
     row("jitter", &j["jitter"]);
+    row("peer wake-up lateness", &j["peer_wake_late"]);
     for st in [
         "drain",
         "estimator",
@@ -757,6 +790,12 @@ fn plot(path: &Path, j: &Value) -> IpcResult<()> {
         .flat_map(|s| s.1.iter().map(|p| p.1))
         .fold(10.0, f64::max)
         * 2.0;
+    let y_min = series
+        .iter()
+        .flat_map(|s| s.1.iter().map(|p| p.1))
+        .fold(f64::INFINITY, f64::min)
+        .clamp(0.01, 10.0)
+        * 0.5;
     let title = format!(
         "robcap bench latency: {} Hz, driver {}, {} load threads",
         j["rate_hz"],
@@ -772,7 +811,7 @@ fn plot(path: &Path, j: &Value) -> IpcResult<()> {
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.3f64..x_max, (0.01f64..y_max).log_scale())
+            .build_cartesian_2d(0.0f64..x_max, (y_min..y_max).log_scale())
             .map_err(|x| e(&x))?;
         ch.configure_mesh()
             .x_desc("percentile")
@@ -781,6 +820,8 @@ fn plot(path: &Path, j: &Value) -> IpcResult<()> {
                 let p = 100.0 * (1.0 - 10f64.powf(-x));
                 format!("{p:.*} %", (x.round() as usize).saturating_sub(2))
             })
+            .x_labels(x_max as usize + 1)
+            .x_max_light_lines(1)
             .draw()
             .map_err(|x| e(&x))?;
         for (k, (name, pts)) in series.iter().enumerate() {

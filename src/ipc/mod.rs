@@ -426,46 +426,41 @@ pub fn listener(
         .map_err(port_error(name, "listener"))
 }
 
-/// Wakes a process when a listener is notified or a timeout passes, at the precision of
-/// the WaitSet's select(2): a listener's own timed wait is a socket timeout, which the kernel
-/// rounds up to its tick (up to 4 ms — a whole robot cycle).
-pub struct Wake {
-    waitset: WaitSet<ipc::Service>,
+/// Wakes a process when a listener is notified or a timeout passes, at ppoll(2)'s
+/// precision on the listener's descriptor. A listener's own timed wait is a socket timeout,
+/// which the kernel rounds up to its tick (up to 4 ms — a whole robot cycle); a WaitSet
+/// attaches and detaches the listener each wait (system calls and a small allocation). This
+/// costs one ppoll and allocates nothing.
+pub struct Wake<'n> {
+    node: &'n Node<ipc::Service>,
 }
 
-impl Wake {
-    pub fn new() -> IpcResult<Self> {
-        let waitset = WaitSetBuilder::new()
-            .create::<ipc::Service>()
-            .map_err(wait_error("cannot create the WaitSet"))?;
-        Ok(Self { waitset })
+impl<'n> Wake<'n> {
+    /// A wake-up whose termination requests (SIGINT, SIGTERM) are `node`'s.
+    pub fn new(node: &'n Node<ipc::Service>) -> IpcResult<Self> {
+        Ok(Self { node })
     }
 
     /// Sleeps until `listener` is notified or `timeout` passes; `false` on a termination
-    /// request (SIGINT, SIGTERM), reported once. Any other interruption just returns.
+    /// request (SIGINT, SIGTERM). A request is checked before sleeping, so one that arrives
+    /// during a wait is seen by the next call (the signal ends the wait). Any other
+    /// interruption just returns.
     pub fn wait(
         &self,
         listener: &iceoryx2::port::listener::Listener<ipc::Service>,
         timeout: std::time::Duration,
     ) -> IpcResult<bool> {
-        let guard = self
-            .waitset
-            .attach_notification(listener)
-            .map_err(wait_error("cannot attach the listener to the WaitSet"))?;
-        let r = self
-            .waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout);
-        drop(guard);
+        if let Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) =
+            self.node.wait(std::time::Duration::ZERO)
+        {
+            return Ok(false);
+        }
+        // SAFETY: the descriptor belongs to `listener`, which outlives this call.
+        let fd = unsafe { listener.file_descriptor().native_handle() };
+        readable(fd, timeout.as_nanos().min(u64::MAX as u128) as u64);
         // consume the notifications, or the next wait returns at once
         let _ = listener.try_wait(|_| {});
-        match r {
-            Ok(WaitSetRunResult::TerminationRequest) => Ok(false),
-            Ok(_) => Ok(true),
-            Err(e) => Err(IpcError::Wait {
-                what: "WaitSet".into(),
-                detail: format!("{e:?}"),
-            }),
-        }
+        Ok(true)
     }
 }
 

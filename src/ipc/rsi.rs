@@ -191,7 +191,7 @@ pub fn run_driver(
         .name("robcap-rsi-log".into())
         .spawn(move || log_events(rx))
         .map_err(io_error("cannot start the log thread", ""))?;
-    let wake = super::Wake::new()?;
+    let wake = super::Wake::new(&node)?;
     tracing::info!(listen = %cfg.listen, controller = %cfg.controller, correction = ?cfg.correction, deadline_ms = cfg.reply_deadline_s * 1e3, prefix, "RSI driver ready");
     let mut ports: Option<Ports> = None;
     let mut connecting = Connecting::default();

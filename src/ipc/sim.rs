@@ -87,7 +87,7 @@ pub fn run_driver(
         servo_lag_ms = servo_lag_s * 1e3,
         "simulated driver ready at the start pose"
     );
-    let woken = super::Wake::new()?;
+    let woken = super::Wake::new(&node)?;
     let mut running = true;
     let mut cycle_start = monotonic_ns();
     while running {

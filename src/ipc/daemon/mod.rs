@@ -359,7 +359,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, opts: &DaemonOptions) -> IpcResult<Dae
     let stop_limit = Duration::from_secs(30);
     let mut stop_deadline: Option<u64> = None;
     let mut spins = 0u32;
-    let woken = super::Wake::new()?;
+    let woken = super::Wake::new(&node)?;
 
     let mut stages = Stages::new();
     let cycle_ns = (rig.cycle_s * 1e9).round() as u64;
