@@ -109,12 +109,18 @@ fn a_short_bench_latency_writes_a_complete_consistent_report() {
     // a stage is part of the tick: it cannot take longer than the whole at the median
     let tick_p50 = j["stages"]["tick"]["p50_us"].as_f64().unwrap();
     for st in ["estimator", "kinematics", "qp", "ruckig", "braking_check"] {
-        assert!(j["stages"][st]["p50_us"].as_f64().unwrap() <= tick_p50, "{st}");
+        assert!(
+            j["stages"][st]["p50_us"].as_f64().unwrap() <= tick_p50,
+            "{st}"
+        );
     }
     assert!(ticks.unwrap() >= samples - misses);
     // the table is printed and written; the plot is a PNG
     let table = std::fs::read_to_string(out.join("latency.txt")).unwrap();
-    assert!(stdout.contains(table.trim_end()), "the printed table is the file");
+    assert!(
+        stdout.contains(table.trim_end()),
+        "the printed table is the file"
+    );
     for row in ["cycle_reply", "loop", "jitter", "stage qp", "stage tick"] {
         assert!(table.contains(row), "table lacks {row}:\n{table}");
     }

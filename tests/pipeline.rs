@@ -6,8 +6,9 @@ use std::path::Path;
 
 use robcap::core::calibration::Model;
 use robcap::core::frames::Basis;
-use robcap::pipeline::evaluate::{EvaluateOptions, Report, Selection};
+use robcap::pipeline::evaluate::{Calibrate, EvaluateOptions, Report, Selection, Smoothing};
 use robcap::pipeline::run_evaluate;
+use robcap::pipeline::select::Window;
 use robcap::sim::dataset::{write_dataset, SimConfig, Subject};
 
 fn small(seed: u64) -> SimConfig {
@@ -44,9 +45,9 @@ fn truth_err(r: &Report) -> f64 {
 fn uncal(basis: Basis, smooth: usize) -> EvaluateOptions {
     EvaluateOptions {
         basis,
-        smooth_frames: smooth,
-        model: None,
-        ..EvaluateOptions::default()
+        smoothing: Smoothing::Window(Window::Frames(smooth)),
+        calibration: Calibrate::None,
+        ..EvaluateOptions::fixed_default()
     }
 }
 
@@ -71,9 +72,9 @@ fn each_improvement_lowers_the_error_against_truth() {
     );
 
     let cal = |model, sel| EvaluateOptions {
-        model: Some(model),
+        calibration: Calibrate::Model(model),
         selection: sel,
-        ..EvaluateOptions::default()
+        ..EvaluateOptions::fixed_default()
     };
     let first = truth_err(&run(ds.path(), &cal(Model::Affine, Selection::First)));
     let spread = truth_err(&run(ds.path(), &cal(Model::Affine, Selection::Spread)));
@@ -120,9 +121,9 @@ fn bilateral_corrects_errors_fixed_to_the_bar() {
     let ds = tempfile::tempdir().unwrap();
     write_dataset(ds.path(), &cfg).unwrap();
     let with = |m| EvaluateOptions {
-        model: Some(m),
-        smooth_frames: 0,
-        ..EvaluateOptions::default()
+        calibration: Calibrate::Model(m),
+        smoothing: Smoothing::Window(Window::Frames(0)),
+        ..EvaluateOptions::fixed_default()
     };
     let affine = truth_err(&run(ds.path(), &with(Model::Affine)));
     let bilateral = truth_err(&run(ds.path(), &with(Model::Bilateral)));
@@ -276,7 +277,7 @@ fn degenerate_frame_markers_are_counted_not_fatal() {
     let r = run(
         ds.path(),
         &EvaluateOptions {
-            smooth_frames: 0,
+            smoothing: Smoothing::Window(Window::Frames(0)),
             ..EvaluateOptions::default()
         },
     );

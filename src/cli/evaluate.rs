@@ -31,21 +31,28 @@ pub struct Args {
     /// Where the rigid basis takes the plate's shape from.
     #[arg(long, value_enum)]
     pub plate: Option<PlateArg>,
-    /// Smooth plate poses by a local quadratic fit over ±N frames (0 = off).
-    #[arg(long, value_name = "N")]
-    pub smooth: Option<usize>,
-    /// Calibration model, or none.
+    /// Smooth plate poses by a local quadratic fit over ±N frames (0 = off), ±S seconds
+    /// (`0.25s`), or `auto` (the default): the window, from off to ±1 s, that gives the
+    /// lowest cross-validated error against the fixed Mocap.
+    #[arg(long, value_name = "N|Ss|auto")]
+    pub smooth: Option<String>,
+    /// Calibration model, none, or `auto` (the default): the model and loss (least squares
+    /// or Huber) with the lowest error on acquisitions left out of the fit, over folds of
+    /// acquisitions; report.json's model_selection lists every candidate.
     #[arg(long, value_enum)]
     pub calibration: Option<CalibrationArg>,
     /// Robust fitting: Huber IRLS with threshold K robust standard deviations (e.g. 1.345;
     /// 0 = not robust).
     #[arg(long, value_name = "K", allow_negative_numbers = true)]
     pub huber: Option<f64>,
-    /// Name of the acquisition to calibrate with (default: the first that is used).
-    #[arg(long, value_name = "NAME")]
+    /// The acquisitions to calibrate with, by name (comma-separated), `first` (the first
+    /// used, as the paper), or `auto` (the default): about a quarter of them, up to four,
+    /// the first and then those whose bar orientations differ most. The others are held
+    /// out and report the calibrated error.
+    #[arg(long, value_name = "NAME,…|first|auto")]
     pub calibrate_with: Option<String>,
-    /// Number of calibration frames (each gives one point per tracked marker), at most
-    /// 1 000 000; 0 only with --calibration none.
+    /// Number of calibration frames per calibration acquisition (each gives one point per
+    /// tracked marker), at most 1 000 000; 0 only with --calibration none.
     #[arg(long)]
     pub nc: Option<usize>,
     /// Which frames of the calibration acquisition to use.
@@ -71,6 +78,7 @@ pub enum PlateArg {
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
 pub enum CalibrationArg {
+    Auto,
     None,
     Affine,
     Rigid,
@@ -87,7 +95,8 @@ pub enum SelectionArg {
 /// The flag that sets each settings key (for errors that name what the user typed).
 fn flag_of(key: &str) -> &'static str {
     match key {
-        "smooth_frames" => "--smooth",
+        "smooth" => "--smooth",
+        "calibrate_with" => "--calibrate-with",
         "calibration" => "--calibration",
         "huber_k" => "--huber",
         "nc" => "--nc",
@@ -109,7 +118,10 @@ impl Args {
                 PlateArg::Estimated => PlateSource::Estimated,
                 PlateArg::Nominal => PlateSource::Nominal,
             }),
-            smooth_frames: self.smooth,
+            smooth: self
+                .smooth
+                .as_deref()
+                .map(crate::config::evaluate::SmoothSetting::from_text),
             calibration: self
                 .calibration
                 .and_then(|c| c.to_possible_value().map(|v| v.get_name().to_string())),
@@ -186,7 +198,11 @@ mod tests {
         let same = [
             (vec!["--huber", "0"], "huber_k = 0"),
             (vec!["--huber", "1.345"], "huber_k = 1.345"),
-            (vec!["--smooth", "7"], "smooth_frames = 7"),
+            (vec!["--smooth", "7"], "smooth = 7"),
+            (vec!["--smooth", "0.3s"], "smooth = \"0.3s\""),
+            (vec!["--smooth", "auto"], "smooth = \"auto\""),
+            (vec!["--calibration", "auto"], "calibration = \"auto\""),
+            (vec!["--calibrate-with", "a,b"], "calibrate_with = \"a,b\""),
             (
                 vec!["--calibration", "none", "--nc", "0"],
                 "calibration = \"none\"\nnc = 0",
@@ -211,6 +227,7 @@ mod tests {
             (vec!["--huber", "-1"], "huber_k = -1"),
             (vec!["--nc", "0"], "nc = 0"),
             (vec!["--min-presence", "1.5"], "min_presence = 1.5"),
+            (vec!["--smooth", "fast"], "smooth = \"fast\""),
         ];
         for (f, t) in refused {
             let a = flags(&f).unwrap_err().to_string();

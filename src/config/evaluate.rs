@@ -9,7 +9,10 @@ use serde::Deserialize;
 use super::{load_toml, ConfigError};
 use crate::core::calibration::{Model, Robust};
 use crate::core::frames::Basis;
-use crate::pipeline::evaluate::{EvaluateOptions, PlateSource, Selection};
+use crate::pipeline::evaluate::{
+    Calibrate, CalibrationSet, EvaluateOptions, PlateSource, Selection, Smoothing,
+};
+use crate::pipeline::select::Window;
 
 /// Evaluation settings, every one optional (absent = keep the base pipeline's); see
 /// `config/evaluate.toml` for each key's meaning and the recommended values.
@@ -18,11 +21,13 @@ use crate::pipeline::evaluate::{EvaluateOptions, PlateSource, Selection};
 pub struct EvaluateSettings {
     pub basis: Option<Basis>,
     pub plate: Option<PlateSource>,
-    pub smooth_frames: Option<usize>,
-    /// A model name or "none".
+    /// Frames (a whole number), seconds ("0.25s") or "auto".
+    pub smooth: Option<SmoothSetting>,
+    /// A model name, "none" or "auto".
     pub calibration: Option<String>,
     /// Huber threshold in robust standard deviations; absent or 0 = not robust.
     pub huber_k: Option<f64>,
+    /// "auto", "first", or acquisition names separated by commas.
     pub calibrate_with: Option<String>,
     pub nc: Option<usize>,
     pub selection: Option<Selection>,
@@ -31,6 +36,45 @@ pub struct EvaluateSettings {
     pub min_extent_mm: Option<f64>,
     pub min_axis_ratio: Option<f64>,
     pub max_condition: Option<f64>,
+}
+
+/// `smooth = 25`, `smooth = "0.25s"` or `smooth = "auto"`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum SmoothSetting {
+    Frames(usize),
+    Text(String),
+}
+
+impl SmoothSetting {
+    /// The setting a flag's text means (`--smooth 25`, `--smooth 0.25s`, `--smooth auto`).
+    pub fn from_text(t: &str) -> Self {
+        match t.trim().parse::<usize>() {
+            Ok(n) => Self::Frames(n),
+            Err(_) => Self::Text(t.trim().to_string()),
+        }
+    }
+
+    fn smoothing(&self) -> Result<Smoothing, SettingError> {
+        let refuse = |v: &str| {
+            bad(
+                "smooth",
+                format!("{v:?}"),
+                "is a half-window in frames (0 = off), in seconds (\"0.25s\"), or \"auto\"",
+            )
+        };
+        match self {
+            Self::Frames(n) if *n <= 100_000 => Ok(Smoothing::Window(Window::Frames(*n))),
+            Self::Frames(n) => Err(bad("smooth", n, "at most 100000 frames")),
+            Self::Text(t) if t == "auto" => Ok(Smoothing::Auto),
+            Self::Text(t) => match t.strip_suffix('s').map(|v| v.trim().parse::<f64>()) {
+                Some(Ok(v)) if v.is_finite() && (0.0..=60.0).contains(&v) => {
+                    Ok(Smoothing::Window(Window::Seconds(v)))
+                }
+                _ => Err(refuse(t)),
+            },
+        }
+    }
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -83,23 +127,25 @@ impl EvaluateSettings {
         if let Some(p) = r.plate {
             o.plate = p;
         }
-        if let Some(s) = r.smooth_frames {
-            o.smooth_frames = s;
+        if let Some(s) = &r.smooth {
+            o.smoothing = s.smoothing()?;
         }
         if let Some(c) = r.calibration {
-            o.model =
-                match c.as_str() {
-                    "none" => None,
-                    name => Some(*Model::ALL.iter().find(|m| m.name() == name).ok_or_else(
+            o.calibration = match c.as_str() {
+                "none" => Calibrate::None,
+                "auto" => Calibrate::Auto,
+                name => {
+                    Calibrate::Model(*Model::ALL.iter().find(|m| m.name() == name).ok_or_else(
                         || {
                             bad(
                                 "calibration",
                                 format!("{name:?}"),
-                                "is not one of none, affine, rigid, similarity, bilateral",
+                                "is not one of auto, none, affine, rigid, similarity, bilateral",
                             )
                         },
-                    )?),
-                };
+                    )?)
+                }
+            };
         }
         if let Some(k) = r.huber_k {
             o.robust = if k == 0.0 {
@@ -110,8 +156,22 @@ impl EvaluateSettings {
                 }
             };
         }
-        if r.calibrate_with.is_some() {
-            o.calibrate_with = r.calibrate_with;
+        if let Some(c) = r.calibrate_with {
+            o.calibrate_with = match c.trim() {
+                "auto" => CalibrationSet::Auto,
+                "first" => CalibrationSet::First,
+                names => {
+                    let v: Vec<String> = names.split(',').map(|n| n.trim().to_string()).collect();
+                    if v.iter().any(String::is_empty) {
+                        return Err(bad(
+                            "calibrate_with",
+                            format!("{c:?}"),
+                            "is \"auto\", \"first\", or acquisition names separated by commas",
+                        ));
+                    }
+                    CalibrationSet::Named(v)
+                }
+            };
         }
         if let Some(nc) = r.nc {
             if nc > 1_000_000 {
@@ -119,7 +179,7 @@ impl EvaluateSettings {
             }
             o.nc = nc;
         }
-        if o.nc == 0 && o.model.is_some() {
+        if o.nc == 0 && o.calibration != Calibrate::None {
             return Err(bad(
                 "nc",
                 0,
@@ -183,10 +243,22 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("line 2"), "{e}");
-        std::fs::write(&p, "[evaluate]\nsmoth_frames = 3\n").unwrap();
+        std::fs::write(&p, "[evaluate]\nsmoth = 3\n").unwrap();
         let e = load_evaluate(&p, EvaluateOptions::default())
             .unwrap_err()
             .to_string();
-        assert!(e.contains("smoth_frames"), "{e}");
+        assert!(e.contains("smoth"), "{e}");
+        for bad in ["\"fast\"", "\"-1s\"", "\"NaNs\""] {
+            std::fs::write(&p, format!("[evaluate]\nsmooth = {bad}\n")).unwrap();
+            let e = load_evaluate(&p, EvaluateOptions::default())
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("smooth") && e.contains("auto"), "{e}");
+        }
+        std::fs::write(&p, "[evaluate]\ncalibrate_with = \"a,,b\"\n").unwrap();
+        let e = load_evaluate(&p, EvaluateOptions::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("calibrate_with"), "{e}");
     }
 }

@@ -4,12 +4,14 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::core::calibration::{self, Calibration, Correspondence, FitLimits, Model, Robust};
-use crate::core::frames::{plate_pose, smooth_poses, Basis, FrameError, PlateGeometry, PlatePose};
+use crate::core::calibration::{Calibration, Correspondence, FitLimits, Model, Robust};
+use crate::core::frames::{plate_pose, Basis, FrameError, PlateGeometry, PlatePose};
 use crate::core::gaps::{fill_linear, presence};
 use crate::core::geometry::AffineMap;
 use crate::core::recording::{Recording, Sample};
 use crate::core::stats::{AxisErrors, ErrorAccumulator};
+
+use super::select::{self, Interval, ModelSelection, Window};
 use crate::io::dataset::Acquisition;
 
 /// Where the rigid basis takes the plate's shape from.
@@ -33,17 +35,47 @@ pub enum Selection {
     Spread,
 }
 
+/// How plate poses are smoothed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Smoothing {
+    /// A local quadratic fit over this half-window (0 frames = off).
+    Window(Window),
+    /// Chosen by cross-validation among [`select::WINDOWS_S`].
+    Auto,
+}
+
+/// The calibration model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Calibrate {
+    None,
+    Model(Model),
+    /// Chosen by cross-validation among every model, least squares and Huber.
+    Auto,
+}
+
+/// Which acquisitions the calibration is fitted on (the others are held out).
+#[derive(Debug, Clone, PartialEq)]
+pub enum CalibrationSet {
+    /// The first used acquisition (the paper).
+    First,
+    /// These, by name.
+    Named(Vec<String>),
+    /// About a quarter of the acquisitions (one to four), the first and then those whose bar
+    /// orientations differ most.
+    Auto,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvaluateOptions {
     pub basis: Basis,
     pub plate: PlateSource,
-    /// Half-width of the centred moving average of plate poses (0 = off).
-    pub smooth_frames: usize,
-    /// `None`: no calibration.
-    pub model: Option<Model>,
+    pub smoothing: Smoothing,
+    pub calibration: Calibrate,
+    /// The loss of a fixed model (with `Calibrate::Auto` both are tried).
     pub robust: Robust,
-    pub calibrate_with: Option<String>,
-    /// Calibration frames; each gives one point per tracked marker.
+    pub calibrate_with: CalibrationSet,
+    /// Calibration frames per calibration acquisition; each gives one point per tracked
+    /// marker.
     pub nc: usize,
     pub selection: Selection,
     /// The detection filter: a needed marker must be present in at least this fraction.
@@ -53,15 +85,17 @@ pub struct EvaluateOptions {
 }
 
 impl Default for EvaluateOptions {
-    /// The recommended pipeline (the most accurate on the synthetic rig; see the README).
+    /// The recommended pipeline: the rigid basis, and the smoothing, the calibration model
+    /// and its loss chosen from the data by cross-validation, fitted on a spread of
+    /// acquisitions.
     fn default() -> Self {
         Self {
             basis: Basis::Rigid,
             plate: PlateSource::Estimated,
-            smooth_frames: 25,
-            model: Some(Model::Similarity),
+            smoothing: Smoothing::Auto,
+            calibration: Calibrate::Auto,
             robust: Robust::None,
-            calibrate_with: None,
+            calibrate_with: CalibrationSet::Auto,
             nc: 100,
             selection: Selection::Spread,
             min_presence: 0.95,
@@ -72,31 +106,57 @@ impl Default for EvaluateOptions {
 }
 
 impl EvaluateOptions {
-    /// The paper's pipeline: Algorithm 1, the affine C from the first NC frames.
+    /// The paper's pipeline: Algorithm 1, the affine C from the first NC frames of the
+    /// first acquisition.
     pub fn paper() -> Self {
         Self {
             basis: Basis::Paper,
             plate: PlateSource::Estimated,
-            smooth_frames: 0,
-            model: Some(Model::Affine),
+            smoothing: Smoothing::Window(Window::Frames(0)),
+            calibration: Calibrate::Model(Model::Affine),
+            calibrate_with: CalibrationSet::First,
             selection: Selection::First,
+            ..Self::default()
+        }
+    }
+
+    /// The defaults before model selection (robcap 0.1's recommended pipeline): ±25 frames,
+    /// similarity, the first acquisition.
+    pub fn fixed_default() -> Self {
+        Self {
+            smoothing: Smoothing::Window(Window::Frames(25)),
+            calibration: Calibrate::Model(Model::Similarity),
+            calibrate_with: CalibrationSet::First,
             ..Self::default()
         }
     }
 
     pub fn describe(&self) -> String {
         format!(
-            "basis={} plate={} smooth=±{} frames calibration={} robust={} selection={} nc={}",
+            "basis={} plate={} smooth={} calibration={} robust={} calibrate_with={} selection={} nc={}",
             self.basis.name(),
             match self.plate {
                 PlateSource::Estimated => "estimated",
                 PlateSource::Nominal => "nominal",
             },
-            self.smooth_frames,
-            self.model.map_or("none", Model::name),
-            match self.robust {
-                Robust::None => "none".to_string(),
-                Robust::Huber { k } => format!("huber(k={k})"),
+            match self.smoothing {
+                Smoothing::Auto => "auto".to_string(),
+                Smoothing::Window(Window::Frames(n)) => format!("±{n} frames"),
+                Smoothing::Window(Window::Seconds(s)) => format!("±{s} s"),
+            },
+            match self.calibration {
+                Calibrate::None => "none",
+                Calibrate::Model(m) => m.name(),
+                Calibrate::Auto => "auto",
+            },
+            match (self.calibration, self.robust) {
+                (Calibrate::Auto, _) => "auto".to_string(),
+                (_, r) => select::robust_name(r),
+            },
+            match &self.calibrate_with {
+                CalibrationSet::First => "first".to_string(),
+                CalibrationSet::Auto => "auto".to_string(),
+                CalibrationSet::Named(n) => n.join(","),
             },
             match self.selection {
                 Selection::First => "first",
@@ -149,7 +209,9 @@ pub struct PlateReport {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CalibrationReport {
     pub model: String,
-    pub acquisition: String,
+    /// The acquisitions the calibration was fitted on (held out of `calibrated`).
+    pub acquisitions: Vec<String>,
+    /// Frames per calibration acquisition.
     pub nc: usize,
     pub points: usize,
     pub selection: Selection,
@@ -199,6 +261,7 @@ pub struct Report {
     pub pipeline: String,
     pub acquisitions: AcquisitionsReport,
     pub plate: Option<PlateReport>,
+    pub smoothing: Option<SmoothingReport>,
     pub uncalibrated: Option<AxisErrors>,
     /// Calibrated errors on the acquisitions not used to calibrate (the honest figure).
     pub calibrated: Option<AxisErrors>,
@@ -209,6 +272,15 @@ pub struct Report {
     pub calibration: Option<CalibrationReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub calibration_error: Option<String>,
+    /// How the smoothing window and the calibration model were chosen, when left to the
+    /// data: every candidate's cross-validated error, the choice and why.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model_selection: Option<ModelSelection>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model_selection_note: Option<String>,
+    /// Confidence intervals of the calibrated error.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub uncertainty: Option<UncertaintyReport>,
     pub nc_sweep: Vec<SweepPoint>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub against_truth: Option<TruthReport>,
@@ -298,15 +370,17 @@ pub fn prepare(
     })
 }
 
-/// Computes `T_F_M` for every frame from the gap-filled plate markers.
-pub fn compute_poses(
+/// `T_F_M` of every frame from the gap-filled plate markers, unsmoothed; counts the
+/// degenerate frames of `p`.
+pub fn raw_poses(
     p: &mut Prepared,
     plate_tracks: &[Vec<Vector3<f64>>; 3],
     basis: Basis,
     plate: &PlateGeometry,
-    smooth: usize,
-) {
-    let raw: Vec<Option<PlatePose>> = (0..p.n_frames)
+) -> Vec<Option<PlatePose>> {
+    p.degenerate_frames = 0;
+    p.first_degenerate = None;
+    (0..p.n_frames)
         .map(|f| {
             match plate_pose(
                 basis,
@@ -323,11 +397,10 @@ pub fn compute_poses(
                 }
             }
         })
-        .collect();
-    p.poses = smooth_poses(&raw, smooth, basis != Basis::Paper);
+        .collect()
 }
 
-fn select_frames(p: &Prepared, nc: usize, sel: Selection) -> Vec<usize> {
+pub(crate) fn select_frames(p: &Prepared, nc: usize, sel: Selection) -> Vec<usize> {
     let usable: Vec<usize> = (0..p.n_frames)
         .filter(|&f| p.poses[f].is_some() && p.observed.iter().all(|o| o[f]))
         .collect();
@@ -342,7 +415,7 @@ fn select_frames(p: &Prepared, nc: usize, sel: Selection) -> Vec<usize> {
     }
 }
 
-fn correspondences(p: &Prepared, frames: &[usize]) -> Vec<Correspondence> {
+pub(crate) fn correspondences(p: &Prepared, frames: &[usize]) -> Vec<Correspondence> {
     let mut out = Vec::with_capacity(frames.len() * p.mobile.len());
     for &f in frames {
         let Some(pose) = p.poses[f] else { continue };
@@ -379,7 +452,7 @@ fn accumulate(p: &Prepared, cal: &Calibration, truth: bool, acc: &mut ErrorAccum
     }
 }
 
-fn errors<'a>(
+pub(crate) fn errors<'a>(
     ps: impl IntoIterator<Item = &'a Prepared>,
     cal: &Calibration,
     truth: bool,
@@ -457,16 +530,19 @@ pub fn evaluate(
             *nominal_plate.ok_or("--plate nominal needs a [plate] table in dataset.toml")?
         }
     };
-    for (p, (filled, _)) in prepared.iter_mut().zip(&plate_tracks) {
-        compute_poses(p, filled, opts.basis, &plate, opts.smooth_frames);
-    }
+    let mut raw: Vec<Vec<Option<PlatePose>>> = prepared
+        .iter_mut()
+        .zip(&plate_tracks)
+        .map(|(p, (filled, _))| raw_poses(p, filled, opts.basis, &plate))
+        .collect();
     // An acquisition without a single usable plate pose cannot be scored: rejected with the
     // reason, not counted as used (audit L6).
     let mut k = 0;
     while k < prepared.len() {
-        if prepared[k].poses.iter().all(Option::is_none) {
+        if raw[k].iter().all(Option::is_none) {
             let p = prepared.remove(k);
             plate_tracks.remove(k);
+            raw.remove(k);
             let first = p
                 .first_degenerate
                 .as_ref()
@@ -490,6 +566,137 @@ pub fn evaluate(
             "no acquisition gives a usable plate pose",
         ));
     }
+    let orthonormal = opts.basis != Basis::Paper;
+    // smoothed with a fixed window first (the mean orientations the calibration set is
+    // chosen by come from these)
+    let first_window = match opts.smoothing {
+        Smoothing::Window(w) => w,
+        Smoothing::Auto => Window::Frames(0),
+    };
+    select::smooth_all(&mut prepared, &raw, first_window, orthonormal);
+
+    // The calibration set: named, the first, or a spread chosen by bar orientation.
+    let all: Vec<usize> = (0..prepared.len()).collect();
+    let cal_set: Vec<usize> = match &opts.calibrate_with {
+        CalibrationSet::First => vec![0],
+        CalibrationSet::Auto => {
+            select::spread_set(&prepared, &all, select::auto_set_size(prepared.len()))
+        }
+        CalibrationSet::Named(names) => {
+            let mut set = Vec::new();
+            for name in names {
+                match prepared.iter().position(|p| &p.name == name) {
+                    Some(i) if !set.contains(&i) => set.push(i),
+                    Some(_) => {}
+                    None => {
+                        return Err(if rejected.iter().any(|r| &r.name == name) {
+                            format!("calibration acquisition {name:?} was rejected by the detection filter")
+                        } else {
+                            format!("no acquisition named {name:?} (--calibrate-with)")
+                        })
+                    }
+                }
+            }
+            set
+        }
+    };
+    // The same rule inside each cross-validation fold, among the acquisitions outside it.
+    let set_size = cal_set.len();
+    let named: Vec<String> = cal_set.iter().map(|&i| prepared[i].name.clone()).collect();
+    let rule = |ps: &[Prepared], rest: &[usize]| -> Vec<usize> {
+        match &opts.calibrate_with {
+            CalibrationSet::First => rest.first().copied().into_iter().collect(),
+            CalibrationSet::Auto => select::spread_set(ps, rest, set_size),
+            CalibrationSet::Named(_) => rest
+                .iter()
+                .copied()
+                .filter(|&i| named.contains(&ps[i].name))
+                .collect(),
+        }
+    };
+
+    // Model selection, when anything is left to the data.
+    let windows: Vec<Window> = match opts.smoothing {
+        Smoothing::Window(w) => vec![w],
+        Smoothing::Auto => select::WINDOWS_S
+            .iter()
+            .map(|&s| Window::Seconds(s))
+            .collect(),
+    };
+    let models: Vec<(Model, Robust)> = match opts.calibration {
+        Calibrate::Auto => Model::ALL
+            .iter()
+            .flat_map(|&m| [(m, Robust::None), (m, Robust::Huber { k: select::HUBER_K })])
+            .collect(),
+        Calibrate::Model(m) => vec![(m, opts.robust)],
+        Calibrate::None => vec![(Model::Similarity, Robust::None)],
+    };
+    let auto = opts.smoothing == Smoothing::Auto || opts.calibration == Calibrate::Auto;
+    let mut model_selection: Option<ModelSelection> = None;
+    let mut selection_note: Option<String> = None;
+    let (mut window, mut model, mut robust) = (first_window, models[0].0, models[0].1);
+    if auto {
+        if opts.calibration == Calibrate::None {
+            // nothing to score the smoothing by but the uncalibrated error: the similarity
+            // model stands in for the selection only
+            selection_note = Some("smoothing chosen with a similarity calibration as the yardstick (no calibration is applied)".into());
+        }
+        match select::select(
+            &mut prepared,
+            &raw,
+            &windows,
+            &models,
+            &rule,
+            orthonormal,
+            opts,
+        ) {
+            Some((sel, chosen)) => {
+                window = chosen.window;
+                model = chosen.model;
+                robust = chosen.robust;
+                model_selection = Some(sel);
+            }
+            None => {
+                // one acquisition: nothing to hold out; the pre-selection defaults
+                window = match opts.smoothing {
+                    Smoothing::Window(w) => w,
+                    Smoothing::Auto => Window::Frames(25),
+                };
+                if opts.calibration == Calibrate::Auto {
+                    model = Model::Similarity;
+                    robust = Robust::None;
+                }
+                selection_note = Some(format!(
+                    "no model selection: {} usable acquisition(s), nothing to cross-validate on; ±{} frames and {} used",
+                    prepared.len(),
+                    window.frames(prepared[0].rate_hz),
+                    model.name()
+                ));
+                select::smooth_all(&mut prepared, &raw, window, orthonormal);
+            }
+        }
+    }
+    let chosen_model = match opts.calibration {
+        Calibrate::None => None,
+        _ => Some(model),
+    };
+    let rate0 = prepared[0].rate_hz;
+    let bias: Vec<f64> = {
+        let h = window.frames(rate0);
+        let mut v: Vec<f64> = prepared
+            .iter()
+            .flat_map(|p| select::smoothing_bias_mm(&p.poses, h, p.rate_hz))
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let smoothing_report = SmoothingReport {
+        frames: window.frames(rate0),
+        seconds: window.seconds(rate0),
+        bias_p95_mm: crate::core::stats::quantile(&bias, 0.95),
+        bias_max_mm: bias.last().copied().unwrap_or(0.0),
+    };
+
     let (res_sum, res_n) = prepared
         .iter()
         .flat_map(|p| p.poses.iter().flatten())
@@ -511,42 +718,27 @@ pub fn evaluate(
     let identity = Calibration::identity();
     let uncalibrated = errors(&prepared, &identity, false);
 
-    let cal_idx = match &opts.calibrate_with {
-        None => 0,
-        Some(name) => match prepared.iter().position(|p| &p.name == name) {
-            Some(i) => i,
-            None => {
-                return Err(if rejected.iter().any(|r| &r.name == name) {
-                    format!("calibration acquisition {name:?} was rejected by the detection filter")
-                } else {
-                    format!("no acquisition named {name:?} (--calibrate-with)")
-                })
-            }
-        },
-    };
-    let cal_acq = &prepared[cal_idx];
+    let cal_acqs: Vec<&Prepared> = cal_set.iter().map(|&i| &prepared[i]).collect();
     let held_out: Vec<&Prepared> = prepared
         .iter()
         .enumerate()
-        .filter(|(i, _)| *i != cal_idx)
+        .filter(|(i, _)| !cal_set.contains(i))
         .map(|(_, p)| p)
         .collect();
-    // With a single acquisition there is nothing held out: evaluate on it, and say so by
-    // leaving `calibrated` equal to `calibration_acquisition`.
+    // With every acquisition in the calibration set there is nothing held out: evaluate on
+    // them, and say so by leaving `calibrated` equal to `calibration_acquisition`.
     let eval_set: Vec<&Prepared> = if held_out.is_empty() {
-        vec![cal_acq]
+        cal_acqs.clone()
     } else {
         held_out.clone()
     };
 
     let fit_nc = |nc: usize, model: Model| -> Result<Calibration, String> {
-        let frames = select_frames(cal_acq, nc, opts.selection);
-        let pts = correspondences(cal_acq, &frames);
-        calibration::fit(model, opts.robust, &pts, &opts.limits)
-            .map_err(|e| format!("acquisition {}: {e}", cal_acq.name))
+        let o = EvaluateOptions { nc, ..opts.clone() };
+        select::fit_set(&prepared, &cal_set, model, robust, &o)
     };
 
-    let (calibration, calibration_error) = match opts.model {
+    let (calibration, calibration_error) = match chosen_model {
         None => (None, None),
         Some(model) => match fit_nc(opts.nc, model) {
             Ok(c) => (Some(c), None),
@@ -555,14 +747,11 @@ pub fn evaluate(
     };
     let calibration_report = calibration.as_ref().map(|c| CalibrationReport {
         model: c.model.name().into(),
-        acquisition: cal_acq.name.clone(),
+        acquisitions: cal_acqs.iter().map(|p| p.name.clone()).collect(),
         nc: opts.nc,
         points: c.n_points,
         selection: opts.selection,
-        robust: match opts.robust {
-            Robust::None => "none".into(),
-            Robust::Huber { k } => format!("huber(k={k})"),
-        },
+        robust: select::robust_name(robust),
         rms_residual_mm: c.rms_residual_m * 1e3,
         condition: c.condition,
         iterations: c.iterations,
@@ -572,7 +761,7 @@ pub fn evaluate(
         },
     });
 
-    let nc_sweep = match opts.model {
+    let nc_sweep = match chosen_model {
         None => Vec::new(),
         Some(model) => opts
             .sweep
@@ -614,7 +803,7 @@ pub fn evaluate(
         .and_then(|c| errors(&prepared, c, false));
     let calibration_acquisition = calibration
         .as_ref()
-        .and_then(|c| errors([cal_acq], c, false));
+        .and_then(|c| errors(cal_acqs.iter().copied(), c, false));
     let against_truth = prepared
         .iter()
         .any(|p| p.truth.is_some())
@@ -625,6 +814,7 @@ pub fn evaluate(
                 .as_ref()
                 .and_then(|c| errors(eval_set.iter().copied(), c, true)),
         });
+    let uncertainty = calibration.as_ref().map(|c| uncertainty(&eval_set, c));
 
     Ok(Evaluation {
         report: Report {
@@ -634,18 +824,83 @@ pub fn evaluate(
                 rejected,
             },
             plate: Some(plate_report),
+            smoothing: Some(smoothing_report),
             uncalibrated,
             calibrated,
             calibrated_all,
             calibration_acquisition,
             calibration: calibration_report,
             calibration_error,
+            model_selection,
+            model_selection_note: selection_note,
+            uncertainty,
             nc_sweep,
             against_truth,
         },
         prepared,
         calibration,
     })
+}
+
+/// Bootstrap intervals of the calibrated 3D error (vs the fixed Mocap): overall by
+/// resampling the held-out acquisitions, per acquisition by resampling one-second blocks of
+/// its frames.
+fn uncertainty(eval_set: &[&Prepared], cal: &Calibration) -> UncertaintyReport {
+    let mut units = Vec::new();
+    let mut per = Vec::new();
+    for (k, p) in eval_set.iter().enumerate() {
+        let mut frames: Vec<(usize, f64)> = Vec::new();
+        for f in 0..p.n_frames {
+            let Some(pose) = p.poses[f] else { continue };
+            for m in 0..p.mobile.len() {
+                if p.observed[m][f] {
+                    let e = (cal.apply(&pose.t_f_m, &p.mobile[m][f]) - p.fixed[m][f]).norm();
+                    frames.push((f, e * 1e3));
+                }
+            }
+        }
+        let sum: f64 = frames.iter().map(|x| x.1).sum();
+        units.push((sum, frames.len() as u64));
+        let blocks = select::blocks(&frames, p.rate_hz.round().max(1.0) as usize);
+        if let Some(i) = select::bootstrap_pooled(&blocks, 500, 1 + k as u64) {
+            per.push(AcquisitionInterval {
+                name: p.name.clone(),
+                interval: i,
+            });
+        }
+    }
+    UncertaintyReport {
+        method: "bootstrap, 2000 resamples of the held-out acquisitions (overall); 500 resamples of one-second blocks of frames (per acquisition); 95 % percentile intervals, seeded".into(),
+        calibrated: select::bootstrap_pooled(&units, 2000, 0),
+        per_acquisition: per,
+    }
+}
+
+/// The confidence of the calibrated error (mm).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct UncertaintyReport {
+    pub method: String,
+    pub calibrated: Option<Interval>,
+    pub per_acquisition: Vec<AcquisitionInterval>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AcquisitionInterval {
+    pub name: String,
+    #[serde(flatten)]
+    pub interval: Interval,
+}
+
+/// The smoothing window used and how much it can bias a fast-accelerating bar.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SmoothingReport {
+    /// Half-window (frames, and seconds at the first acquisition's rate).
+    pub frames: usize,
+    pub seconds: f64,
+    /// The local quadratic fit's bias where the bar's acceleration changes (mm; h⁴·|a''|/280
+    /// from the fits' own accelerations), 95th percentile and largest over all frames.
+    pub bias_p95_mm: f64,
+    pub bias_max_mm: f64,
 }
 
 fn mm_rows(m: &AffineMap) -> [[f64; 4]; 3] {
@@ -681,14 +936,17 @@ impl Evaluation {
 
     /// One marker's fixed, uncalibrated and calibrated coordinates over time (Fig. 3), from
     /// the first acquisition not used to calibrate (or the only one).
-    pub fn overlay(&self, calibrate_with: Option<&str>) -> Option<Overlay> {
-        let cal_name = calibrate_with
-            .map(str::to_string)
-            .or_else(|| self.prepared.first().map(|p| p.name.clone()))?;
+    pub fn overlay(&self) -> Option<Overlay> {
+        let cal: Vec<&String> = self
+            .report
+            .calibration
+            .as_ref()
+            .map(|c| c.acquisitions.iter().collect())
+            .unwrap_or_default();
         let p = self
             .prepared
             .iter()
-            .find(|p| p.name != cal_name)
+            .find(|p| !cal.contains(&&p.name))
             .or(self.prepared.first())?;
         let cal = self.calibration.clone();
         let mut o = Overlay {
@@ -740,6 +998,10 @@ fn nothing_usable(
             calibration_acquisition: None,
             calibration: None,
             calibration_error: Some(why.into()),
+            smoothing: None,
+            model_selection: None,
+            model_selection_note: None,
+            uncertainty: None,
             nc_sweep: Vec::new(),
             against_truth: None,
         },

@@ -4,6 +4,7 @@ pub mod evaluate;
 pub mod handeye;
 pub mod plots;
 pub mod replay;
+pub mod select;
 pub mod table;
 pub mod volume;
 
@@ -86,7 +87,7 @@ pub fn run_evaluate(
             .map_err(crate::io::OutputError::from)?;
         files.push(path);
     }
-    if let Some(o) = ev.overlay(opts.calibrate_with.as_deref()) {
+    if let Some(o) = ev.overlay() {
         let path = out.join("fig3_overlay.svg");
         plots::overlay(&path, &o, &spec.tracked[0])?;
         files.push(path);

@@ -52,8 +52,39 @@ pub fn table1(r: &Report) -> String {
     }
     let _ = writeln!(
         s,
-        "\nCalibrated errors above exclude the calibration acquisition."
+        "\nCalibrated errors above exclude the calibration acquisitions{}.",
+        r.calibration.as_ref().map_or(String::new(), |c| format!(
+            " ({})",
+            c.acquisitions.join(", ")
+        ))
     );
+    if let Some(i) = r.uncertainty.as_ref().and_then(|u| u.calibrated) {
+        let _ = writeln!(
+            s,
+            "- calibrated 3D error {:.2} mm, 95 % interval {:.2}–{:.2} mm (bootstrap over the held-out acquisitions)",
+            i.mean_mm, i.ci95_mm[0], i.ci95_mm[1]
+        );
+    }
+    if let Some(m) = &r.model_selection {
+        let c = &m.chosen;
+        let _ = writeln!(
+            s,
+            "- chosen by cross-validation: smoothing ±{} frames ({:.2} s), {} calibration, {} loss — {}",
+            c.smooth_frames, c.smooth_s, c.model, c.robust, m.why
+        );
+    }
+    if let Some(n) = &r.model_selection_note {
+        let _ = writeln!(s, "- {n}");
+    }
+    if let Some(sm) = &r.smoothing {
+        if sm.frames > 0 {
+            let _ = writeln!(
+                s,
+                "- smoothing ±{} frames can bias a fast-accelerating bar by up to {:.3} mm (95th percentile {:.3} mm)",
+                sm.frames, sm.bias_max_mm, sm.bias_p95_mm
+            );
+        }
+    }
     for (title, e) in [
         (
             "calibrated, every acquisition including the calibration one (the paper's way)",

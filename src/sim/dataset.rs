@@ -59,6 +59,9 @@ pub struct SimConfig {
     pub bar_side_deg: f64,
     /// Amplitude of the bar's random rotation wobble within an acquisition (degrees).
     pub bar_wobble_deg: f64,
+    /// How fast the synthetic subject and the bar's wobble move (1 = the default; 0.5 a
+    /// robot and subject at half the speed).
+    pub motion_speed: f64,
 }
 
 impl Default for SimConfig {
@@ -82,6 +85,7 @@ impl Default for SimConfig {
             occluded_acquisition: Some(2),
             bar_side_deg: 10.0,
             bar_wobble_deg: 3.0,
+            motion_speed: 1.0,
         }
     }
 }
@@ -204,7 +208,7 @@ fn subject_paths(cfg: &SimConfig, rng: &mut Rng) -> SubjectPaths {
             ];
             let mut out = Vec::with_capacity(*frames);
             for f in 0..*frames {
-                let t = f as f64 / rate_hz;
+                let t = f as f64 / rate_hz * cfg.motion_speed;
                 let w = std::f64::consts::TAU;
                 let c = centre
                     + yaw
@@ -324,7 +328,7 @@ pub fn simulate(cfg: &SimConfig) -> Vec<SimAcquisition> {
             );
             let mut truth = Recording::new(rate, TRACKED.map(String::from).to_vec());
             for f in 0..n {
-                let t = f as f64 / rate;
+                let t = f as f64 / rate * cfg.motion_speed;
                 let centroid = paths[f].iter().sum::<Vector3<f64>>() / 4.0;
                 follow += (centroid - follow) * alpha;
                 let w = std::f64::consts::TAU;
