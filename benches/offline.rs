@@ -1,5 +1,7 @@
 //! Offline pipeline benchmarks: one frame's T_F_M and one transformed point per basis, C3D
-//! decoding, and the whole evaluation of 140 acquisitions × 4 markers × 1000 frames.
+//! decoding, and the whole evaluation of 140 acquisitions × 4 markers × 1000 frames — the
+//! paper's, the fixed defaults, and the recommended one whose cross-validated model
+//! selection is the difference between the last two.
 //!
 //! `cargo bench --bench offline`; criterion prints the median and spread of each.
 
@@ -57,7 +59,14 @@ fn evaluate_140(c: &mut Criterion) {
     g.sample_size(10);
     for (name, opts) in [
         ("paper", EvaluateOptions::paper()),
-        ("recommended", EvaluateOptions::default()),
+        (
+            "fixed (±25 frames, similarity, first acquisition)",
+            EvaluateOptions::fixed_default(),
+        ),
+        (
+            "recommended (model selection by cross-validation)",
+            EvaluateOptions::default(),
+        ),
     ] {
         g.bench_function(
             format!("140 acquisitions × 4 markers × 1000 frames, read → report + outputs, {name}"),

@@ -42,10 +42,12 @@ pub struct Cli {
 pub enum Command {
     /// Evaluate a dataset (Table I, Fig. 3/4) and export the global trajectories.
     ///
-    /// With no options it runs the recommended pipeline: rigid basis on the estimated plate,
-    /// plate poses smoothed by a local quadratic fit over ±25 frames, similarity calibration
-    /// from 100 frames spread over the first acquisition. `--paper` runs the paper's method
-    /// exactly.
+    /// With no options it runs the recommended pipeline and leaves no tuning to the user:
+    /// rigid basis on the estimated plate; the plate-pose smoothing window, the calibration
+    /// model and its loss chosen by cross-validation over acquisitions against the fixed
+    /// Mocap (report.json's model_selection); the calibration fitted on 100 spread frames of
+    /// each of a spread of acquisitions; bootstrap intervals of the calibrated error.
+    /// `--paper` runs the paper's method exactly.
     Evaluate(evaluate::Args),
     /// Write a synthetic dataset with known truth and the paper's error sources.
     SimulateDataset(simulate::DatasetArgs),

@@ -2,6 +2,7 @@
 
 pub mod evaluate;
 pub mod handeye;
+pub mod oracle;
 pub mod plots;
 pub mod replay;
 pub mod select;

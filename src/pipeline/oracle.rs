@@ -1,0 +1,592 @@
+//! `robcap replay --oracle`: the best a bar on this arm could do on a recording, found by
+//! an optimiser that knows the whole recording — the yardstick for the follow controller.
+//!
+//! Method: sequential convex programming over the control points of a uniform cubic
+//! B-spline in joint space, each step a sparse QP solved by clarabel.
+//! - Why a B-spline: its derivatives are B-splines whose control points are the control
+//!   points' differences divided by the knot spacing (h, h², h³), and a B-spline lies in
+//!   the convex hull of its control points. So linear bounds on the control points and
+//!   their first, second and third differences keep the *continuous* trajectory inside the
+//!   joint position, speed, acceleration and jerk limits — every 4 ms set-point sampled
+//!   from it is within limits by construction, not by checking.
+//! - Why SCP and a QP: the marker in the camera frame is a smooth function of the joints;
+//!   linearised at the current trajectory (the camera's geometric Jacobian), "inside the
+//!   nominal volume" is a few half-spaces and the centring error a quadratic. Time inside
+//!   is maximised through an exact L1 penalty on how far each sample lies outside (which
+//!   drives as many samples as possible to zero violation), then the squared centring
+//!   error; a trust region keeps each linearisation honest, and a step is kept only if the
+//!   true (nonlinear) objective improves.
+//! - Why not dynamic programming over a pose grid: six joints make any grid fine enough
+//!   for centimetre centring far too large, and jerk limits couple three grid steps.
+//!
+//! The optimiser is local: it starts from the bar standing still and from the controller's
+//! own trajectory (when given) and keeps the better, so its result is never below either.
+//! It is an upper bound in that sense — the best found, within every limit — not a proof of
+//! global optimality.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use nalgebra::{Matrix3, Point3, Vector3};
+use serde::Serialize;
+
+use crate::config::rig::Rig;
+use crate::control::{FollowConfig, SetPoint, SolverReport, State};
+use crate::core::kinematics::{Joints, N_JOINTS};
+use crate::core::mocap::Volume;
+use crate::sim::closed_loop::{truth_at, LoopResult, TickRecord};
+use crate::sim::mocap::MocapSim;
+use crate::sim::subject::Trajectory;
+
+/// The optimiser's settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OracleOptions {
+    /// Knot spacing of the B-spline (s).
+    pub knot_s: f64,
+    /// Spacing of the samples the objective is taken at (s).
+    pub sample_s: f64,
+    /// SCP iterations at most.
+    pub iterations: usize,
+    /// Trust region on each control point (rad) at the start.
+    pub trust_rad: f64,
+    /// Weight of one metre outside the nominal volume, per sample, against one m² of
+    /// squared centring error.
+    pub outside_weight: f64,
+    /// The fraction of the speed, acceleration and jerk limits the plan may use: just under
+    /// 1, so that the interior-point solver's tolerance never shows as an excess.
+    pub limit_fraction: f64,
+    pub mocap_seed: u64,
+}
+
+impl Default for OracleOptions {
+    fn default() -> Self {
+        Self {
+            knot_s: 0.2,
+            sample_s: 0.04,
+            iterations: 25,
+            trust_rad: 0.25,
+            outside_weight: 50.0,
+            limit_fraction: 0.995,
+            mocap_seed: 1,
+        }
+    }
+}
+
+/// How the optimisation went.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OracleReport {
+    pub method: String,
+    pub knots: usize,
+    pub samples: usize,
+    pub iterations: usize,
+    /// The objective (outside penalty + squared centring error, per sample) at the start
+    /// and at the end.
+    pub objective_start: f64,
+    pub objective_end: f64,
+    /// Which start gave the result: "standing still" or "controller".
+    pub started_from: String,
+    /// QP steps clarabel did not solve (the step was not taken).
+    pub unsolved_steps: usize,
+}
+
+/// The uniform cubic B-spline basis at fraction `u` of a knot span, and its derivatives
+/// (per span, i.e. to be divided by h, h², h³).
+fn basis(u: f64) -> ([f64; 4], [f64; 4], [f64; 4], [f64; 4]) {
+    let u2 = u * u;
+    let u3 = u2 * u;
+    (
+        [
+            (1.0 - u).powi(3) / 6.0,
+            (3.0 * u3 - 6.0 * u2 + 4.0) / 6.0,
+            (-3.0 * u3 + 3.0 * u2 + 3.0 * u + 1.0) / 6.0,
+            u3 / 6.0,
+        ],
+        [
+            -(1.0 - u).powi(2) / 2.0,
+            (3.0 * u2 - 4.0 * u) / 2.0,
+            (-3.0 * u2 + 2.0 * u + 1.0) / 2.0,
+            u2 / 2.0,
+        ],
+        [1.0 - u, 3.0 * u - 2.0, -3.0 * u + 1.0, u],
+        [-1.0, 3.0, -3.0, 1.0],
+    )
+}
+
+/// A joint trajectory as B-spline control points.
+#[derive(Debug, Clone)]
+pub struct Spline {
+    pub h: f64,
+    pub c: Vec<Joints>,
+}
+
+impl Spline {
+    /// Standing still at `q` for `duration` (s).
+    pub fn still(q: Joints, duration: f64, h: f64) -> Self {
+        let m = (duration / h).ceil() as usize + 3;
+        Self { h, c: vec![q; m] }
+    }
+
+    /// The span and its fraction at time `t` (clamped to the spline).
+    fn span(&self, t: f64) -> (usize, f64) {
+        let spans = self.c.len() - 3;
+        let x = (t / self.h).clamp(0.0, spans as f64);
+        let k = (x.floor() as usize).min(spans - 1);
+        (k, x - k as f64)
+    }
+
+    /// The set-point (position, velocity, acceleration) and jerk at `t`.
+    pub fn at(&self, t: f64) -> (SetPoint, Joints) {
+        let (k, u) = self.span(t);
+        let (b0, b1, b2, b3) = basis(u);
+        let h = self.h;
+        let mut sp = SetPoint::default();
+        let mut jerk = [0.0; N_JOINTS];
+        for i in 0..N_JOINTS {
+            for r in 0..4 {
+                let c = self.c[k + r][i];
+                sp.q[i] += b0[r] * c;
+                sp.qd[i] += b1[r] * c / h;
+                sp.qdd[i] += b2[r] * c / (h * h);
+                jerk[i] += b3[r] * c / (h * h * h);
+            }
+        }
+        (sp, jerk)
+    }
+
+    /// The fit from a sampled trajectory (least squares would be better; the controller's
+    /// set-points are smooth, so the control points at the knots are close enough for a
+    /// start, and then projected inside the limits by the first QP).
+    pub fn from_samples(samples: &[Joints], dt: f64, h: f64) -> Self {
+        let duration = samples.len() as f64 * dt;
+        let m = (duration / h).ceil() as usize + 3;
+        let c = (0..m)
+            .map(|j| {
+                // control point j sits at the knot t = (j − 1)·h
+                let t = (j as f64 - 1.0).max(0.0) * h;
+                let k = ((t / dt).round() as usize).min(samples.len().saturating_sub(1));
+                samples.get(k).copied().unwrap_or([0.0; N_JOINTS])
+            })
+            .collect();
+        Self { h, c }
+    }
+}
+
+/// The half-spaces `a·p ≤ b` (in C) whose intersection is the volume.
+fn half_spaces(v: &Volume) -> Vec<(Vector3<f64>, f64)> {
+    match *v {
+        Volume::Box { center, size } => (0..3)
+            .flat_map(|k| {
+                let mut e = Vector3::zeros();
+                e[k] = 1.0;
+                [
+                    (e, center[k] + 0.5 * size[k]),
+                    (-e, -(center[k] - 0.5 * size[k])),
+                ]
+            })
+            .collect(),
+        Volume::Frustum {
+            near,
+            far,
+            half_x_rad,
+            half_y_rad,
+        } => {
+            let (tx, ty) = (half_x_rad.tan(), half_y_rad.tan());
+            vec![
+                (Vector3::new(0.0, 0.0, -1.0), -near),
+                (Vector3::new(0.0, 0.0, 1.0), far),
+                (Vector3::new(1.0, 0.0, -tx), 0.0),
+                (Vector3::new(-1.0, 0.0, -tx), 0.0),
+                (Vector3::new(0.0, 1.0, -ty), 0.0),
+                (Vector3::new(0.0, -1.0, -ty), 0.0),
+            ]
+        }
+    }
+}
+
+/// The marker in C at joints `q`, and its derivative with respect to the joints (3×6).
+pub fn marker_in_c(rig: &Rig, q: &Joints, p_f: &Vector3<f64>) -> (Vector3<f64>, [Vector3<f64>; 6]) {
+    let (x_b, jac) = rig.chain.jacobian(q, &rig.t_e_c);
+    let cam = rig.t_f_b * x_b;
+    let r_bf = rig.t_f_b.rotation.to_rotation_matrix().into_inner();
+    let r: Matrix3<f64> = cam.rotation.to_rotation_matrix().into_inner();
+    let o = cam.translation.vector;
+    let d = p_f - o;
+    let p_c = r.transpose() * d;
+    // ṗ_C = Rᵀ(−v − ω × d) for the camera's linear and angular velocity v, ω (in F)
+    let cols = std::array::from_fn(|i| {
+        let v = r_bf * Vector3::new(jac[(0, i)], jac[(1, i)], jac[(2, i)]);
+        let w = r_bf * Vector3::new(jac[(3, i)], jac[(4, i)], jac[(5, i)]);
+        r.transpose() * (-v - w.cross(&d))
+    });
+    (p_c, cols)
+}
+
+/// The objective of a trajectory at the samples (the nonlinear one the QP approximates).
+fn objective(
+    rig: &Rig,
+    s: &Spline,
+    samples: &[(f64, Vector3<f64>)],
+    faces: &[(Vector3<f64>, f64)],
+    w_out: f64,
+) -> f64 {
+    let centre = rig.mocap.nominal.centre();
+    samples
+        .iter()
+        .map(|(t, p_f)| {
+            let (sp, _) = s.at(*t);
+            let cam = rig.camera_pose(&sp.q);
+            let p_c = (cam.inverse() * Point3::from(*p_f)).coords;
+            let out: f64 = faces.iter().map(|(a, b)| (a.dot(&p_c) - b).max(0.0)).sum();
+            w_out * out + (p_c - centre).norm_squared()
+        })
+        .sum::<f64>()
+        / samples.len().max(1) as f64
+}
+
+/// One SCP step: the QP linearised at `s`, with trust region `trust`; the new control
+/// points, or `None` if clarabel did not solve it.
+#[allow(clippy::too_many_arguments)]
+fn step(
+    rig: &Rig,
+    cfg: &FollowConfig,
+    s: &Spline,
+    samples: &[(f64, Vector3<f64>)],
+    faces: &[(Vector3<f64>, f64)],
+    o: &OracleOptions,
+    trust: f64,
+    start: &Joints,
+) -> Option<Vec<Joints>> {
+    let m = s.c.len();
+    let nq = m * N_JOINTS;
+    let nf = faces.len();
+    let ns = samples.len();
+    // variables: control points (nq), then per sample nf outside slacks and 1 separation slack
+    let n = nq + ns * (nf + 1);
+    let centre = rig.mocap.nominal.centre();
+    let var = |j: usize, i: usize| j * N_JOINTS + i;
+    let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
+    let mut q = vec![0.0; n];
+    let (mut ai, mut aj, mut av, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut row = 0usize;
+    let mut push_row = |entries: &[(usize, f64)], rhs: f64, ai: &mut Vec<usize>, aj: &mut Vec<usize>, av: &mut Vec<f64>, b: &mut Vec<f64>| {
+        for &(c, v) in entries {
+            ai.push(row);
+            aj.push(c);
+            av.push(v);
+        }
+        b.push(rhs);
+        row += 1;
+    };
+    let inv_n = 1.0 / ns.max(1) as f64;
+    for (k, (t, p_f)) in samples.iter().enumerate() {
+        let (span, u) = s.span(*t);
+        let (b0, _, _, _) = basis(u);
+        let (sp, _) = s.at(*t);
+        let (p_c, d) = marker_in_c(rig, &sp.q, p_f);
+        // p_C(x) ≈ p_c + Σ_r b_r · D · (c_{span+r} − c̄_{span+r}) = base + G·x
+        let mut g: Vec<(usize, Vector3<f64>)> = Vec::with_capacity(4 * N_JOINTS);
+        let mut base = p_c;
+        for r in 0..4 {
+            for i in 0..N_JOINTS {
+                let col = d[i] * b0[r];
+                g.push((var(span + r, i), col));
+                base -= col * s.c[span + r][i];
+            }
+        }
+        // squared centring error: ½·xᵀ(2GᵀG)x + 2(base − centre)ᵀG x, per sample (scaled)
+        let e0 = base - centre;
+        for (a, (ca, ga)) in g.iter().enumerate() {
+            q[*ca] += 2.0 * e0.dot(ga) * inv_n;
+            for (cb, gb) in g.iter().skip(a) {
+                let (r_, c_) = if ca <= cb { (*ca, *cb) } else { (*cb, *ca) };
+                let v = 2.0 * ga.dot(gb) * inv_n;
+                pi.push(r_);
+                pj.push(c_);
+                pv.push(if ca == cb { v } else { v });
+            }
+        }
+        // outside slacks: a·(base + Gx) − b ≤ s_f, s_f ≥ 0
+        for (f, (a, bf)) in faces.iter().enumerate() {
+            let sv = nq + k * (nf + 1) + f;
+            q[sv] += o.outside_weight * inv_n;
+            let mut e: Vec<(usize, f64)> = g.iter().map(|(c, gv)| (*c, a.dot(gv))).collect();
+            e.push((sv, -1.0));
+            push_row(&e, bf - a.dot(&base), &mut ai, &mut aj, &mut av, &mut b);
+            push_row(&[(sv, -1.0)], 0.0, &mut ai, &mut aj, &mut av, &mut b);
+        }
+        // separation: the marker stays min_separation_m in front of the camera along its
+        // current direction (a half-space inside the ball's complement), softly
+        let dist = p_c.norm();
+        if dist > 1e-6 {
+            let nrm = p_c / dist;
+            let sv = nq + k * (nf + 1) + nf;
+            q[sv] += 1e4 * inv_n;
+            // −n·(base + Gx) ≤ −d_min + s
+            let mut e: Vec<(usize, f64)> = g.iter().map(|(c, gv)| (*c, -nrm.dot(gv))).collect();
+            e.push((sv, -1.0));
+            push_row(&e, -cfg.min_separation_m + nrm.dot(&base), &mut ai, &mut aj, &mut av, &mut b);
+            push_row(&[(sv, -1.0)], 0.0, &mut ai, &mut aj, &mut av, &mut b);
+        }
+    }
+    // a little smoothness, so that unobserved stretches do not wander: Σ|Δ²c|²·1e-4
+    for j in 0..m.saturating_sub(2) {
+        for i in 0..N_JOINTS {
+            let idx = [var(j, i), var(j + 1, i), var(j + 2, i)];
+            let w = [1.0, -2.0, 1.0];
+            for a in 0..3 {
+                for bb in a..3 {
+                    pi.push(idx[a]);
+                    pj.push(idx[bb]);
+                    pv.push(2e-4 * w[a] * w[bb]);
+                }
+            }
+        }
+    }
+    // the start: at rest where the arm stands (c0 = c1 = c2 = start)
+    for j in 0..3.min(m) {
+        for i in 0..N_JOINTS {
+            push_row(&[(var(j, i), 1.0)], start[i], &mut ai, &mut aj, &mut av, &mut b);
+            push_row(&[(var(j, i), -1.0)], -start[i], &mut ai, &mut aj, &mut av, &mut b);
+        }
+    }
+    // limits on the control points and their differences; the trust region
+    let h = s.h;
+    for i in 0..N_JOINTS {
+        let l = &rig.chain.joints[i].limits;
+        let f = o.limit_fraction;
+        let margin = 0.5 * cfg.limit_margin_rad;
+        let (vmax, amax, jmax) = (
+            f * l.vel_rad_s * h,
+            f * l.acc_rad_s2 * h * h,
+            f * l.jerk_rad_s3 * h * h * h,
+        );
+        for j in 0..m {
+            let x = var(j, i);
+            let hi = (l.max_rad - margin).min(s.c[j][i] + trust);
+            let lo = (l.min_rad + margin).max(s.c[j][i] - trust);
+            push_row(&[(x, 1.0)], hi, &mut ai, &mut aj, &mut av, &mut b);
+            push_row(&[(x, -1.0)], -lo, &mut ai, &mut aj, &mut av, &mut b);
+            if j + 1 < m {
+                let e = [(var(j + 1, i), 1.0), (x, -1.0)];
+                push_row(&e, vmax, &mut ai, &mut aj, &mut av, &mut b);
+                push_row(&e.map(|(c, v)| (c, -v)), vmax, &mut ai, &mut aj, &mut av, &mut b);
+            }
+            if j + 2 < m {
+                let e = [(var(j + 2, i), 1.0), (var(j + 1, i), -2.0), (x, 1.0)];
+                push_row(&e, amax, &mut ai, &mut aj, &mut av, &mut b);
+                push_row(&e.map(|(c, v)| (c, -v)), amax, &mut ai, &mut aj, &mut av, &mut b);
+            }
+            if j + 3 < m {
+                let e = [
+                    (var(j + 3, i), 1.0),
+                    (var(j + 2, i), -3.0),
+                    (var(j + 1, i), 3.0),
+                    (x, -1.0),
+                ];
+                push_row(&e, jmax, &mut ai, &mut aj, &mut av, &mut b);
+                push_row(&e.map(|(c, v)| (c, -v)), jmax, &mut ai, &mut aj, &mut av, &mut b);
+            }
+        }
+    }
+    // a tiny ridge keeps P positive definite on the control points
+    for x in 0..nq {
+        pi.push(x);
+        pj.push(x);
+        pv.push(1e-9);
+    }
+    let p = CscMatrix::new_from_triplets(n, n, pi, pj, pv);
+    let a = CscMatrix::new_from_triplets(row, n, ai, aj, av);
+    let cones = [SupportedConeT::NonnegativeConeT(row)];
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(200)
+        .build()
+        .ok()?;
+    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).ok()?;
+    solver.solve();
+    if !matches!(
+        solver.solution.status,
+        SolverStatus::Solved | SolverStatus::AlmostSolved
+    ) {
+        return None;
+    }
+    let x = &solver.solution.x;
+    let c: Vec<Joints> = (0..m)
+        .map(|j| std::array::from_fn(|i| x[var(j, i)]))
+        .collect();
+    c.iter()
+        .flatten()
+        .all(|v| v.is_finite())
+        .then_some(c)
+}
+
+/// Clamps the control points onto the position bounds (the interior-point solution is
+/// within its tolerance of them; the differences' bounds carry the `limit_fraction` margin,
+/// far larger than that tolerance).
+fn repair(rig: &Rig, cfg: &FollowConfig, c: &mut [Joints]) {
+    for i in 0..N_JOINTS {
+        let l = &rig.chain.joints[i].limits;
+        let margin = 0.5 * cfg.limit_margin_rad;
+        for p in c.iter_mut() {
+            p[i] = p[i].clamp(l.min_rad + margin, l.max_rad - margin);
+        }
+    }
+}
+
+/// The oracle's trajectory sampled at the robot cycle, as a closed-loop result (the bar
+/// exactly on its set-points: the best case), with the Mocap's visibility simulated.
+pub fn sample(rig: &Rig, traj: &Trajectory, s: &Spline, mocap_seed: u64) -> LoopResult {
+    let dt = rig.cycle_s;
+    let n_ticks = (traj.duration_s() / dt).floor() as usize;
+    let centre = rig.mocap.nominal.centre();
+    let mut mocap = MocapSim::new(rig.mocap.clone(), 1, mocap_seed);
+    let (mut exposures, mut seen) = (0usize, 0usize);
+    let mocap_dt = 1.0 / rig.mocap.rate_hz;
+    let mut next_exposure = 0.0;
+    let records = (0..n_ticks)
+        .map(|k| {
+            let now = k as f64 * dt;
+            let (sp, jerk) = s.at(now);
+            while next_exposure <= now + 1e-12 {
+                let cam = rig.camera_pose(&s.at(next_exposure).0.q);
+                if let Some(p_f) = truth_at(traj, next_exposure) {
+                    let p_c = (cam.inverse() * Point3::from(p_f)).coords;
+                    exposures += 1;
+                    seen += mocap.observe(next_exposure, 0, &p_c).position.is_some() as usize;
+                }
+                next_exposure += mocap_dt;
+            }
+            let cam = rig.camera_pose(&sp.q);
+            let marker_c = truth_at(traj, now).map(|p| (cam.inverse() * Point3::from(p)).coords);
+            TickRecord {
+                t: now,
+                state: State::Following,
+                solver: SolverReport::None,
+                marker_c,
+                in_nominal: marker_c.is_some_and(|p| rig.mocap.nominal.contains(&p)),
+                in_operational: marker_c.is_some_and(|p| rig.mocap.operational.contains(&p)),
+                centring_error_m: marker_c.map(|p| (p - centre).norm()),
+                separation_m: marker_c.map(|p| p.norm()),
+                setpoint: sp,
+                jerk,
+                q_actual: sp.q,
+            }
+        })
+        .collect();
+    LoopResult {
+        records,
+        exposures,
+        seen,
+        cycle_s: dt,
+    }
+}
+
+/// Plans the oracle trajectory. `controller` is the controller's own set-points at the
+/// robot cycle (a second start), if any.
+pub fn plan(
+    rig: &Rig,
+    cfg: &FollowConfig,
+    traj: &Trajectory,
+    controller: Option<&[Joints]>,
+    o: &OracleOptions,
+) -> (Spline, OracleReport) {
+    let faces = half_spaces(&rig.mocap.nominal);
+    let duration = traj.duration_s();
+    let n_samples = (duration / o.sample_s).floor() as usize;
+    let samples: Vec<(f64, Vector3<f64>)> = (0..n_samples)
+        .filter_map(|k| {
+            let t = k as f64 * o.sample_s;
+            truth_at(traj, t).map(|p| (t, p))
+        })
+        .collect();
+    let still = Spline::still(rig.start_q, duration, o.knot_s);
+    let mut starts = vec![("standing still", still)];
+    if let Some(c) = controller {
+        let mut s = Spline::from_samples(c, rig.cycle_s, o.knot_s);
+        for p in s.c.iter_mut().take(3) {
+            *p = rig.start_q;
+        }
+        starts.push(("controller", s));
+    }
+    let mut best: Option<(f64, Spline, OracleReport)> = None;
+    for (name, mut s) in starts {
+        let j0 = objective(rig, &s, &samples, &faces, o.outside_weight);
+        let mut j = j0;
+        let mut trust = o.trust_rad;
+        let (mut its, mut unsolved) = (0, 0);
+        // the start must itself be inside the limits' constraints: a first step with a
+        // wide trust region projects it (the controller's trajectory is within the limits
+        // at the cycle but its knot samples need not be)
+        let mut feasible = name == "standing still";
+        for _ in 0..o.iterations {
+            its += 1;
+            let t = if feasible { trust } else { 10.0 };
+            match step(rig, cfg, &s, &samples, &faces, o, t, &rig.start_q) {
+                Some(mut c) => {
+                    repair(rig, cfg, &mut c);
+                    let cand = Spline { h: s.h, c };
+                    let jc = objective(rig, &cand, &samples, &faces, o.outside_weight);
+                    if !feasible || jc < j {
+                        let gain = j - jc;
+                        s = cand;
+                        j = jc;
+                        feasible = true;
+                        trust = (trust * 1.5).min(1.0);
+                        if gain.abs() < 1e-6 * j.max(1e-9) {
+                            break;
+                        }
+                    } else {
+                        trust *= 0.5;
+                        if trust < 1e-4 {
+                            break;
+                        }
+                    }
+                }
+                None => {
+                    unsolved += 1;
+                    trust *= 0.5;
+                    if trust < 1e-4 {
+                        break;
+                    }
+                }
+            }
+        }
+        if !feasible {
+            continue;
+        }
+        let rep = OracleReport {
+            method: "sequential convex programming over uniform cubic B-spline control points in joint space (sparse QP per step, clarabel); limits by the convex-hull property; L1 penalty of leaving the nominal volume, then squared centring error; trust region".into(),
+            knots: s.c.len(),
+            samples: samples.len(),
+            iterations: its,
+            objective_start: j0,
+            objective_end: j,
+            started_from: name.into(),
+            unsolved_steps: unsolved,
+        };
+        if best.as_ref().is_none_or(|b| j < b.0) {
+            best = Some((j, s, rep));
+        }
+    }
+    match best {
+        Some((_, s, r)) => (s, r),
+        None => {
+            let s = Spline::still(rig.start_q, duration, o.knot_s);
+            let j = objective(rig, &s, &samples, &faces, o.outside_weight);
+            (
+                s,
+                OracleReport {
+                    method: "standing still (no step could be solved)".into(),
+                    knots: 0,
+                    samples: samples.len(),
+                    iterations: 0,
+                    objective_start: j,
+                    objective_end: j,
+                    started_from: "standing still".into(),
+                    unsolved_steps: 0,
+                },
+            )
+        }
+    }
+}
