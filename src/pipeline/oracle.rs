@@ -269,7 +269,12 @@ fn step(
     let mut q = vec![0.0; n];
     let (mut ai, mut aj, mut av, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut row = 0usize;
-    let mut push_row = |entries: &[(usize, f64)], rhs: f64, ai: &mut Vec<usize>, aj: &mut Vec<usize>, av: &mut Vec<f64>, b: &mut Vec<f64>| {
+    let mut push_row = |entries: &[(usize, f64)],
+                        rhs: f64,
+                        ai: &mut Vec<usize>,
+                        aj: &mut Vec<usize>,
+                        av: &mut Vec<f64>,
+                        b: &mut Vec<f64>| {
         for &(c, v) in entries {
             ai.push(row);
             aj.push(c);
@@ -325,7 +330,14 @@ fn step(
             // −n·(base + Gx) ≤ −d_min + s
             let mut e: Vec<(usize, f64)> = g.iter().map(|(c, gv)| (*c, -nrm.dot(gv))).collect();
             e.push((sv, -1.0));
-            push_row(&e, -cfg.min_separation_m + nrm.dot(&base), &mut ai, &mut aj, &mut av, &mut b);
+            push_row(
+                &e,
+                -cfg.min_separation_m + nrm.dot(&base),
+                &mut ai,
+                &mut aj,
+                &mut av,
+                &mut b,
+            );
             push_row(&[(sv, -1.0)], 0.0, &mut ai, &mut aj, &mut av, &mut b);
         }
     }
@@ -346,8 +358,22 @@ fn step(
     // the start: at rest where the arm stands (c0 = c1 = c2 = start)
     for j in 0..3.min(m) {
         for i in 0..N_JOINTS {
-            push_row(&[(var(j, i), 1.0)], start[i], &mut ai, &mut aj, &mut av, &mut b);
-            push_row(&[(var(j, i), -1.0)], -start[i], &mut ai, &mut aj, &mut av, &mut b);
+            push_row(
+                &[(var(j, i), 1.0)],
+                start[i],
+                &mut ai,
+                &mut aj,
+                &mut av,
+                &mut b,
+            );
+            push_row(
+                &[(var(j, i), -1.0)],
+                -start[i],
+                &mut ai,
+                &mut aj,
+                &mut av,
+                &mut b,
+            );
         }
     }
     // limits on the control points and their differences; the trust region
@@ -370,12 +396,26 @@ fn step(
             if j + 1 < m {
                 let e = [(var(j + 1, i), 1.0), (x, -1.0)];
                 push_row(&e, vmax, &mut ai, &mut aj, &mut av, &mut b);
-                push_row(&e.map(|(c, v)| (c, -v)), vmax, &mut ai, &mut aj, &mut av, &mut b);
+                push_row(
+                    &e.map(|(c, v)| (c, -v)),
+                    vmax,
+                    &mut ai,
+                    &mut aj,
+                    &mut av,
+                    &mut b,
+                );
             }
             if j + 2 < m {
                 let e = [(var(j + 2, i), 1.0), (var(j + 1, i), -2.0), (x, 1.0)];
                 push_row(&e, amax, &mut ai, &mut aj, &mut av, &mut b);
-                push_row(&e.map(|(c, v)| (c, -v)), amax, &mut ai, &mut aj, &mut av, &mut b);
+                push_row(
+                    &e.map(|(c, v)| (c, -v)),
+                    amax,
+                    &mut ai,
+                    &mut aj,
+                    &mut av,
+                    &mut b,
+                );
             }
             if j + 3 < m {
                 let e = [
@@ -385,7 +425,14 @@ fn step(
                     (x, -1.0),
                 ];
                 push_row(&e, jmax, &mut ai, &mut aj, &mut av, &mut b);
-                push_row(&e.map(|(c, v)| (c, -v)), jmax, &mut ai, &mut aj, &mut av, &mut b);
+                push_row(
+                    &e.map(|(c, v)| (c, -v)),
+                    jmax,
+                    &mut ai,
+                    &mut aj,
+                    &mut av,
+                    &mut b,
+                );
             }
         }
     }
@@ -415,10 +462,7 @@ fn step(
     let c: Vec<Joints> = (0..m)
         .map(|j| std::array::from_fn(|i| x[var(j, i)]))
         .collect();
-    c.iter()
-        .flatten()
-        .all(|v| v.is_finite())
-        .then_some(c)
+    c.iter().flatten().all(|v| v.is_finite()).then_some(c)
 }
 
 /// Clamps the control points onto the position bounds (the interior-point solution is
