@@ -66,6 +66,12 @@ pub struct Args {
     /// Seed of the Mocap simulation (and of a synthetic subject).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Also plan the best the arm could do knowing the whole recording (an offline
+    /// optimiser within every joint limit and the separation distance) and report it beside
+    /// following and standing still (summary.json's `oracle`, same keys), with the
+    /// controller's time in the nominal volume as a fraction of the oracle's.
+    #[arg(long)]
+    pub oracle: bool,
 }
 
 pub fn run(a: &Args) -> CliResult {
@@ -173,8 +179,29 @@ pub fn run(a: &Args) -> CliResult {
         follow: true,
     };
     let wall = std::time::Instant::now();
-    let (summary, follow, still) = crate::pipeline::replay::replay(&rig, &cfg, &traj, &opts);
+    let (mut summary, follow, still) = crate::pipeline::replay::replay(&rig, &cfg, &traj, &opts);
     let elapsed = wall.elapsed().as_secs_f64();
+    if a.oracle {
+        println!("planning the oracle (knows the whole recording) …");
+        let t = std::time::Instant::now();
+        let o = crate::pipeline::oracle::OracleOptions {
+            mocap_seed: a.seed,
+            ..Default::default()
+        };
+        crate::pipeline::replay::add_oracle(&mut summary, &rig, &cfg, &traj, &follow, &o);
+        if let Some(r) = &summary.oracle_report {
+            println!(
+                "oracle planned in {:.1} s: {} SCP steps from {} ({} knots, {} samples), objective {:.4} → {:.4}",
+                t.elapsed().as_secs_f64(),
+                r.iterations,
+                r.started_from,
+                r.knots,
+                r.samples,
+                r.objective_start,
+                r.objective_end
+            );
+        }
+    }
     let path = out_dir.join("summary.json");
     let json = serde_json::to_string_pretty(&summary)
         .map_err(|e| crate::io::OutputError::new(&path, e))?;

@@ -222,6 +222,28 @@ pub fn marker_in_c(rig: &Rig, q: &Joints, p_f: &Vector3<f64>) -> (Vector3<f64>, 
     (p_c, cols)
 }
 
+/// How far outside the volume a sample lies beyond which it counts as lost: the penalty
+/// grows only logarithmically past it, so that a subject out of reach does not pull the
+/// plan away from the samples it can still keep inside (time inside is what counts).
+const OUTSIDE_CAP_M: f64 = 0.5;
+/// The squared centring error a sample can contribute at most (m²).
+const CENTRING_CAP_M2: f64 = 4.0;
+
+/// Σ over faces of the distance outside each (0 inside).
+fn outside(faces: &[(Vector3<f64>, f64)], p_c: &Vector3<f64>) -> f64 {
+    faces.iter().map(|(a, b)| (a.dot(p_c) - b).max(0.0)).sum()
+}
+
+/// The outside penalty: linear up to the cap, logarithmic beyond (its slope there is
+/// cap/out, the weight the QP gives the sample).
+fn saturate(out: f64) -> f64 {
+    if out <= OUTSIDE_CAP_M {
+        out
+    } else {
+        OUTSIDE_CAP_M * (1.0 + (out / OUTSIDE_CAP_M).ln())
+    }
+}
+
 /// The objective of a trajectory at the samples (the nonlinear one the QP approximates).
 fn objective(
     rig: &Rig,
@@ -237,8 +259,8 @@ fn objective(
             let (sp, _) = s.at(*t);
             let cam = rig.camera_pose(&sp.q);
             let p_c = (cam.inverse() * Point3::from(*p_f)).coords;
-            let out: f64 = faces.iter().map(|(a, b)| (a.dot(&p_c) - b).max(0.0)).sum();
-            w_out * out + (p_c - centre).norm_squared()
+            let out = outside(faces, &p_c);
+            w_out * saturate(out) + (p_c - centre).norm_squared().min(CENTRING_CAP_M2)
         })
         .sum::<f64>()
         / samples.len().max(1) as f64
@@ -289,6 +311,20 @@ fn step(
         let (b0, _, _, _) = basis(u);
         let (sp, _) = s.at(*t);
         let (p_c, d) = marker_in_c(rig, &sp.q, p_f);
+        // the sample's weight: full near the volume, falling as cap/out beyond the cap (the
+        // slope of the saturated penalty); the centring term by its square, and not at all
+        // past the centring cap
+        let out = outside(faces, &p_c);
+        let omega = if out <= OUTSIDE_CAP_M {
+            1.0
+        } else {
+            OUTSIDE_CAP_M / out
+        };
+        let w_centre = if (p_c - centre).norm_squared() < CENTRING_CAP_M2 {
+            omega * omega
+        } else {
+            0.0
+        };
         // p_C(x) ≈ p_c + Σ_r b_r · D · (c_{span+r} − c̄_{span+r}) = base + G·x
         let mut g: Vec<(usize, Vector3<f64>)> = Vec::with_capacity(4 * N_JOINTS);
         let mut base = p_c;
@@ -301,20 +337,24 @@ fn step(
         }
         // squared centring error: ½·xᵀ(2GᵀG)x + 2(base − centre)ᵀG x, per sample (scaled)
         let e0 = base - centre;
+        let wc = w_centre * inv_n;
         for (a, (ca, ga)) in g.iter().enumerate() {
-            q[*ca] += 2.0 * e0.dot(ga) * inv_n;
+            if wc == 0.0 {
+                break;
+            }
+            q[*ca] += 2.0 * e0.dot(ga) * wc;
             for (cb, gb) in g.iter().skip(a) {
                 let (r_, c_) = if ca <= cb { (*ca, *cb) } else { (*cb, *ca) };
-                let v = 2.0 * ga.dot(gb) * inv_n;
+                let v = 2.0 * ga.dot(gb) * wc;
                 pi.push(r_);
                 pj.push(c_);
-                pv.push(if ca == cb { v } else { v });
+                pv.push(v);
             }
         }
         // outside slacks: a·(base + Gx) − b ≤ s_f, s_f ≥ 0
         for (f, (a, bf)) in faces.iter().enumerate() {
             let sv = nq + k * (nf + 1) + f;
-            q[sv] += o.outside_weight * inv_n;
+            q[sv] += o.outside_weight * omega * inv_n;
             let mut e: Vec<(usize, f64)> = g.iter().map(|(c, gv)| (*c, a.dot(gv))).collect();
             e.push((sv, -1.0));
             push_row(&e, bf - a.dot(&base), &mut ai, &mut aj, &mut av, &mut b);

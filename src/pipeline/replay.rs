@@ -47,6 +47,35 @@ pub struct Summary {
     #[serde(flatten)]
     pub follow: Metrics,
     pub standing_still: Metrics,
+    /// The best the arm could do knowing the whole recording (`--oracle`), the same keys.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub oracle: Option<Metrics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub oracle_report: Option<crate::pipeline::oracle::OracleReport>,
+    /// The controller's in-nominal fraction as a fraction of the oracle's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub follow_of_oracle: Option<f64>,
+}
+
+/// Adds the oracle to a replay's summary: planned from standing still and from the
+/// controller's own set-points, sampled at the robot cycle.
+pub fn add_oracle(
+    summary: &mut Summary,
+    rig: &Rig,
+    cfg: &FollowConfig,
+    traj: &Trajectory,
+    follow: &LoopResult,
+    opts: &crate::pipeline::oracle::OracleOptions,
+) -> LoopResult {
+    let controller: Vec<[f64; N_JOINTS]> = follow.records.iter().map(|r| r.setpoint.q).collect();
+    let (spline, report) = crate::pipeline::oracle::plan(rig, cfg, traj, Some(&controller), opts);
+    let r = crate::pipeline::oracle::sample(rig, traj, &spline, opts.mocap_seed);
+    let m = metrics(rig, traj, &r);
+    summary.follow_of_oracle = (m.in_nominal_fraction > 0.0)
+        .then(|| summary.follow.in_nominal_fraction / m.in_nominal_fraction);
+    summary.oracle = Some(m);
+    summary.oracle_report = Some(report);
+    r
 }
 
 /// Reduces a run to its figures.
@@ -138,6 +167,9 @@ pub fn replay(
     let summary = Summary {
         follow: metrics(rig, traj, &follow),
         standing_still: metrics(rig, traj, &still),
+        oracle: None,
+        oracle_report: None,
+        follow_of_oracle: None,
     };
     (summary, follow, still)
 }
@@ -146,7 +178,12 @@ pub fn replay(
 pub fn render(summary: &Summary, cpu_s: f64) -> String {
     let f = &summary.follow;
     let s = &summary.standing_still;
-    let mut o = String::from("                         following   standing still\n");
+    let or = summary.oracle.as_ref();
+    let mut o = String::from("                         following   standing still");
+    if or.is_some() {
+        o += "   oracle";
+    }
+    o += "\n";
     for (name, get) in [
         (
             "inside nominal volume",
@@ -155,18 +192,39 @@ pub fn render(summary: &Summary, cpu_s: f64) -> String {
         ("inside operational", |m| m.in_operational_fraction),
         ("marker visible", |m| m.visible_fraction),
     ] {
-        let _ = writeln!(
+        let _ = write!(
             o,
             "{name:<24} {:>8.1} %   {:>8.1} %",
             100.0 * get(f),
             100.0 * get(s)
         );
+        if let Some(m) = or {
+            let _ = write!(o, "   {:>6.1} %", 100.0 * get(m));
+        }
+        o += "\n";
     }
-    let _ = writeln!(
+    let _ = write!(
         o,
         "centring error mean      {:>8.0} mm  {:>8.0} mm",
         f.centring_error_mm.mean, s.centring_error_mm.mean
     );
+    if let Some(m) = or {
+        let _ = write!(o, "   {:>6.0} mm", m.centring_error_mm.mean);
+    }
+    o += "\n";
+    if let (Some(m), Some(r)) = (or, summary.follow_of_oracle) {
+        let _ = writeln!(
+            o,
+            "following keeps the marker inside the nominal volume {:.0} % as often as the oracle ({:.3} of {:.3}); the oracle: {} limit violations, peak speed {:.2}, acceleration {:.2}, jerk {:.2} of the limits",
+            100.0 * r,
+            f.in_nominal_fraction,
+            m.in_nominal_fraction,
+            m.limit_violations,
+            m.max_joint_speed_ratio,
+            m.max_joint_accel_ratio,
+            m.max_joint_jerk_ratio
+        );
+    }
     let _ = writeln!(
         o,
         "centring error p95 / max {:>5.0} / {:<5.0} mm {:>5.0} / {:<5.0} mm",

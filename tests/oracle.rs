@@ -1,0 +1,208 @@
+//! The oracle (`robcap replay --oracle`) on cases with a known answer, and its pieces
+//! against independent truth: the B-spline's derivatives by finite differences, the
+//! marker's joint Jacobian by finite differences, every limit on the sampled set-points.
+
+use nalgebra::{Point3, Vector3};
+use robcap::config::rig::{load_rig, Rig};
+use robcap::control::FollowConfig;
+use robcap::pipeline::oracle::{marker_in_c, plan, sample, OracleOptions, Spline};
+use robcap::pipeline::replay::{metrics, Metrics};
+use robcap::sim::closed_loop::{run, LoopOptions};
+use robcap::sim::subject::Trajectory;
+
+fn rig() -> Rig {
+    load_rig(&std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml")).unwrap()
+}
+
+fn traj(rate: f64, secs: f64, f: impl Fn(f64) -> Vector3<f64>) -> Trajectory {
+    Trajectory {
+        rate_hz: rate,
+        positions: (0..(rate * secs) as usize)
+            .map(|k| Some(f(k as f64 / rate)))
+            .collect(),
+    }
+}
+
+fn oracle(rig: &Rig, t: &Trajectory) -> (Metrics, Spline) {
+    let cfg = FollowConfig::default();
+    let (s, rep) = plan(rig, &cfg, t, None, &OracleOptions::default());
+    eprintln!("{rep:?}");
+    let r = sample(rig, t, &s, 1);
+    (metrics(rig, t, &r), s)
+}
+
+fn standing_still(rig: &Rig, t: &Trajectory) -> Metrics {
+    let r = run(
+        rig,
+        &FollowConfig::default(),
+        t,
+        &LoopOptions {
+            follow: false,
+            ..LoopOptions::default()
+        },
+    );
+    metrics(rig, t, &r)
+}
+
+#[test]
+fn a_subject_standing_at_the_centre_keeps_the_bar_still() {
+    let rig = rig();
+    let c = rig.start_centre();
+    let t = traj(100.0, 5.0, |_| c);
+    let (m, s) = oracle(&rig, &t);
+    assert_eq!(m.in_nominal_fraction, 1.0);
+    assert!(m.centring_error_mm.max < 1.0, "{:?}", m.centring_error_mm);
+    assert_eq!(m.limit_violations, 0);
+    for p in &s.c {
+        for i in 0..6 {
+            assert!((p[i] - rig.start_q[i]).abs() < 1e-4, "{p:?}");
+        }
+    }
+}
+
+#[test]
+fn a_path_on_a_circle_the_first_axis_can_follow_is_kept_centred() {
+    // the nominal centre turned about A1's axis (the base's vertical through its origin):
+    // turning A1 by the same angle keeps it exactly at the centre
+    let rig = rig();
+    let c_b = rig.t_f_b.inverse() * Point3::from(rig.start_centre());
+    let t = traj(100.0, 12.0, |t| {
+        let th = 0.4 * (0.5 * t).sin() * (1.0 - (-t).exp());
+        let r = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), th);
+        (rig.t_f_b * (r * c_b)).coords
+    });
+    let (m, _) = oracle(&rig, &t);
+    let still = standing_still(&rig, &t);
+    eprintln!(
+        "circle: oracle {:.3} inside, {:.0} mm mean; standing still {:.3}, {:.0} mm",
+        m.in_nominal_fraction,
+        m.centring_error_mm.mean,
+        still.in_nominal_fraction,
+        still.centring_error_mm.mean
+    );
+    assert_eq!(m.in_nominal_fraction, 1.0);
+    assert!(m.centring_error_mm.mean < 20.0, "{:?}", m.centring_error_mm);
+    assert!(m.centring_error_mm.mean < 0.1 * still.centring_error_mm.mean);
+    assert_eq!(m.limit_violations, 0);
+}
+
+#[test]
+fn a_subject_leaving_the_reachable_space_is_kept_as_long_as_the_arm_can() {
+    // straight away from the robot at 1.5 m/s after a second: out of reach well before the end
+    let rig = rig();
+    let c = rig.start_centre();
+    let base = rig.t_f_b.translation.vector;
+    let mut away = c - base;
+    away.z = 0.0;
+    let away = away.normalize();
+    let t = traj(100.0, 16.0, |t| c + away * 1.5 * (t - 1.0).max(0.0));
+    let (m, _) = oracle(&rig, &t);
+    let still = standing_still(&rig, &t);
+    eprintln!(
+        "leaving: oracle {:.3} inside, standing still {:.3}",
+        m.in_nominal_fraction, still.in_nominal_fraction
+    );
+    assert!(m.in_nominal_fraction < 1.0, "the subject leaves the reach");
+    assert!(m.in_nominal_fraction >= still.in_nominal_fraction);
+    assert_eq!(m.limit_violations, 0);
+    assert!(m.max_joint_speed_ratio <= 1.0 && m.max_joint_jerk_ratio <= 1.0);
+}
+
+#[test]
+#[allow(clippy::needless_range_loop)]
+fn the_splines_derivatives_agree_with_finite_differences() {
+    let mut rng = robcap::core::rng::Rng::new(5);
+    let c: Vec<[f64; 6]> = (0..12)
+        .map(|_| std::array::from_fn(|_| rng.range(-1.0, 1.0)))
+        .collect();
+    let s = Spline { h: 0.2, c };
+    let e = 1e-5;
+    for k in 0..200 {
+        let t = 0.01 + k as f64 * 0.0089;
+        let (a, j) = s.at(t);
+        let (p, _) = s.at(t + e);
+        let (m, _) = s.at(t - e);
+        for i in 0..6 {
+            let v = (p.q[i] - m.q[i]) / (2.0 * e);
+            let acc = (p.qd[i] - m.qd[i]) / (2.0 * e);
+            assert!((v - a.qd[i]).abs() < 1e-5, "velocity at {t}");
+            assert!((acc - a.qdd[i]).abs() < 1e-4, "acceleration at {t}");
+            // jerk is constant within a span; away from a knot it is the acceleration's slope
+            let near_knot = ((t / 0.2) - (t / 0.2).round()).abs() < 1e-3;
+            if !near_knot {
+                let jd = (p.qdd[i] - m.qdd[i]) / (2.0 * e);
+                assert!((jd - j[i]).abs() < 1e-3, "jerk at {t}");
+            }
+        }
+    }
+}
+
+#[test]
+fn the_markers_joint_jacobian_agrees_with_finite_differences() {
+    let rig = rig();
+    let p_f = rig.start_centre() + Vector3::new(0.4, -0.3, 0.2);
+    let mut q = rig.start_q;
+    q[1] += 0.1;
+    q[4] -= 0.2;
+    let (p0, d) = marker_in_c(&rig, &q, &p_f);
+    let direct = (rig.camera_pose(&q).inverse() * Point3::from(p_f)).coords;
+    assert!((p0 - direct).norm() < 1e-9);
+    let e = 1e-6;
+    for i in 0..6 {
+        let mut qp = q;
+        qp[i] += e;
+        let mut qm = q;
+        qm[i] -= e;
+        let fd = (marker_in_c(&rig, &qp, &p_f).0 - marker_in_c(&rig, &qm, &p_f).0) / (2.0 * e);
+        assert!(
+            (fd - d[i]).norm() < 1e-5 * fd.norm().max(1.0),
+            "joint {i}: {fd} vs {}",
+            d[i]
+        );
+    }
+}
+
+#[test]
+fn replay_with_the_oracle_writes_its_figures_beside_following_and_standing_still() {
+    let out = tempfile::tempdir().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "replay",
+            "--trajectory",
+            "data/Vicon.c3d",
+            "--marker",
+            "Daphnee:WRIST",
+            "--oracle",
+            "--out",
+        ])
+        .arg(out.path())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(text.contains("as often as the oracle"), "{text}");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
+            .unwrap();
+    let keys = |v: &serde_json::Value| {
+        let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+        k.sort();
+        k
+    };
+    assert_eq!(keys(&j["oracle"]), keys(&j["standing_still"]));
+    assert_eq!(j["oracle"]["limit_violations"], 0);
+    // the oracle centres the marker far better than the controller or the bar standing
+    // still, knowing where the wrist goes
+    let c = |v: &serde_json::Value| v["centring_error_mm"]["mean"].as_f64().unwrap();
+    assert!(c(&j["oracle"]) < c(&j) && c(&j["oracle"]) < c(&j["standing_still"]));
+    assert!(j["follow_of_oracle"].as_f64().is_some());
+    assert!(j["oracle_report"]["method"]
+        .as_str()
+        .unwrap()
+        .contains("B-spline"));
+}
