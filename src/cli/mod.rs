@@ -16,6 +16,7 @@ mod replay;
 mod rsi;
 mod sim;
 mod simulate;
+mod tune;
 mod volume;
 
 use clap::{Parser, Subcommand, ValueEnum};
@@ -96,6 +97,14 @@ pub enum Command {
     /// Send an operator command (enable, disable) to a running daemon and wait for its
     /// acknowledgement; exit 1 if no daemon received it or it did not acknowledge.
     Command(command::Args),
+    /// Search the follow controller's tunables on recorded movements: every candidate scored
+    /// by the closed-loop replay (the daemon's own controller) over every recording — time in
+    /// the nominal volume (of the oracle's with --oracle), centring error, visibility, with
+    /// penalties for aggressiveness and oscillation; any limit violation rejects it — by
+    /// CMA-ES, seeded, on every core. Writes OUT/best.toml (load it with --follow),
+    /// report.json (baseline, best, validation), evaluations.csv and plots. Ctrl-C writes the
+    /// best so far.
+    Tune(tune::Args),
     /// Benchmarks of the live loop on this PC.
     #[command(subcommand)]
     Bench(bench::Command),
@@ -296,6 +305,7 @@ pub fn run(cli: Cli) -> CliResult {
         Command::Calibrate(c) => calibrate::run(&c),
         Command::SimulateHandEye(a) => simulate::hand_eye(&a),
         Command::Bench(c) => bench::run(&c),
+        Command::Tune(a) => tune::run(&a),
         Command::Demo(a) => demo::live(&a),
         Command::DemoEvaluate(a) => demo::offline(&a),
     }

@@ -7,6 +7,7 @@ pub mod plots;
 pub mod replay;
 pub mod select;
 pub mod table;
+pub mod tune;
 pub mod volume;
 
 use std::path::{Path, PathBuf};

@@ -1,0 +1,146 @@
+//! `robcap tune` as a user runs it: a small search on the bundled recording with a
+//! synthetic subject kept apart for validation — deterministic for a seed, never worse than
+//! where it started, its best.toml loadable by --follow, every evaluation recorded.
+
+use std::path::Path;
+use std::process::Command;
+
+use robcap::core::recording::{Recording, Sample};
+
+fn robcap(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .output()
+        .expect("robcap runs")
+}
+
+/// A synthetic reaching subject as a CSV recording (marker "WRIST").
+fn synthetic(path: &Path) {
+    let t = robcap::sim::subject::reaching(100.0, 8.0, 3);
+    let mut rec = Recording::new(t.rate_hz, vec!["WRIST".into()]);
+    for p in &t.positions {
+        rec.push_frame(&[p.map(|p| Sample {
+            position: p,
+            residual: 0.001,
+        })]);
+    }
+    robcap::io::write_recording(path, &rec).unwrap();
+}
+
+fn tune(out: &Path, val: &Path, seed: &str) -> (String, serde_json::Value) {
+    let o = robcap(&[
+        "tune",
+        "--trajectories",
+        "data/Vicon.c3d",
+        "--validate",
+        val.to_str().unwrap(),
+        "--marker",
+        "WRIST",
+        "--budget",
+        "24",
+        "--seed",
+        seed,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let j =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    (text, j)
+}
+
+#[test]
+fn a_small_search_is_deterministic_never_worse_and_its_result_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    let val = dir.path().join("reach.csv");
+    synthetic(&val);
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let (text, j) = tune(&a, &val, "7");
+    let (_, j2) = tune(&b, &val, "7");
+    // the same seed: the same evaluations and the same best
+    assert_eq!(
+        std::fs::read_to_string(a.join("best.toml")).unwrap(),
+        std::fs::read_to_string(b.join("best.toml")).unwrap()
+    );
+    assert_eq!(
+        std::fs::read_to_string(a.join("evaluations.csv")).unwrap(),
+        std::fs::read_to_string(b.join("evaluations.csv")).unwrap()
+    );
+    assert_eq!(j["best"], j2["best"]);
+    // never worse than the start on the training set
+    let s = |v: &serde_json::Value| v["score"].as_f64().unwrap();
+    assert!(
+        s(&j["best"]["training"]) <= s(&j["baseline"]["training"]),
+        "{text}"
+    );
+    // validation is scored apart, on the recording kept apart
+    assert_eq!(
+        j["best"]["validation"]["cases"].as_array().unwrap().len(),
+        1
+    );
+    assert!(j["validation"]["cases"][0]["name"]
+        .as_str()
+        .unwrap()
+        .contains("reach.csv"));
+    assert_eq!(j["seed"], 7);
+    // every evaluation is in the CSV (header + one row each)
+    let csv = std::fs::read_to_string(a.join("evaluations.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count() as u64,
+        1 + j["evaluations"].as_u64().unwrap()
+    );
+    assert!(j["evaluations"].as_u64().unwrap() >= 20);
+    for f in ["objective.png", "cases.png"] {
+        assert_eq!(&std::fs::read(a.join(f)).unwrap()[..4], b"\x89PNG");
+    }
+    // best.toml is a follow configuration replay accepts as it is
+    let r = robcap(&[
+        "replay",
+        "--trajectory",
+        "data/Vicon.c3d",
+        "--marker",
+        "Daphnee:WRIST",
+        "--follow",
+        a.join("best.toml").to_str().unwrap(),
+        "--out",
+        dir.path().join("replay").to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+}
+
+#[test]
+fn tune_refuses_validation_on_a_training_recording_and_unknown_markers() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let o = robcap(&[
+        "tune",
+        "--trajectories",
+        "data/Vicon.c3d",
+        "--validate",
+        "data/Vicon.c3d",
+        "--marker",
+        "WRIST",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("kept apart"));
+    let o = robcap(&[
+        "tune",
+        "--trajectories",
+        "data/Vicon.c3d",
+        "--marker",
+        "NOSE",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("NOSE") && e.contains("Vicon.c3d"), "{e}");
+}
