@@ -11,8 +11,15 @@ use crate::pipeline::tune::{params, score, search, Case, Scored, Weights};
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Recordings to tune on (C3D or CSV files, or folders of them).
-    #[arg(long, num_args = 1.., required = true, value_name = "FILE_OR_DIR")]
+    #[arg(long, num_args = 1.., required_unless_present = "synthetic", value_name = "FILE_OR_DIR")]
     pub trajectories: Vec<PathBuf>,
+    /// Synthetic subjects to tune on as well (as `replay --synthetic`), each `--duration`
+    /// long, seeded by --seed.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub synthetic: Vec<super::replay::SyntheticArg>,
+    /// Duration of each synthetic subject (s).
+    #[arg(long, default_value_t = 20.0)]
+    pub duration: f64,
     /// Recordings kept apart for validation (scored, never tuned on).
     #[arg(long, num_args = 1.., value_name = "FILE_OR_DIR")]
     pub validate: Vec<PathBuf>,
@@ -178,6 +185,37 @@ pub fn run(a: &Args) -> CliResult {
         ));
     }
     let mut train = cases(&rig, &train_files, &a.marker, a.up)?;
+    if !(a.duration.is_finite() && a.duration > 0.1 && a.duration <= 3600.0) {
+        return Err(CliError::flag(
+            "--duration",
+            a.duration,
+            "must be in (0.1, 3600] s",
+        ));
+    }
+    for kind in &a.synthetic {
+        use super::replay::SyntheticArg as S;
+        let t = match kind {
+            S::Walk => crate::sim::subject::long_walk(250.0, a.duration, a.seed),
+            S::Run => crate::sim::subject::run(250.0, a.duration, a.seed),
+            S::Reaching => crate::sim::subject::reaching(250.0, a.duration, a.seed),
+        };
+        let traj = crate::sim::subject::placed(&rig, t, None)?;
+        let still = crate::sim::closed_loop::run(
+            &rig,
+            &base_cfg,
+            &traj,
+            &crate::sim::closed_loop::LoopOptions {
+                follow: false,
+                ..Default::default()
+            },
+        );
+        train.push(Case {
+            name: format!("synthetic {kind:?}"),
+            still: crate::pipeline::replay::metrics(&rig, &traj, &still),
+            traj,
+            oracle_in_nominal: None,
+        });
+    }
     let mut val = cases(&rig, &val_files, &a.marker, a.up)?;
     println!(
         "tuning on {} recordings, validating on {}",
