@@ -14,23 +14,20 @@
 //! The whole tick is `benches/tick.rs`; the edges' per-message work `benches/edges.rs`.
 
 use std::hint::black_box;
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, Criterion};
 use nalgebra::{Point3, Vector3};
-use robcap::config::rig::{load_rig, Rig};
 use robcap::control::estimator::{Estimator, EstimatorSettings};
-use robcap::control::{
-    Controller, FollowConfig, MarkerSample, Probe, RobotState, Stage, TickInputs,
-};
+use robcap::control::qp::QpBackend;
+use robcap::control::{FollowConfig, Probe, Stage};
 use robcap::core::stats::Latency;
 use robcap::ipc::messages::*;
 use robcap::ipc::{listener, node, notifier, publisher, subscriber, Role, Wake};
 
-fn rig() -> Rig {
-    load_rig(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml")).unwrap()
-}
+#[path = "common/closed_loop.rs"]
+mod closed_loop;
+use closed_loop::rig;
 
 /// Every stage's time in the ticks run since the last `take`.
 struct StageTimes {
@@ -49,75 +46,26 @@ impl Probe for StageTimes {
     }
 }
 
-/// A closed loop with a perfect robot; `moving` circles the marker fast enough for the
-/// QP's bounds to bite, otherwise it rests at the centre.
+/// The shared closed loop with its stages timed.
 struct Loop {
-    rig: Rig,
-    ctl: Controller,
-    centre: Vector3<f64>,
-    q: [f64; 6],
-    qd: [f64; 6],
-    k: usize,
-    moving: bool,
+    l: closed_loop::Loop,
     probe: StageTimes,
 }
 
 impl Loop {
     fn new(moving: bool) -> Self {
-        let rig = rig();
-        let ctl = rig.controller(FollowConfig::default());
-        let centre = rig.start_centre();
-        let mut l = Self {
-            q: rig.start_q,
-            rig,
-            ctl,
-            centre,
-            qd: [0.0; 6],
-            k: 0,
-            moving,
+        Self {
+            l: closed_loop::Loop::new(moving, QpBackend::ActiveSet),
             probe: StageTimes {
                 last: Instant::now(),
                 ns: [0; 5],
                 hist: std::array::from_fn(|_| Latency::new()),
             },
-        };
-        for _ in 0..500 {
-            l.tick();
         }
-        l.probe.ns = [0; 5];
-        l.probe.hist = std::array::from_fn(|_| Latency::new());
-        l
     }
     fn tick(&mut self) {
-        let t = self.k as f64 * 0.004;
-        let p = if self.moving {
-            self.centre + Vector3::new(0.0, 1.5 * (t * 2.0).sin(), 0.6 * (t * 3.0).cos())
-        } else {
-            self.centre
-        };
-        let cam = self.rig.camera_pose(&self.q);
-        let m = [MarkerSample {
-            exposure_s: t,
-            position_c: (cam.inverse() * Point3::from(p)).coords,
-            bar_pose: None,
-        }];
         self.probe.last = Instant::now();
-        let r = self.ctl.step_probed(
-            &TickInputs {
-                now: t,
-                markers: &m,
-                robot: Some(RobotState {
-                    stamp_s: t,
-                    q: self.q,
-                    qd: self.qd,
-                }),
-                enable: true,
-            },
-            &mut self.probe,
-        );
-        self.q = r.setpoint.q;
-        self.qd = r.setpoint.qd;
-        self.k += 1;
+        self.l.step_with(&mut self.probe);
     }
 }
 

@@ -6,91 +6,12 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use criterion::{criterion_group, Criterion};
-use nalgebra::{Point3, Vector3};
-use robcap::config::rig::{load_rig, Rig};
 use robcap::control::qp::QpBackend;
-use robcap::control::{
-    Controller, FollowSettings, MarkerSample, RobotState, SolverReport, TickInputs,
-};
+use robcap::control::{SolverReport, TickInputs};
 
-fn rig() -> Rig {
-    load_rig(&std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml")).unwrap()
-}
-
-/// A closed loop with a perfect robot; `moving` makes the marker circle fast enough for the
-/// QP's bounds to bite, otherwise it rests at the centre (the solver is skipped).
-struct Loop {
-    rig: Rig,
-    ctl: Controller,
-    centre: Vector3<f64>,
-    q: [f64; 6],
-    qd: [f64; 6],
-    k: usize,
-    moving: bool,
-}
-
-impl Loop {
-    fn new(moving: bool, backend: QpBackend) -> Self {
-        let rig = rig();
-        let cfg = FollowSettings {
-            qp_backend: backend,
-            ..FollowSettings::default()
-        }
-        .validate()
-        .expect("valid settings");
-        let ctl = rig.controller(cfg);
-        let centre = rig.start_centre();
-        let mut l = Self {
-            q: rig.start_q,
-            rig,
-            ctl,
-            centre,
-            qd: [0.0; 6],
-            k: 0,
-            moving,
-        };
-        for _ in 0..500 {
-            l.tick();
-        }
-        l
-    }
-    fn inputs(&self) -> (f64, [MarkerSample; 1], RobotState) {
-        let t = self.k as f64 * 0.004;
-        let p = if self.moving {
-            self.centre + Vector3::new(0.0, 1.5 * (t * 2.0).sin(), 0.6 * (t * 3.0).cos())
-        } else {
-            self.centre
-        };
-        let cam = self.rig.camera_pose(&self.q);
-        let m = [MarkerSample {
-            exposure_s: t,
-            position_c: (cam.inverse() * Point3::from(p)).coords,
-            bar_pose: None,
-        }];
-        (
-            t,
-            m,
-            RobotState {
-                stamp_s: t,
-                q: self.q,
-                qd: self.qd,
-            },
-        )
-    }
-    fn tick(&mut self) -> SolverReport {
-        let (t, m, robot) = self.inputs();
-        let r = self.ctl.step(&TickInputs {
-            now: t,
-            markers: &m,
-            robot: Some(robot),
-            enable: true,
-        });
-        self.q = r.setpoint.q;
-        self.qd = r.setpoint.qd;
-        self.k += 1;
-        r.solver
-    }
-}
+#[path = "common/closed_loop.rs"]
+mod closed_loop;
+use closed_loop::Loop;
 
 fn criterion_ticks(c: &mut Criterion) {
     for (name, moving, backend) in [
@@ -99,7 +20,7 @@ fn criterion_ticks(c: &mut Criterion) {
         ("tick/moving (clarabel QP)", true, QpBackend::Clarabel),
     ] {
         let mut l = Loop::new(moving, backend);
-        c.bench_function(name, |b| b.iter(|| black_box(l.tick())));
+        c.bench_function(name, |b| b.iter(|| black_box(l.step_with(&mut ()).solver)));
     }
 }
 
@@ -127,9 +48,7 @@ fn percentiles() {
                 enable: true,
             });
             ns.push(start.elapsed().as_nanos() as f64);
-            l.q = r.setpoint.q;
-            l.qd = r.setpoint.qd;
-            l.k += 1;
+            l.advance(&r);
             match r.solver {
                 SolverReport::Unconstrained => skipped += 1,
                 SolverReport::Solved { .. } => solved += 1,
