@@ -696,6 +696,7 @@ impl Controller {
         p: &Vector3<f64>,
         v: &Vector3<f64>,
     ) -> QpProblem {
+        let camera_jac = jac;
         let c = &self.cfg;
         // Follow law in C: proportional on the dead-banded centring error, plus feed-forward.
         let e = r_fc.transpose() * (p - o_c) - self.centre;
@@ -746,6 +747,20 @@ impl Controller {
             c.weight_orientation,
             c.weight_orientation,
         );
+        // The translation rows are those of the point rigidly attached to the camera where
+        // the marker is (v + ω × d): what keeps the marker still in C, so a yaw of A1 counts
+        // for the metres it sweeps at the subject's distance, not the centimetres the bar
+        // itself moves.
+        let d_b = r_bf * (p - o_c);
+        let mut task_jac = *jac;
+        for i in 0..N_JOINTS {
+            let w = Vector3::new(jac[(3, i)], jac[(4, i)], jac[(5, i)]);
+            let v = Vector3::new(jac[(0, i)], jac[(1, i)], jac[(2, i)]) + w.cross(&d_b);
+            task_jac[(0, i)] = v.x;
+            task_jac[(1, i)] = v.y;
+            task_jac[(2, i)] = v.z;
+        }
+        let jac = &task_jac;
         let jw = jac.transpose() * Matrix6::from_diagonal(&wdiag);
         // Damping scaled by each joint's sluggishness: a joint that accelerates slowly (the
         // wrist) costs more, so yaw comes from A1 and height from A2/A3, and the wrist does
@@ -800,7 +815,7 @@ impl Controller {
         let (sep_row, sep_rhs) = if d > 1e-6 {
             let n_f = -dir / d; // marker → camera
             let n_b = r_bf * n_f;
-            let jv = jac.fixed_view::<3, 6>(0, 0);
+            let jv = camera_jac.fixed_view::<3, 6>(0, 0);
             let row = -(jv.transpose() * n_b);
             (
                 row,
