@@ -194,4 +194,16 @@ fn synthetic_movements_have_their_stated_size_and_are_seeded() {
     assert!(max_dv < 0.1, "speed jumps by {max_dv} m/s between samples");
     assert_eq!(long_walk(100.0, 5.0, 9), long_walk(100.0, 5.0, 9));
     assert_ne!(long_walk(100.0, 5.0, 9), long_walk(100.0, 5.0, 10));
+    // a sprint covers about its speed × (duration − 1 s of ramps)
+    for v in [1.0, 2.5, 4.0] {
+        let s = robcap::sim::subject::sprint(250.0, 10.0, v, 4);
+        let d = s.displacement_m();
+        assert!((d - v * 9.0).abs() < 0.1 * v * 9.0, "{v} m/s: {d} m");
+    }
+    // jumps: 0.4 m of flight plus the raised wrist, back on the ground between them
+    let j = robcap::sim::subject::jumps(250.0, 6.0);
+    let z: Vec<f64> = j.positions.iter().flatten().map(|p| p.z).collect();
+    let top = z.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert!((top - 1.0 - 0.4 - 0.3).abs() < 0.05, "{top}");
+    assert!(z.iter().filter(|v| (**v - 1.0).abs() < 1e-9).count() > z.len() / 3);
 }

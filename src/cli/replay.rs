@@ -15,6 +15,53 @@ pub enum SyntheticArg {
     Walk,
     Run,
     Reaching,
+    /// A sprint at --speed across the bar's view (perpendicular to its depth axis).
+    SprintAcross,
+    /// A sprint at --speed straight towards the bar.
+    SprintTowards,
+    /// A sprint at --speed straight away from the bar.
+    SprintAway,
+    /// Standing, jumping 0.4 m every 1.5 s.
+    Jump,
+}
+
+impl SyntheticArg {
+    /// The subject, in F, before placing; sprints are turned by the bar's heading at its
+    /// start pose.
+    pub fn trajectory(
+        self,
+        rig: &crate::config::rig::Rig,
+        duration_s: f64,
+        speed: f64,
+        seed: u64,
+    ) -> Trajectory {
+        use crate::sim::subject::{jumps, sprint};
+        let cam = rig.camera_pose(&rig.start_q);
+        let z = cam.rotation * nalgebra::Vector3::z();
+        let heading = z.y.atan2(z.x);
+        let turned = |t: Trajectory, yaw: f64| {
+            let r = nalgebra::Isometry3::rotation(nalgebra::Vector3::z() * yaw);
+            Trajectory {
+                rate_hz: t.rate_hz,
+                positions: t.positions.iter().map(|p| p.map(|p| r * p)).collect(),
+            }
+        };
+        match self {
+            Self::Walk => long_walk(250.0, duration_s, seed),
+            Self::Run => running(250.0, duration_s, seed),
+            Self::Reaching => reaching(250.0, duration_s, seed),
+            Self::SprintAcross => turned(
+                sprint(250.0, duration_s, speed, seed),
+                heading + std::f64::consts::FRAC_PI_2,
+            ),
+            Self::SprintTowards => turned(
+                sprint(250.0, duration_s, speed, seed),
+                heading + std::f64::consts::PI,
+            ),
+            Self::SprintAway => turned(sprint(250.0, duration_s, speed, seed), heading),
+            Self::Jump => jumps(250.0, duration_s),
+        }
+    }
 }
 
 #[derive(clap::Args, Debug)]
@@ -35,6 +82,9 @@ pub struct Args {
     /// Duration of a synthetic subject (s), at most 3600.
     #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub duration: f64,
+    /// Speed of a synthetic sprint (m/s).
+    #[arg(long, default_value_t = 2.5, allow_negative_numbers = true)]
+    pub speed: f64,
     /// Rig file (its cycle_ms is the tick). Default: config/rig.toml; with --log, the rig the
     /// log's header names.
     #[arg(long)]
@@ -143,11 +193,14 @@ pub fn run(a: &Args) -> CliResult {
                     "is shorter than two samples at 250 Hz",
                 ));
             }
-            let t = match kind {
-                SyntheticArg::Walk => long_walk(250.0, a.duration, a.seed),
-                SyntheticArg::Run => running(250.0, a.duration, a.seed),
-                SyntheticArg::Reaching => reaching(250.0, a.duration, a.seed),
-            };
+            if !(a.speed.is_finite() && (0.1..=12.0).contains(&a.speed)) {
+                return Err(CliError::flag(
+                    "--speed",
+                    a.speed,
+                    "a sprint of 0.1 to 12 m/s",
+                ));
+            }
+            let t = kind.trajectory(&rig, a.duration, a.speed, a.seed);
             let yaw =
                 nalgebra::Isometry3::rotation(nalgebra::Vector3::z() * a.yaw_deg.to_radians());
             let turned = Trajectory {

@@ -20,6 +20,9 @@ pub struct Args {
     /// Duration of each synthetic subject (s).
     #[arg(long, default_value_t = 20.0)]
     pub duration: f64,
+    /// Speed of the synthetic sprints (m/s).
+    #[arg(long, default_value_t = 2.5)]
+    pub speed: f64,
     /// Recordings kept apart for validation (scored, never tuned on).
     #[arg(long, num_args = 1.., value_name = "FILE_OR_DIR")]
     pub validate: Vec<PathBuf>,
@@ -192,13 +195,15 @@ pub fn run(a: &Args) -> CliResult {
             "must be in (0.1, 3600] s",
         ));
     }
+    if !(a.speed.is_finite() && (0.1..=12.0).contains(&a.speed)) {
+        return Err(CliError::flag(
+            "--speed",
+            a.speed,
+            "a sprint of 0.1 to 12 m/s",
+        ));
+    }
     for kind in &a.synthetic {
-        use super::replay::SyntheticArg as S;
-        let t = match kind {
-            S::Walk => crate::sim::subject::long_walk(250.0, a.duration, a.seed),
-            S::Run => crate::sim::subject::run(250.0, a.duration, a.seed),
-            S::Reaching => crate::sim::subject::reaching(250.0, a.duration, a.seed),
-        };
+        let t = kind.trajectory(&rig, a.duration, a.speed, a.seed);
         let traj = crate::sim::subject::placed(&rig, t, None)?;
         let still = crate::sim::closed_loop::run(
             &rig,

@@ -151,6 +151,46 @@ pub fn long_walk(rate_hz: f64, duration_s: f64, seed: u64) -> Trajectory {
     locomotion(rate_hz, duration_s, 1.3, 0.9, 0.22, 0.95, seed)
 }
 
+/// A sprint along +x at `speed` (m/s; ramped over the first and last second), the wrist
+/// swinging with the stride; turn it to run across, towards or away from the bar.
+pub fn sprint(rate_hz: f64, duration_s: f64, speed: f64, seed: u64) -> Trajectory {
+    locomotion(
+        rate_hz,
+        duration_s,
+        speed,
+        0.9 + 0.15 * speed,
+        0.2 + 0.05 * speed,
+        1.0,
+        seed,
+    )
+}
+
+/// Standing, jumping 0.4 m every 1.5 s (0.57 s of flight, a ballistic arc), the wrist
+/// raised during each jump.
+pub fn jumps(rate_hz: f64, duration_s: f64) -> Trajectory {
+    let n = (duration_s * rate_hz).round() as usize;
+    let flight = 2.0 * (2.0 * 0.4 / 9.81f64).sqrt();
+    let positions = (0..n)
+        .map(|f| {
+            let t = f as f64 / rate_hz;
+            let u = t % 1.5;
+            let z = if u < flight {
+                // z(u) = v0·u − g·u²/2 with v0 = g·flight/2
+                9.81 * flight / 2.0 * u - 9.81 * u * u / 2.0
+            } else {
+                0.0
+            };
+            let raise = if u < flight {
+                0.3 * (std::f64::consts::PI * u / flight).sin()
+            } else {
+                0.0
+            };
+            Some(Vector3::new(0.0, 0.0, 1.0 + z + raise))
+        })
+        .collect();
+    Trajectory { rate_hz, positions }
+}
+
 /// A run at 3.5 m/s with a larger, faster arm swing.
 pub fn run(rate_hz: f64, duration_s: f64, seed: u64) -> Trajectory {
     locomotion(rate_hz, duration_s, 3.5, 1.4, 0.35, 1.05, seed)
