@@ -30,8 +30,9 @@ pub struct LatencyArgs {
     /// How long to measure (s), from the first answered cycle.
     #[arg(long, default_value_t = 60.0)]
     pub duration: f64,
-    /// How the daemon waits for a joint state: `waitset` sleeps in iceoryx2's WaitSet;
-    /// `poll` busy-polls (a core of its own).
+    /// How the daemon waits for a joint state: `waitset` sleeps until the driver's
+    /// notification (ppoll on the iceoryx2 event's descriptor, the daemon's default);
+    /// `poll` busy-polls (a core of its own, `daemon --busy-poll`).
     #[arg(long, value_enum, default_value = "waitset")]
     pub wakeup: WakeupArg,
     /// What starts a daemon tick (see `robcap daemon --clock`).
