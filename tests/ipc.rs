@@ -250,7 +250,7 @@ fn the_three_processes_follow_within_limits_and_a_second_daemon_is_refused() {
     );
     let s = read_summary(&p.dir.path().join("daemon.json"));
     assert!(s["markers_received"].as_u64().unwrap() > 500, "{s}");
-    assert!(s["states_s"]["following"].as_f64().unwrap() > 4.0, "{s}");
+    common::followed_for(&s, 4.0);
     for k in [
         "ignored_joint_states",
         "ignored_marker_frames",

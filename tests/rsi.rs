@@ -201,7 +201,7 @@ fn the_demo_over_rsi_follows_without_jumps() {
         &std::fs::read_to_string(out.path().join("daemon_summary.json")).unwrap(),
     )
     .unwrap();
-    assert!(d["states_s"]["following"].as_f64().unwrap() > 4.0, "{d}");
+    common::followed_for(&d, 4.0);
     let r: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(out.path().join("rsi_driver_summary.json")).unwrap(),
     )

@@ -450,8 +450,11 @@ impl<'n> Wake<'n> {
         listener: &iceoryx2::port::listener::Listener<ipc::Service>,
         timeout: std::time::Duration,
     ) -> IpcResult<bool> {
-        if let Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) =
-            self.node.wait(std::time::Duration::ZERO)
+        // the flag iceoryx2's handler sets (what `node.wait` checks), read without the
+        // zero-length nanosleep `node.wait(0)` would add: under load that sleep yields the CPU
+        // (and rounds up by the timer slack) on every cycle
+        if self.node.signal_handling_mode() == SignalHandlingMode::HandleTerminationRequests
+            && iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
         {
             return Ok(false);
         }

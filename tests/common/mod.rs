@@ -229,3 +229,22 @@ pub mod procs {
         }
     }
 }
+
+/// The daemon followed for more than `secs` — unless this machine stalled the robot driver
+/// longer than the daemon's robot timeout (50 ms by default), in which case the right
+/// behaviour is a stale-state stop to faulted: then it must have followed for a second at
+/// least, and faulted. (A shared CI host pauses processes for tens of ms under load.)
+#[allow(dead_code)]
+pub fn followed_for(daemon_summary: &serde_json::Value, secs: f64) {
+    let s = daemon_summary;
+    let following = s["states_s"]["following"].as_f64().unwrap_or(0.0);
+    let gap = s["robot_gap_max_ms"].as_f64().unwrap_or(0.0);
+    if following > secs {
+        return;
+    }
+    assert!(
+        gap > 50.0 && s["states_s"]["faulted"].as_f64().unwrap_or(0.0) > 0.0 && following > 1.0,
+        "followed {following} s (wanted > {secs} s) without a robot stall to explain it: {s}"
+    );
+    eprintln!("this host stalled the robot driver {gap:.0} ms: the daemon stopped for a stale robot state after following {following:.2} s, as it must");
+}
