@@ -790,18 +790,9 @@ fn the_python_example_drives_the_daemon() {
 #[test]
 fn the_demo_runs_the_launch_file_and_reports() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let out = tempfile::tempdir().unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
-        .args(["demo", "--out", out.path().to_str().unwrap()])
-        .current_dir(root())
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&o.stdout).to_string();
-    assert!(
-        o.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let demo = common::Demo::run(&[]);
+    let out = &demo.dir;
+    let text = &demo.stdout;
     for line in [
         "frames played by the Mocap        580",
         "marker inside the nominal volume",
@@ -824,10 +815,7 @@ fn the_demo_runs_the_launch_file_and_reports() {
     ] {
         assert!(out.path().join(f).exists(), "{f} missing");
     }
-    let m: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.path().join("mocap_summary.json")).unwrap(),
-    )
-    .unwrap();
+    let m = demo.json("mocap_summary.json");
     assert!(m["in_nominal_fraction"].as_f64().unwrap() > 0.95, "{m}");
 }
 

@@ -179,33 +179,12 @@ fn smooth(c: &serde_json::Value) {
 #[test]
 fn the_demo_over_rsi_follows_without_jumps() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let out = tempfile::tempdir().unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
-        .args(["demo", "--rsi", "--out", out.path().to_str().unwrap()])
-        .current_dir(root())
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&o.stdout).to_string();
-    assert!(
-        o.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let demo = common::Demo::run(&["--rsi"]);
+    let text = &demo.stdout;
     assert!(text.contains("RSI reply time (with set-point)"), "{text}");
-    let c: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.path().join("sim_rsi_summary.json")).unwrap(),
-    )
-    .unwrap();
-    smooth(&c);
-    let d: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.path().join("daemon_summary.json")).unwrap(),
-    )
-    .unwrap();
-    common::followed_for(&d, 4.0);
-    let r: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.path().join("rsi_driver_summary.json")).unwrap(),
-    )
-    .unwrap();
+    smooth(&demo.json("sim_rsi_summary.json"));
+    common::followed_for(&demo.json("daemon_summary.json"), 4.0);
+    let r = demo.json("rsi_driver_summary.json");
     assert_eq!(r["holds_jump"], 0, "{r}");
 }
 

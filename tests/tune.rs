@@ -56,7 +56,7 @@ fn tune(out: &Path, val: &Path, seed: &str) -> (String, serde_json::Value) {
 }
 
 #[test]
-fn a_small_search_is_deterministic_never_worse_and_its_result_loads() {
+fn a_small_search_is_deterministic_keeps_its_best_and_its_result_loads() {
     let dir = tempfile::tempdir().unwrap();
     let val = dir.path().join("reach.csv");
     synthetic(&val);
@@ -73,12 +73,26 @@ fn a_small_search_is_deterministic_never_worse_and_its_result_loads() {
         std::fs::read_to_string(b.join("evaluations.csv")).unwrap()
     );
     assert_eq!(j["best"], j2["best"]);
-    // never worse than the start on the training set
+    // the result is the lowest score evaluated (or the start, had none been lower): the
+    // CSV's scores are an independent record of every evaluation
     let s = |v: &serde_json::Value| v["score"].as_f64().unwrap();
+    let csv = std::fs::read_to_string(a.join("evaluations.csv")).unwrap();
+    let lowest = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            f[3].is_empty().then(|| f[2].parse::<f64>().unwrap())
+        })
+        .fold(f64::INFINITY, f64::min);
+    let best = s(&j["best"]["training"]);
+    let base = s(&j["baseline"]["training"]);
     assert!(
-        s(&j["best"]["training"]) <= s(&j["baseline"]["training"]),
-        "{text}"
+        (best - lowest.min(base)).abs() < 1e-5,
+        "best {best}, lowest evaluated {lowest}, start {base}"
     );
+    // and on this recording the search does find better than the shipped defaults
+    assert!(best < base, "{text}");
     // validation is scored apart, on the recording kept apart
     assert_eq!(
         j["best"]["validation"]["cases"].as_array().unwrap().len(),
@@ -90,7 +104,6 @@ fn a_small_search_is_deterministic_never_worse_and_its_result_loads() {
         .contains("reach.csv"));
     assert_eq!(j["seed"], 7);
     // every evaluation is in the CSV (header + one row each)
-    let csv = std::fs::read_to_string(a.join("evaluations.csv")).unwrap();
     assert_eq!(
         csv.lines().count() as u64,
         1 + j["evaluations"].as_u64().unwrap()

@@ -111,10 +111,6 @@ fn cases(
     labels: &[String],
     up: UpArg,
 ) -> Result<Vec<Case>, CliError> {
-    let still = crate::sim::closed_loop::LoopOptions {
-        follow: false,
-        ..Default::default()
-    };
     files
         .iter()
         .map(|f| {
@@ -137,20 +133,13 @@ fn cases(
                 None,
                 0.0,
             )?;
-            let cfg = crate::control::FollowConfig::default();
-            let r = crate::sim::closed_loop::run(rig, &cfg, &traj, &still);
-            let m = crate::pipeline::replay::metrics(rig, &traj, &r);
-            Ok(Case {
-                name: format!(
-                    "{} {}",
-                    f.file_name()
-                        .map_or(String::new(), |n| n.to_string_lossy().into_owned()),
-                    label
-                ),
-                traj,
-                oracle_in_nominal: None,
-                still: m,
-            })
+            let name = format!(
+                "{} {}",
+                f.file_name()
+                    .map_or(String::new(), |n| n.to_string_lossy().into_owned()),
+                label
+            );
+            Ok(Case::new(rig, name, traj))
         })
         .collect()
 }
@@ -205,21 +194,7 @@ pub fn run(a: &Args) -> CliResult {
     for kind in &a.synthetic {
         let t = kind.trajectory(&rig, a.duration, a.speed, a.seed);
         let traj = crate::sim::subject::placed(&rig, t, None)?;
-        let still = crate::sim::closed_loop::run(
-            &rig,
-            &base_cfg,
-            &traj,
-            &crate::sim::closed_loop::LoopOptions {
-                follow: false,
-                ..Default::default()
-            },
-        );
-        train.push(Case {
-            name: format!("synthetic {kind:?}"),
-            still: crate::pipeline::replay::metrics(&rig, &traj, &still),
-            traj,
-            oracle_in_nominal: None,
-        });
+        train.push(Case::new(&rig, format!("synthetic {kind:?}"), traj));
     }
     let mut val = cases(&rig, &val_files, &a.marker, a.up)?;
     println!(

@@ -109,14 +109,9 @@ fn child_error(what: &str, e: impl std::fmt::Display) -> IpcError {
     }
 }
 
-/// A child process of the benchmark, its log in OUT/NAME.log, told to stop (SIGINT) and
-/// given time to bring the arm to rest before it is killed.
-struct Proc {
-    name: &'static str,
-    child: Child,
-}
-
-fn spawn(name: &'static str, args: &[String], out: &Path) -> IpcResult<Proc> {
+/// A child process of the benchmark, its log in OUT/NAME.log; stopped like a launch's
+/// (SIGINT in reverse start order, killed after a grace period).
+fn spawn(name: &str, args: &[String], out: &Path) -> IpcResult<(String, Child)> {
     let exe = std::env::current_exe().map_err(|e| child_error(name, e))?;
     let log_path = out.join(format!("{name}.log"));
     let log = std::fs::File::create(&log_path).map_err(|e| child_error(name, e))?;
@@ -125,34 +120,13 @@ fn spawn(name: &'static str, args: &[String], out: &Path) -> IpcResult<Proc> {
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(log);
-    // SAFETY: prctl is async-signal-safe and touches only the child's own state: if the
-    // benchmark dies, its children are told to stop rather than orphaned.
-    unsafe {
-        std::os::unix::process::CommandExt::pre_exec(&mut cmd, || {
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-            Ok(())
-        });
-    }
+    super::launch::stop_with_parent(&mut cmd);
     let child = cmd.spawn().map_err(|e| child_error(name, e))?;
-    Ok(Proc { name, child })
+    Ok((name.to_string(), child))
 }
 
-fn stop(procs: &mut [Proc]) {
-    for p in procs.iter_mut().rev() {
-        if matches!(p.child.try_wait(), Ok(None)) {
-            // SAFETY: a signal to our own child.
-            unsafe { libc::kill(p.child.id() as libc::pid_t, libc::SIGINT) };
-            let deadline = std::time::Instant::now() + Duration::from_secs(20);
-            while std::time::Instant::now() < deadline && matches!(p.child.try_wait(), Ok(None)) {
-                std::thread::sleep(Duration::from_millis(10));
-            }
-            if matches!(p.child.try_wait(), Ok(None)) {
-                tracing::warn!(process = p.name, "did not stop within 20 s: killed");
-                let _ = p.child.kill();
-                let _ = p.child.wait();
-            }
-        }
-    }
+fn stop(procs: &mut [(String, Child)]) {
+    super::launch::stop_all(procs, Duration::from_secs(20));
 }
 
 /// Sleeps until `t_ns` (CLOCK_MONOTONIC, absolute: no drift from the time spent awake).
@@ -542,7 +516,7 @@ pub fn run(rig: &Rig, traj: &Trajectory, o: &BenchOptions) -> IpcResult<BenchRep
         }
     };
     rt(&mut daemon, o.cpu.first().copied());
-    let mut procs: Vec<Proc> = Vec::new();
+    let mut procs: Vec<(String, Child)> = Vec::new();
     let started = (|| -> IpcResult<()> {
         if o.driver == Driver::Rsi {
             let driver = s(&[
@@ -736,16 +710,7 @@ pub fn render(j: &Value) -> String {
     row("cycle_reply (daemon)", &j["cycle_reply_daemon"]);
     row("jitter", &j["jitter"]);
     row("peer wake-up lateness", &j["peer_wake_late"]);
-    for st in [
-        "drain",
-        "estimator",
-        "kinematics",
-        "qp",
-        "ruckig",
-        "braking_check",
-        "publish",
-        "tick",
-    ] {
+    for st in super::daemon::stage_names() {
         row(&format!("  stage {st}"), &j["stages"][st]);
     }
     if let Some(r) = j["realtime_refusals"].as_array().filter(|r| !r.is_empty()) {

@@ -113,10 +113,22 @@ fn wait_or_event(d: Duration, children: &mut [(String, Child)]) -> bool {
     }
 }
 
+/// If the starting process dies (SIGKILL), the child is told to stop (SIGTERM) rather than
+/// being orphaned.
+pub(crate) fn stop_with_parent(cmd: &mut Command) {
+    // SAFETY: prctl is async-signal-safe and touches only the child's own state.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(cmd, || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+}
+
 /// Stops the running processes in reverse start order, each before the next (SIGINT, then
 /// SIGKILL after `grace`), so that the daemon brings the arm to rest while the driver still
 /// runs.
-fn stop_all(children: &mut [(String, Child)], grace: Duration) {
+pub(crate) fn stop_all(children: &mut [(String, Child)], grace: Duration) {
     for (name, c) in children.iter_mut().rev() {
         if matches!(c.try_wait(), Ok(None)) {
             // SAFETY: sending a signal to our own child process.
@@ -188,15 +200,7 @@ pub fn run(
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .stdin(Stdio::null());
-        // If the launcher dies (SIGKILL), its processes are told to stop rather than being
-        // orphaned.
-        // SAFETY: prctl is async-signal-safe and touches only the child's own state.
-        unsafe {
-            std::os::unix::process::CommandExt::pre_exec(&mut cmd, || {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-                Ok(())
-            });
-        }
+        stop_with_parent(&mut cmd);
         let mut child = match cmd.spawn() {
             Ok(c) => c,
             Err(source) => {

@@ -117,6 +117,23 @@ pub struct Case {
     pub still: Metrics,
 }
 
+impl Case {
+    /// A case of `traj` (placed in F), with the bar standing still measured for comparison.
+    pub fn new(rig: &Rig, name: String, traj: Trajectory) -> Self {
+        let still = LoopOptions {
+            follow: false,
+            ..LoopOptions::default()
+        };
+        let r = run(rig, &FollowConfig::default(), &traj, &still);
+        Self {
+            name,
+            still: metrics(rig, &traj, &r),
+            traj,
+            oracle_in_nominal: None,
+        }
+    }
+}
+
 /// What one candidate scored on one case.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CaseScore {

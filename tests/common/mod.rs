@@ -248,3 +248,40 @@ pub fn followed_for(daemon_summary: &serde_json::Value, secs: f64) {
     );
     eprintln!("this host stalled the robot driver {gap:.0} ms: the daemon stopped for a stale robot state after following {following:.2} s, as it must");
 }
+
+/// `robcap demo FLAGS…` run to its end, from the crate root (it must succeed): its output
+/// folder and what it printed.
+#[allow(dead_code)]
+pub struct Demo {
+    pub dir: tempfile::TempDir,
+    pub stdout: String,
+}
+
+#[allow(dead_code)]
+impl Demo {
+    pub fn run(flags: &[&str]) -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
+            .arg("demo")
+            .args(flags)
+            .arg("--out")
+            .arg(dir.path())
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(
+            o.status.success(),
+            "{stdout}\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        Self { dir, stdout }
+    }
+
+    /// A summary the demo wrote.
+    pub fn json(&self, name: &str) -> serde_json::Value {
+        let p = self.dir.path().join(name);
+        let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        serde_json::from_str(&t).unwrap()
+    }
+}

@@ -148,6 +148,14 @@ pub struct DaemonSummary {
     pub curves_us: std::collections::BTreeMap<String, Vec<[f64; 2]>>,
 }
 
+/// The names of the timed stages in the order a tick runs them (`stages_us`' keys): the
+/// shell's drain, the controller's stages, the shell's publish, and the whole tick.
+pub fn stage_names() -> impl Iterator<Item = &'static str> {
+    std::iter::once("drain")
+        .chain(Stage::ALL.map(Stage::name))
+        .chain(["publish", "tick"])
+}
+
 /// The per-stage histograms of a run: filled in the loop without allocating.
 struct Stages {
     drain: Latency,
@@ -197,12 +205,10 @@ impl Stages {
     }
 
     fn into_summary(self, s: &mut DaemonSummary) {
-        let mut all: Vec<(&str, &Latency)> = vec![("drain", &self.drain)];
-        for st in Stage::ALL {
-            all.push((st.name(), &self.controller[st as usize]));
-        }
-        all.push(("publish", &self.publish));
-        all.push(("tick", &self.tick));
+        let hists = std::iter::once(&self.drain)
+            .chain(&self.controller)
+            .chain([&self.publish, &self.tick]);
+        let mut all: Vec<(&str, &Latency)> = stage_names().zip(hists).collect();
         s.stages_us = all
             .iter()
             .map(|(n, h)| (n.to_string(), h.figures()))
