@@ -205,4 +205,33 @@ fn replay_with_the_oracle_writes_its_figures_beside_following_and_standing_still
         .as_str()
         .unwrap()
         .contains("B-spline"));
+    // the oracle's trajectory in the controller's columns, a row per tick, and its
+    // in-nominal column agrees with the summary's fraction
+    let ticks = std::fs::read_to_string(out.path().join("ticks.csv")).unwrap();
+    let oracle = std::fs::read_to_string(out.path().join("oracle_ticks.csv")).unwrap();
+    assert_eq!(ticks.lines().next(), oracle.lines().next());
+    assert_eq!(ticks.lines().count(), oracle.lines().count());
+    let col = oracle
+        .lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|c| c == "in_nominal")
+        .unwrap();
+    // the fraction is of the ticks where the recording has the marker
+    let rows: Vec<&str> = oracle
+        .lines()
+        .skip(1)
+        .filter(|r| r.split(',').nth(col).is_some_and(|c| !c.is_empty()))
+        .collect();
+    let inside = rows
+        .iter()
+        .filter(|r| r.split(',').nth(col) == Some("1"))
+        .count();
+    let fraction = j["oracle"]["in_nominal_fraction"].as_f64().unwrap();
+    assert!(
+        (inside as f64 / rows.len() as f64 - fraction).abs() < 1e-9,
+        "{inside} of {} rows inside, the summary says {fraction}",
+        rows.len()
+    );
 }

@@ -234,6 +234,7 @@ pub fn run(a: &Args) -> CliResult {
     let wall = std::time::Instant::now();
     let (mut summary, follow, still) = crate::pipeline::replay::replay(&rig, &cfg, &traj, &opts);
     let elapsed = wall.elapsed().as_secs_f64();
+    let mut oracle = None;
     if a.oracle {
         println!("planning the oracle (knows the whole recording) …");
         let t = std::time::Instant::now();
@@ -241,7 +242,14 @@ pub fn run(a: &Args) -> CliResult {
             mocap_seed: a.seed,
             ..Default::default()
         };
-        crate::pipeline::replay::add_oracle(&mut summary, &rig, &cfg, &traj, &follow, &o);
+        oracle = Some(crate::pipeline::replay::add_oracle(
+            &mut summary,
+            &rig,
+            &cfg,
+            &traj,
+            &follow,
+            &o,
+        ));
         if let Some(r) = &summary.oracle_report {
             println!(
                 "oracle planned in {:.1} s: {} SCP steps from {} ({} knots, {} samples), objective {:.4} → {:.4}",
@@ -263,10 +271,19 @@ pub fn run(a: &Args) -> CliResult {
     let text = crate::pipeline::replay::ticks_csv(&follow)
         .map_err(|e| crate::io::OutputError::new(&ticks, e))?;
     crate::io::write_output(&ticks, text.as_bytes())?;
+    let mut written = String::from("ticks.csv");
+    if let Some(o) = &oracle {
+        // the oracle's trajectory in the same columns, to set beside the controller's
+        let path = out_dir.join("oracle_ticks.csv");
+        let text = crate::pipeline::replay::ticks_csv(o)
+            .map_err(|e| crate::io::OutputError::new(&path, e))?;
+        crate::io::write_output(&path, text.as_bytes())?;
+        written += ", oracle_ticks.csv";
+    }
     let plots = crate::pipeline::replay::plots(&out_dir, &rig, &follow, &still)?;
     println!("{}", crate::pipeline::replay::render(&summary, elapsed));
     println!(
-        "wrote {}/summary.json, ticks.csv, {}",
+        "wrote {}/summary.json, {written}, {}",
         out_dir.display(),
         plots
             .iter()
