@@ -150,3 +150,45 @@ fn bench_latency_refuses_bad_flags_naming_them() {
         assert!(e.contains(flag), "{args:?}: {e}");
     }
 }
+
+#[test]
+fn bench_latency_stops_with_the_daemons_error_when_the_daemon_cannot_start() {
+    // a config folder whose follow.toml the daemon refuses: the bench must not wait for
+    // services that never come, and must say which child failed and why
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("config");
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    copy_dir(&src, &config);
+    std::fs::write(
+        config.join("follow.toml"),
+        "gain = [1.0, 1.0]\nno_such_key = 3\n",
+    )
+    .unwrap();
+    let out = dir.path().join("b");
+    let o = robcap(&[
+        "bench",
+        "latency",
+        "--duration",
+        "2",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("daemon") && e.contains("follow.toml"), "{e}");
+}
+
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+}

@@ -125,6 +125,32 @@ fn spawn(name: &str, args: &[String], out: &Path) -> IpcResult<(String, Child)> 
     Ok((name.to_string(), child))
 }
 
+/// An error naming the first child that has exited, its status and the last line of its
+/// log; `Ok` while all run.
+fn exited_child(procs: &mut [(String, Child)], out: &Path) -> IpcResult<()> {
+    for (name, child) in procs.iter_mut() {
+        if let Ok(Some(status)) = child.try_wait() {
+            let log = out.join(format!("{name}.log"));
+            // its error's first line names the file at fault; else its last words
+            let text = std::fs::read_to_string(&log).unwrap_or_default();
+            let last = text
+                .lines()
+                .find(|l| l.starts_with("robcap: error"))
+                .or_else(|| text.lines().rev().find(|l| !l.trim().is_empty()))
+                .unwrap_or("(empty)")
+                .to_string();
+            return Err(IpcError::Wait {
+                what: format!("the {name}"),
+                detail: format!(
+                    "exited ({status}) before the benchmark could start; its log {}: {last}",
+                    log.display()
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 fn stop(procs: &mut [(String, Child)]) {
     super::launch::stop_all(procs, Duration::from_secs(20));
 }
@@ -238,7 +264,13 @@ fn fmt_s(s: f64) -> String {
 
 /// The peer: publishes marker frames of the subject as the bar at the last set-point sees
 /// them and (with `--driver sim`) the robot's joint state each cycle, and times the answers.
-fn peer(rig: &Rig, traj: &Trajectory, prefix: &str, o: &BenchOptions) -> IpcResult<Measured> {
+fn peer(
+    rig: &Rig,
+    traj: &Trajectory,
+    prefix: &str,
+    o: &BenchOptions,
+    children_alive: &mut dyn FnMut() -> IpcResult<()>,
+) -> IpcResult<Measured> {
     let names = ServiceNames::new(prefix);
     let node = node("robcap-bench-peer")?;
     let robot = o.driver == Driver::Sim;
@@ -247,6 +279,8 @@ fn peer(rig: &Rig, traj: &Trajectory, prefix: &str, o: &BenchOptions) -> IpcResu
         iceoryx2::port::notifier::Notifier<ipc::Service>,
     );
     let opened = wait_for(&node, || {
+        // a child that exited (a bad config, say) never creates its services
+        children_alive()?;
         let joint: Option<Joint> = if robot {
             Some((
                 publisher::<JointState>(&node, &names.joint_state, 2, Role::Peer)?,
@@ -327,7 +361,10 @@ fn peer(rig: &Rig, traj: &Trajectory, prefix: &str, o: &BenchOptions) -> IpcResu
             if now >= s + duration_ns {
                 break;
             }
-        } else if now > t0 + 30_000_000_000 {
+        } else if cycle % 64 == 0 {
+            children_alive()?;
+        }
+        if start_ns.is_none() && now > t0 + 30_000_000_000 {
             return Err(IpcError::Wait {
                 what: "the timing peer".into(),
                 detail: "no set-point answered a cycle within 30 s of the start (see daemon.log in the output folder)".into(),
@@ -558,7 +595,8 @@ pub fn run(rig: &Rig, traj: &Trajectory, o: &BenchOptions) -> IpcResult<BenchRep
         })
         .collect();
     tracing::info!(rate_hz = o.rate_hz, duration_s = o.duration_s, load = o.load, driver = ?o.driver, wakeup = ?o.wakeup, "bench latency: daemon started, the timing peer waits for its first answer");
-    let measured = peer(rig, traj, &prefix, o);
+    let mut children_alive = || exited_child(&mut procs, &o.out);
+    let measured = peer(rig, traj, &prefix, o, &mut children_alive);
     halt.store(true, Ordering::Relaxed);
     for b in burners {
         let _ = b.join();
