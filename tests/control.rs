@@ -493,3 +493,37 @@ fn an_arm_that_does_not_follow_stops_the_plan_with_a_fault() {
     assert_eq!(last.state, State::Faulted);
     assert_eq!(last.setpoint.q, frozen, "at rest, the set-point is the arm");
 }
+
+#[test]
+fn a_subject_outrunning_the_arm_is_kept_towards_the_far_corner() {
+    // a sprint straight away from the bar at 1 m/s: the arm reaches its limit and the
+    // subject must leave through the far face; turning the camera so that the marker sits
+    // towards a far corner (the farthest point of the box from the camera) keeps it inside
+    // past the 6.5 m at which it would leave on the axis
+    let r = rig();
+    let t = placed(&r, robcap::sim::subject::sprint(250.0, 12.0, 1.0, 1));
+    let (s, follow, _) = replay(&r, &FollowConfig::default(), &t, &LoopOptions::default());
+    assert_eq!(s.follow.limit_violations, 0);
+    let last_inside = follow
+        .records
+        .iter()
+        .filter(|x| x.in_nominal)
+        .last()
+        .and_then(|x| x.marker_c)
+        .unwrap();
+    eprintln!(
+        "in nominal {:.3} (still {:.3}); last inside at {last_inside:?}, {:.2} m from the camera",
+        s.follow.in_nominal_fraction,
+        s.standing_still.in_nominal_fraction,
+        last_inside.norm()
+    );
+    assert!(
+        last_inside.norm() > 6.7,
+        "left no farther than the far face's centre"
+    );
+    assert!(
+        last_inside.x.abs() > 1.5 && last_inside.y.abs() > 0.5,
+        "left away from the corner"
+    );
+    assert!(s.follow.in_nominal_fraction > s.standing_still.in_nominal_fraction + 0.1);
+}

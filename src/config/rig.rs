@@ -125,7 +125,7 @@ impl Rig {
             self.chain.clone(),
             self.t_e_c,
             self.t_f_b,
-            self.mocap.nominal.centre(),
+            self.mocap.nominal,
             self.start_q,
         )
     }

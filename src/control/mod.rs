@@ -20,6 +20,7 @@ use rsruckig::prelude::*;
 use serde::Serialize;
 
 use crate::core::kinematics::{Chain, Joints, N_JOINTS};
+use crate::core::mocap::Volume;
 use estimator::{Estimator, EstimatorSettings, Update};
 use qp::{QpPath, QpProblem, QpSolver};
 pub use settings::{FollowConfig, FollowSettings, InvalidSetting};
@@ -210,6 +211,11 @@ pub struct Controller {
     t_e_c: Isometry3<f64>,
     t_f_b: Isometry3<f64>,
     centre: Vector3<f64>,
+    nominal: Volume,
+    /// The signs of x and y in C of the corner the marker is aimed at once it is beyond
+    /// where the volume's axis is widest; changed only when the marker is a dead band past
+    /// the other side, so the aim cannot flip on noise.
+    aim_side: Vector3<f64>,
     posture: Joints,
     estimator: Estimator,
     qp: QpSolver,
@@ -245,7 +251,7 @@ fn joints_of(v: &Vector6<f64>) -> Joints {
 }
 
 impl Controller {
-    /// `centre` is the nominal volume's centre in C; `posture` the start pose; `cycle_s` the
+    /// `nominal` is the nominal volume in C; `posture` the start pose; `cycle_s` the
     /// robot's interpolation cycle (one tick per cycle).
     pub fn new(
         cfg: FollowConfig,
@@ -253,7 +259,7 @@ impl Controller {
         chain: Chain,
         t_e_c: Isometry3<f64>,
         t_f_b: Isometry3<f64>,
-        centre: Vector3<f64>,
+        nominal: Volume,
         posture: Joints,
     ) -> Self {
         let estimator = Estimator::new(EstimatorSettings {
@@ -288,7 +294,9 @@ impl Controller {
             chain,
             t_e_c,
             t_f_b,
-            centre,
+            centre: nominal.centre(),
+            nominal,
+            aim_side: Vector3::new(1.0, 1.0, 0.0),
             posture,
             mode: Mode::IDLE,
             setpoint: None,
@@ -566,6 +574,12 @@ impl Controller {
         p: &Vector3<f64>,
         v: &Vector3<f64>,
     ) -> (Joints, SolverReport, Constraints) {
+        let p_c = t.r_fc.transpose() * (p - t.o_c);
+        for k in 0..2 {
+            if p_c[k] * self.aim_side[k] < -self.cfg.dead_band_m[k] {
+                self.aim_side[k] = -self.aim_side[k];
+            }
+        }
         let pb = self.problem(sp, &t.jac, &t.r_fc, &t.o_c, p, v);
         let sol = self.qp.solve(&pb);
         let active = Constraints::from_bits_retain(sol.active);
@@ -698,8 +712,14 @@ impl Controller {
     ) -> QpProblem {
         let camera_jac = jac;
         let c = &self.cfg;
-        // Follow law in C: proportional on the dead-banded centring error, plus feed-forward.
-        let e = r_fc.transpose() * (p - o_c) - self.centre;
+        // Follow law in C: proportional on the dead-banded error, plus feed-forward. The
+        // error is from the centre in depth; across, it is from where the marker keeps the
+        // widest margin at its distance — the centre's line while that is widest, towards the
+        // far corner beyond (a subject leaving faster than the arm can follow stays inside
+        // longest there: the corner is the volume's farthest point from the camera).
+        let p_c = r_fc.transpose() * (p - o_c);
+        let aim = self.nominal.widest_at(p_c.norm(), &self.aim_side);
+        let e = p_c - Vector3::new(aim.x, aim.y, self.centre.z);
         let db = |k: usize| e[k].signum() * (e[k].abs() - c.dead_band_m[k]).max(0.0);
         let shaped = |k: usize| {
             let d = db(k);
@@ -711,7 +731,10 @@ impl Controller {
         let dir = p - o_c;
         let h = Vector3::new(dir.x, dir.y, 0.0);
         let w_des = if h.norm() > 0.3 {
-            let z = h.normalize();
+            // the depth axis turned from the subject by the aim's bearing in C (x is to the
+            // left of the depth axis, so a subject aimed left means the camera turns right)
+            let bearing = aim.x.atan2(aim.z);
+            let z = Rotation3::from_axis_angle(&Vector3::z_axis(), -bearing) * h.normalize();
             let y = Vector3::z();
             let x = y.cross(&z);
             let r_des = Matrix3::from_columns(&[x, y, z]);

@@ -87,6 +87,112 @@ impl Volume {
         out
     }
 
+    /// The signed distance from `p` to the nearest face (m): positive inside.
+    pub fn margin(&self, p: &Vector3<f64>) -> f64 {
+        match *self {
+            Volume::Box { center, size } => (0..3)
+                .map(|k| 0.5 * size[k] - (p[k] - center[k]).abs())
+                .fold(f64::INFINITY, f64::min),
+            Volume::Frustum {
+                near,
+                far,
+                half_x_rad,
+                half_y_rad,
+            } => {
+                // a side plane through the camera at half-angle a: (z·tan a − |x|)·cos a
+                let side = |lat: f64, a: f64| p.z * a.sin() - lat.abs() * a.cos();
+                (p.z - near)
+                    .min(far - p.z)
+                    .min(side(p.x, half_x_rad))
+                    .min(side(p.y, half_y_rad))
+            }
+        }
+    }
+
+    /// Where a marker `distance` from the camera keeps the widest margin to every face, on
+    /// the side of `side` (the signs of its x and y are taken). Turning the camera moves the
+    /// marker over the sphere of that radius; only a translation changes the radius. Up to
+    /// a distance where the depth axis still has the widest margin this is on that axis;
+    /// beyond it (a subject leaving faster than the arm can follow) it moves towards the far
+    /// corner, the farthest point of the volume from the camera.
+    ///
+    /// The points with margin ≥ m form the volume shrunk by m (a box or a frustum again), and
+    /// the sphere meets that convex set while its nearest point is no farther than the radius
+    /// and its far corner no nearer: the widest margin is the largest such m (a bisection),
+    /// and the point is on the shrunk volume, as deep as the radius allows, then out along
+    /// x, then along y. Bounded work, no heap. A box off the depth axis is not searched: the
+    /// point is on the line through its centre.
+    pub fn widest_at(&self, distance: f64, side: &Vector3<f64>) -> Vector3<f64> {
+        let along_centre = self.centre().try_normalize(1e-12).unwrap_or(Vector3::z()) * distance;
+        if let Volume::Box { center, .. } = *self {
+            if center[0] != 0.0 || center[1] != 0.0 {
+                return along_centre;
+            }
+        }
+        // The volume shrunk by m: the depth of its nearest point (on the axis), its lateral
+        // half-widths at depth z, its far depth, and the widest m that leaves anything.
+        let near = |m: f64| match *self {
+            Volume::Box { center, size } => center[2] - 0.5 * size[2] + m,
+            Volume::Frustum {
+                near,
+                half_x_rad,
+                half_y_rad,
+                ..
+            } => (near + m)
+                .max(m / half_x_rad.sin())
+                .max(m / half_y_rad.sin()),
+        };
+        let lateral = |z: f64, m: f64| match *self {
+            Volume::Box { size, .. } => (0.5 * size[0] - m, 0.5 * size[1] - m),
+            Volume::Frustum {
+                half_x_rad,
+                half_y_rad,
+                ..
+            } => (
+                (z * half_x_rad.sin() - m) / half_x_rad.cos(),
+                (z * half_y_rad.sin() - m) / half_y_rad.cos(),
+            ),
+        };
+        let far = |m: f64| match *self {
+            Volume::Box { center, size } => center[2] + 0.5 * size[2] - m,
+            Volume::Frustum { far, .. } => far - m,
+        };
+        let corner = |m: f64| {
+            let (x, y) = lateral(far(m), m);
+            Vector3::new(x, y, far(m))
+        };
+        let meets = |m: f64| {
+            let c = corner(m);
+            near(m) <= c.z
+                && c.x >= 0.0
+                && c.y >= 0.0
+                && near(m) <= distance
+                && distance <= c.norm()
+        };
+        if !(distance.is_finite() && meets(0.0)) {
+            // nearer than the near face or beyond the far corner: no point is inside
+            return along_centre;
+        }
+        let (mut lo, mut hi) = (0.0, 0.5 * (far(0.0) - near(0.0)));
+        for _ in 0..60 {
+            let m = 0.5 * (lo + hi);
+            if meets(m) {
+                lo = m;
+            } else {
+                hi = m;
+            }
+        }
+        let m = lo;
+        let z = distance.clamp(near(m), far(m));
+        let rho2 = (distance * distance - z * z).max(0.0);
+        let (xb, yb) = lateral(z, m);
+        let x = rho2.sqrt().min(xb.max(0.0));
+        let y = (rho2 - x * x).max(0.0).sqrt().min(yb.max(0.0));
+        let sx = if side.x < 0.0 { -1.0 } else { 1.0 };
+        let sy = if side.y < 0.0 { -1.0 } else { 1.0 };
+        Vector3::new(sx * x, sy * y, z)
+    }
+
     /// The point the follow controller centres the marker on.
     pub fn centre(&self) -> Vector3<f64> {
         match *self {
@@ -189,5 +295,83 @@ mod tests {
         for c in f.corners() {
             assert!(f.contains(&(c * (1.0 - 1e-9) + Vector3::new(0.0, 0.0, 1e-9))));
         }
+    }
+
+    fn nominal() -> Volume {
+        Volume::Box {
+            center: [0.0, 0.0, 4.0],
+            size: [5.0, 3.0, 5.0],
+        }
+    }
+
+    #[test]
+    fn the_widest_point_is_on_the_axis_while_the_axis_is_widest() {
+        let b = nominal();
+        for d in [3.0, 4.0, 4.9, 5.0] {
+            let p = b.widest_at(d, &Vector3::new(0.3, -0.2, 0.0));
+            assert!((p - Vector3::new(0.0, 0.0, d)).norm() < 1e-9, "{d}: {p}");
+        }
+    }
+
+    #[test]
+    fn the_widest_point_beyond_the_far_face_equalises_the_margins() {
+        // at 6.5 m (the far face on the axis) the margins to the far face and to the
+        // nearest side and top are equal: (2.5 − m)² + (1.5 − m)² + (6.5 − m)² = 6.5²,
+        // i.e. 3m² − 21m + 8.5 = 0
+        let b = nominal();
+        let m = (21.0 - (21.0f64 * 21.0 - 12.0 * 8.5).sqrt()) / 6.0;
+        let p = b.widest_at(6.5, &Vector3::new(-1.0, 1.0, 0.0));
+        assert!((p.norm() - 6.5).abs() < 1e-9);
+        assert!((b.margin(&p) - m).abs() < 1e-9, "{} vs {m}", b.margin(&p));
+        assert!(p.x < 0.0 && p.y > 0.0, "on the side asked: {p}");
+        // the far corner itself at its own distance
+        let corner = Vector3::new(2.5, 1.5, 6.5);
+        let p = b.widest_at(corner.norm(), &Vector3::new(1.0, 1.0, 0.0));
+        assert!((p - corner).norm() < 1e-6, "{p}");
+    }
+
+    #[test]
+    fn no_point_at_that_distance_has_a_wider_margin() {
+        // brute force over the sphere's directions in front of the camera
+        let mut rng = crate::core::rng::Rng::new(11);
+        let f = Volume::Frustum {
+            near: 1.0,
+            far: 7.0,
+            half_x_rad: 0.5,
+            half_y_rad: 0.3,
+        };
+        for v in [nominal(), f] {
+            for d in [2.0, 4.0, 5.5, 6.5, 6.9, 7.1] {
+                let best = v.margin(&v.widest_at(d, &Vector3::new(1.0, 1.0, 0.0)));
+                for _ in 0..20_000 {
+                    let u = Vector3::new(rng.range(0.0, 1.0), rng.range(0.0, 1.0), 1.0);
+                    let m = v.margin(&(u.normalize() * d));
+                    assert!(m <= best + 1e-9, "{v:?} at {d}: {m} > {best}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_margin_is_the_distance_to_the_nearest_face() {
+        let b = nominal();
+        assert!((b.margin(&Vector3::new(0.0, 0.0, 4.0)) - 1.5).abs() < 1e-12);
+        assert!((b.margin(&Vector3::new(2.0, 0.0, 4.0)) - 0.5).abs() < 1e-12);
+        assert!((b.margin(&Vector3::new(0.0, 0.0, 7.0)) + 0.5).abs() < 1e-12);
+        let f = Volume::Frustum {
+            near: 1.0,
+            far: 7.0,
+            half_x_rad: std::f64::consts::FRAC_PI_4,
+            half_y_rad: std::f64::consts::FRAC_PI_4,
+        };
+        // on the axis at z = 4: 3 to the near and far faces, 4·sin 45° to the sides
+        let m = f.margin(&Vector3::new(0.0, 0.0, 4.0));
+        assert!(
+            (m - 4.0 * std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12,
+            "{m}"
+        );
+        let m = f.margin(&Vector3::new(0.0, 0.0, 6.5));
+        assert!((m - 0.5).abs() < 1e-12, "{m}");
+        assert!(f.margin(&Vector3::new(5.0, 0.0, 4.0)) < 0.0);
     }
 }
