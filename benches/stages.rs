@@ -93,6 +93,14 @@ fn frame_and_estimator(c: &mut Criterion) {
     c.bench_function("stage/frame transform (C → F at the joints)", |b| {
         b.iter(|| black_box(rig.camera_pose(black_box(&q)) * Point3::from(black_box(p_c))))
     });
+    // the follow law's aim: on the axis (the fast path) and beyond the far face (the search)
+    let nominal = rig.mocap.nominal;
+    for (case, d) in [("on the axis", 4.0), ("beyond the far face", 6.8)] {
+        c.bench_function(
+            &format!("stage/aim, widest margin at a distance ({case})"),
+            |b| b.iter(|| black_box(nominal.widest_at(black_box(d), &Vector3::new(1.0, 1.0, 0.0)))),
+        );
+    }
     let cfg = FollowConfig::default();
     let mut est = Estimator::new(EstimatorSettings {
         process_noise: cfg.process_noise,

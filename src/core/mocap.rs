@@ -173,8 +173,14 @@ impl Volume {
             // nearer than the near face or beyond the far corner: no point is inside
             return along_centre;
         }
-        let (mut lo, mut hi) = (0.0, 0.5 * (far(0.0) - near(0.0)));
-        for _ in 0..60 {
+        // the axis (the common case, every tick of a followed subject): nothing wider
+        let on_axis = Vector3::new(0.0, 0.0, distance);
+        let m_axis = self.margin(&on_axis);
+        if m_axis >= 0.0 && !meets(m_axis + 1e-9) {
+            return on_axis;
+        }
+        let (mut lo, mut hi) = (m_axis.max(0.0), 0.5 * (far(0.0) - near(0.0)));
+        for _ in 0..40 {
             let m = 0.5 * (lo + hi);
             if meets(m) {
                 lo = m;
