@@ -507,8 +507,8 @@ fn a_subject_outrunning_the_arm_is_kept_towards_the_far_corner() {
     let last_inside = follow
         .records
         .iter()
-        .filter(|x| x.in_nominal)
-        .last()
+        .rev()
+        .find(|x| x.in_nominal)
         .and_then(|x| x.marker_c)
         .unwrap();
     eprintln!(

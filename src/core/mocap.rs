@@ -24,23 +24,9 @@ pub enum Volume {
 }
 
 impl Volume {
+    /// Inside or on a face: the margin to the nearest face is not negative.
     pub fn contains(&self, p: &Vector3<f64>) -> bool {
-        match *self {
-            Volume::Box { center, size } => {
-                (0..3).all(|k| (p[k] - center[k]).abs() <= 0.5 * size[k])
-            }
-            Volume::Frustum {
-                near,
-                far,
-                half_x_rad,
-                half_y_rad,
-            } => {
-                p.z >= near
-                    && p.z <= far
-                    && p.x.abs() <= p.z * half_x_rad.tan()
-                    && p.y.abs() <= p.z * half_y_rad.tan()
-            }
-        }
+        self.margin(p) >= 0.0
     }
 
     /// The exact volume in m³.
