@@ -67,6 +67,7 @@ fn shared_recordings_are_followed_within_every_limit() {
     followed_within_every_limit(&[
         (shared.join("shd01.c3d"), "RWRA"),
         (shared.join("Gait.c3d"), "RWRI"),
+        (shared.join("codamotion_gaitwands_19970212.c3d"), "R.Heel"),
     ]);
 }
 
@@ -87,7 +88,8 @@ fn followed_within_every_limit(cases: &[(PathBuf, &str)]) {
         assert!(f.min_joint_limit_margin_deg > 0.0);
         assert!(f.min_separation_m >= 1.5 - 0.05, "{}", f.min_separation_m);
         assert!(f.in_nominal_fraction >= 0.99, "{}", f.in_nominal_fraction);
-        assert!(f.centring_error_mm.mean <= s.standing_still.centring_error_mm.mean * 1.05);
+        // every one of these moves beyond the dead band: following centres better
+        assert!(f.centring_error_mm.mean < s.standing_still.centring_error_mm.mean);
         // the arm ends at rest or coming to rest smoothly
         let last = follow.records.last().unwrap();
         assert!(
@@ -526,4 +528,71 @@ fn a_subject_outrunning_the_arm_is_kept_towards_the_far_corner() {
         "left away from the corner"
     );
     assert!(s.follow.in_nominal_fraction > s.standing_still.in_nominal_fraction + 0.1);
+}
+
+/// The corpus of synthetic subjects, through the command a user runs: following keeps the
+/// marker inside the nominal volume at least as long as a bar standing still, on every case,
+/// and centres it better wherever the subject moves beyond the dead band — except the jump
+/// (0.57 s of flight: a response lagging it is still moving when the subject lands; see the
+/// README), where it is only checked to stay inside as long.
+#[test]
+fn following_never_loses_to_standing_still_on_the_synthetic_corpus() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cases: Vec<(String, Vec<String>)> = Vec::new();
+    for kind in ["sprint-across", "sprint-towards", "sprint-away"] {
+        for speed in ["1", "2.5", "4"] {
+            cases.push((
+                format!("{kind} {speed} m/s"),
+                vec![
+                    "--synthetic".into(),
+                    kind.into(),
+                    "--speed".into(),
+                    speed.into(),
+                ],
+            ));
+        }
+    }
+    for kind in ["walk", "run", "reaching", "jump"] {
+        cases.push((kind.into(), vec!["--synthetic".into(), kind.into()]));
+    }
+    for (i, (name, args)) in cases.iter().enumerate() {
+        let out = dir.path().join(format!("c{i}"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
+            .current_dir(root())
+            .arg("replay")
+            .args(args)
+            .args(["--duration", "12", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        let still = &s["standing_still"];
+        let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
+        let c = |v: &serde_json::Value| v["centring_error_mm"]["mean"].as_f64().unwrap();
+        eprintln!(
+            "{name:18} inside {:.3} (still {:.3}), centring {:.0} mm (still {:.0})",
+            f(&s, "in_nominal_fraction"),
+            f(still, "in_nominal_fraction"),
+            c(&s),
+            c(still)
+        );
+        assert_eq!(s["limit_violations"], 0, "{name}");
+        assert!(
+            f(&s, "in_nominal_fraction") >= f(still, "in_nominal_fraction"),
+            "{name}: inside less than standing still"
+        );
+        if name != "jump" {
+            assert!(
+                c(&s) < c(still),
+                "{name}: centred worse than standing still"
+            );
+        }
+    }
 }
