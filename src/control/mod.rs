@@ -242,7 +242,8 @@ struct TaskFrame {
     jac: Matrix6<f64>,
     r_fc: Matrix3<f64>,
     o_c: Vector3<f64>,
-    centring_error: Option<Vector3<f64>>,
+    /// The predicted marker in C, while a track exists.
+    marker_c: Option<Vector3<f64>>,
     separation: Option<f64>,
 }
 
@@ -424,7 +425,7 @@ impl Controller {
             self.supervise(Event::AtRest);
         }
         self.report(
-            task.centring_error,
+            task.marker_c.map(|m| m - self.centre),
             active,
             solver,
             task.separation,
@@ -549,19 +550,13 @@ impl Controller {
         let cam = self.t_f_b * x_b;
         let r_fc = cam.rotation.to_rotation_matrix().into_inner();
         let o_c = cam.translation.vector;
-        let (centring_error, separation) = match prediction {
-            Some((p, _)) => (
-                Some(r_fc.transpose() * (p - o_c) - self.centre),
-                Some((p - o_c).norm()),
-            ),
-            None => (None, None),
-        };
+        let marker_c = prediction.map(|(p, _)| r_fc.transpose() * (p - o_c));
         TaskFrame {
             jac,
             r_fc,
             o_c,
-            centring_error,
-            separation,
+            marker_c,
+            separation: marker_c.map(|m| m.norm()),
         }
     }
 
@@ -574,13 +569,16 @@ impl Controller {
         p: &Vector3<f64>,
         v: &Vector3<f64>,
     ) -> (Joints, SolverReport, Constraints) {
-        let p_c = t.r_fc.transpose() * (p - t.o_c);
+        // the task frame has the marker in C whenever there is a prediction to plan from
+        let p_c = t
+            .marker_c
+            .unwrap_or_else(|| t.r_fc.transpose() * (p - t.o_c));
         for k in 0..2 {
             if p_c[k] * self.aim_side[k] < -self.cfg.dead_band_m[k] {
                 self.aim_side[k] = -self.aim_side[k];
             }
         }
-        let pb = self.problem(sp, &t.jac, &t.r_fc, &t.o_c, p, v);
+        let pb = self.problem(sp, t, &p_c, p, v);
         let sol = self.qp.solve(&pb);
         let active = Constraints::from_bits_retain(sol.active);
         match sol.path {
@@ -704,12 +702,12 @@ impl Controller {
     fn problem(
         &self,
         sp: &SetPoint,
-        jac: &Matrix6<f64>,
-        r_fc: &Matrix3<f64>,
-        o_c: &Vector3<f64>,
+        t: &TaskFrame,
+        p_c: &Vector3<f64>,
         p: &Vector3<f64>,
         v: &Vector3<f64>,
     ) -> QpProblem {
+        let (jac, r_fc, o_c) = (&t.jac, &t.r_fc, &t.o_c);
         let camera_jac = jac;
         let c = &self.cfg;
         // Follow law in C: proportional on the dead-banded error, plus feed-forward. The
@@ -717,7 +715,6 @@ impl Controller {
         // widest margin at its distance — the centre's line while that is widest, towards the
         // far corner beyond (a subject leaving faster than the arm can follow stays inside
         // longest there: the corner is the volume's farthest point from the camera).
-        let p_c = r_fc.transpose() * (p - o_c);
         let aim = self.nominal.widest_at(p_c.norm(), &self.aim_side);
         let e = p_c - Vector3::new(aim.x, aim.y, self.centre.z);
         let db = |k: usize| e[k].signum() * (e[k].abs() - c.dead_band_m[k]).max(0.0);
