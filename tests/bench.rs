@@ -165,16 +165,27 @@ fn bench_latency_stops_with_the_daemons_error_when_the_daemon_cannot_start() {
     )
     .unwrap();
     let out = dir.path().join("b");
-    let o = robcap(&[
-        "bench",
-        "latency",
-        "--duration",
-        "2",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    // before the fix it waited for ever: a hang must fail the test, not stall CI (the bound
+    // is whether it ends at all, not how fast: it ends in well under a second)
+    let mut child = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["bench", "latency", "--duration", "2", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > std::time::Duration::from_secs(120) {
+            let _ = child.kill();
+            panic!("bench latency still waiting 120 s after its daemon exited");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let o = child.wait_with_output().unwrap();
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("daemon") && e.contains("follow.toml"), "{e}");
