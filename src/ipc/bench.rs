@@ -128,27 +128,24 @@ fn spawn(name: &str, args: &[String], out: &Path) -> IpcResult<(String, Child)> 
 /// An error naming the first child that has exited, its status and the last line of its
 /// log; `Ok` while all run.
 fn exited_child(procs: &mut [(String, Child)], out: &Path) -> IpcResult<()> {
-    for (name, child) in procs.iter_mut() {
-        if let Ok(Some(status)) = child.try_wait() {
-            let log = out.join(format!("{name}.log"));
-            // its error's first line names the file at fault; else its last words
-            let text = std::fs::read_to_string(&log).unwrap_or_default();
-            let last = text
-                .lines()
-                .find(|l| l.starts_with("robcap: error"))
-                .or_else(|| text.lines().rev().find(|l| !l.trim().is_empty()))
-                .unwrap_or("(empty)")
-                .to_string();
-            return Err(IpcError::Wait {
-                what: format!("the {name}"),
-                detail: format!(
-                    "exited ({status}) before the benchmark could start; its log {}: {last}",
-                    log.display()
-                ),
-            });
-        }
-    }
-    Ok(())
+    let Some((name, status)) = super::launch::first_exited(procs) else {
+        return Ok(());
+    };
+    let log = out.join(format!("{name}.log"));
+    // its error's first line names the file at fault; else its last words
+    let text = std::fs::read_to_string(&log).unwrap_or_default();
+    let last = text
+        .lines()
+        .find(|l| l.starts_with("robcap: error"))
+        .or_else(|| text.lines().rev().find(|l| !l.trim().is_empty()))
+        .unwrap_or("(empty)");
+    Err(IpcError::Wait {
+        what: format!("the {name}"),
+        detail: format!(
+            "exited ({status}) before the benchmark could start; its log {}: {last}",
+            log.display()
+        ),
+    })
 }
 
 fn stop(procs: &mut [(String, Child)]) {

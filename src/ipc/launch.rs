@@ -95,6 +95,15 @@ fn substitute(s: &str, vars: &BTreeMap<String, String>) -> Result<String, String
     Ok(out)
 }
 
+/// The first of `children` that has exited, with its status (without waiting).
+pub fn first_exited(
+    children: &mut [(String, Child)],
+) -> Option<(String, std::process::ExitStatus)> {
+    children
+        .iter_mut()
+        .find_map(|(n, c)| c.try_wait().ok().flatten().map(|s| (n.clone(), s)))
+}
+
 /// Sleeps up to `d`, returning early (true) on Ctrl-C or when a started process has exited.
 fn wait_or_event(d: Duration, children: &mut [(String, Child)]) -> bool {
     let until = Instant::now() + d;
@@ -245,10 +254,7 @@ pub fn run(
             tracing::info!("interrupted: stopping every process");
             break;
         }
-        if let Some((name, code)) = children
-            .iter_mut()
-            .find_map(|(n, c)| c.try_wait().ok().flatten().map(|s| (n.clone(), s.code())))
-        {
+        if let Some((name, code)) = first_exited(&mut children).map(|(n, s)| (n, s.code())) {
             tracing::info!(process = %name, code = ?code, "exited: stopping the others");
             first_exit = Some((name, code));
             break;
