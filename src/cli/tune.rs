@@ -26,6 +26,15 @@ pub struct Args {
     /// Recordings kept apart for validation (scored, never tuned on).
     #[arg(long, num_args = 1.., value_name = "FILE_OR_DIR")]
     pub validate: Vec<PathBuf>,
+    /// Synthetic subjects kept apart for validation, each `--duration` long, at
+    /// `--validate-speed`, seeded by --seed + 1: other subjects of the same kinds than
+    /// the training ones (a validation subject identical to a training one is refused —
+    /// `jump` has no randomness, so it validates only at another duration).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub validate_synthetic: Vec<super::replay::SyntheticArg>,
+    /// Speed of the validation sprints (m/s; default: --speed).
+    #[arg(long)]
+    pub validate_speed: Option<f64>,
     /// The marker to follow in each recording: the first of these labels it has (a label
     /// matches with or without a subject prefix).
     #[arg(long, value_delimiter = ',', num_args = 1.., required = true, value_name = "LABEL")]
@@ -197,6 +206,31 @@ pub fn run(a: &Args) -> CliResult {
         train.push(Case::new(&rig, format!("synthetic {kind:?}"), traj));
     }
     let mut val = cases(&rig, &val_files, &a.marker, a.up)?;
+    let val_speed = a.validate_speed.unwrap_or(a.speed);
+    if !(val_speed.is_finite() && (0.1..=12.0).contains(&val_speed)) {
+        return Err(CliError::flag(
+            "--validate-speed",
+            val_speed,
+            "a sprint of 0.1 to 12 m/s",
+        ));
+    }
+    let val_seed = a.seed.wrapping_add(1);
+    for kind in &a.validate_synthetic {
+        let t = kind.trajectory(&rig, a.duration, val_speed, val_seed);
+        let traj = crate::sim::subject::placed(&rig, t, None)?;
+        if train.iter().any(|c| c.traj.positions == traj.positions) {
+            return Err(CliError::flag(
+                "--validate-synthetic",
+                format!("{kind:?}"),
+                "is the same subject as a training one (no randomness at this duration and speed): validation must be kept apart",
+            ));
+        }
+        val.push(Case::new(
+            &rig,
+            format!("synthetic {kind:?} (seed {val_seed})"),
+            traj,
+        ));
+    }
     println!(
         "tuning on {} recordings, validating on {}",
         train.len(),
@@ -352,6 +386,7 @@ fn write_outputs(
     let ps = params();
     let report = serde_json::json!({
         "seed": a.seed,
+        "validation_seed": (!a.validate_synthetic.is_empty()).then(|| a.seed.wrapping_add(1)),
         "budget": a.budget,
         "evaluations": found.evaluations.len(),
         "interrupted": found.interrupted,
