@@ -5,7 +5,7 @@
 use nalgebra::{Point3, Vector3};
 use robcap::config::rig::{load_rig, Rig};
 use robcap::control::FollowConfig;
-use robcap::pipeline::oracle::{marker_in_c, plan, sample, OracleOptions, Spline};
+use robcap::pipeline::oracle::{marker_in_c, motion_onset, plan, sample, OracleOptions, Spline};
 use robcap::pipeline::replay::{metrics, Metrics};
 use robcap::sim::closed_loop::{run, LoopOptions};
 use robcap::sim::subject::Trajectory;
@@ -234,4 +234,92 @@ fn replay_with_the_oracle_writes_its_figures_beside_following_and_standing_still
         "{inside} of {} rows inside, the summary says {fraction}",
         rows.len()
     );
+}
+
+#[test]
+fn the_causal_oracle_holds_the_bar_until_the_subject_has_moved() {
+    // standing for 1.1 s, then away at 1.5 m/s: it is 50 mm from its first place after
+    // 1.1 + 0.05 / 1.5 s, at the first 100 Hz sample beyond
+    let rig = rig();
+    let c = rig.start_centre();
+    let base = rig.t_f_b.translation.vector;
+    let mut away = c - base;
+    away.z = 0.0;
+    let away = away.normalize();
+    let t = traj(100.0, 6.0, |t| c + away * 1.5 * (t - 1.1).max(0.0));
+    let onset = motion_onset(&t, 0.05).expect("it moves");
+    let exact = 1.1 + 0.05 / 1.5;
+    assert!(onset > exact && onset <= exact + 0.01 + 1e-9, "{onset}");
+    assert_eq!(motion_onset(&traj(100.0, 2.0, |_| c), 0.05), None);
+    let o = OracleOptions {
+        hold_until_s: onset,
+        ..OracleOptions::default()
+    };
+    let (s, rep) = plan(&rig, &FollowConfig::default(), &t, None, &o);
+    // held to the last knot not after the onset (knots every 0.2 s)
+    assert!(
+        (rep.held_until_s - 1.0).abs() < 1e-12,
+        "{}",
+        rep.held_until_s
+    );
+    let r = sample(&rig, &t, &s, 1);
+    let mut moved = false;
+    for rec in &r.records {
+        let d = (0..6)
+            .map(|i| (rec.setpoint.q[i] - rig.start_q[i]).abs())
+            .fold(0.0, f64::max);
+        if rec.t <= rep.held_until_s {
+            assert!(
+                d < 1e-9,
+                "moved {d} rad at {} s, before the hold ended",
+                rec.t
+            );
+            assert!(rec.setpoint.qd.iter().all(|v| v.abs() < 1e-9));
+        } else if d > 1e-3 {
+            moved = true;
+        }
+    }
+    assert!(moved, "the bar follows once the hold ends");
+    let m = metrics(&rig, &t, &r);
+    assert_eq!(m.limit_violations, 0);
+    // the free oracle, on the same subject, moved before the onset
+    let (s, rep) = plan(
+        &rig,
+        &FollowConfig::default(),
+        &t,
+        None,
+        &OracleOptions::default(),
+    );
+    assert_eq!(rep.held_until_s, 0.0);
+    let early = sample(&rig, &t, &s, 1)
+        .records
+        .iter()
+        .filter(|r| r.t <= 1.0)
+        .map(|r| {
+            (0..6)
+                .map(|i| (r.setpoint.q[i] - rig.start_q[i]).abs())
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    assert!(early > 1e-3, "the free oracle anticipates: {early} rad");
+}
+
+#[test]
+fn replay_refuses_a_causal_oracle_without_the_oracle() {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "replay",
+            "--synthetic",
+            "walk",
+            "--duration",
+            "2",
+            "--oracle-causal",
+            "--out",
+        ])
+        .arg(tempfile::tempdir().unwrap().path().join("o"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--oracle"));
 }

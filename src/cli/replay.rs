@@ -122,6 +122,13 @@ pub struct Args {
     /// controller's time in the nominal volume as a fraction of the oracle's.
     #[arg(long)]
     pub oracle: bool,
+    /// With --oracle: the causal oracle instead — the bar held at its start until the
+    /// subject has moved more than the smallest dead band from where it was first seen (the
+    /// earliest a controller that sees only the past can tell it moves), free and
+    /// clairvoyant after that. Its gap to the plain oracle is what moving before the
+    /// subject does is worth.
+    #[arg(long, requires = "oracle")]
+    pub oracle_causal: bool,
 }
 
 pub fn run(a: &Args) -> CliResult {
@@ -238,10 +245,33 @@ pub fn run(a: &Args) -> CliResult {
     if a.oracle {
         println!("planning the oracle (knows the whole recording) …");
         let t = std::time::Instant::now();
-        let o = crate::pipeline::oracle::OracleOptions {
+        let mut o = crate::pipeline::oracle::OracleOptions {
             mocap_seed: a.seed,
             ..Default::default()
         };
+        if a.oracle_causal {
+            let threshold = cfg
+                .dead_band_m
+                .iter()
+                .copied()
+                .fold(f64::INFINITY, f64::min);
+            match crate::pipeline::oracle::motion_onset(&traj, threshold) {
+                Some(t) => {
+                    o.hold_until_s = t;
+                    println!(
+                        "causal: the subject first moves {:.0} mm from where it was first seen at {t:.3} s; the bar is held until then",
+                        threshold * 1e3
+                    );
+                }
+                None => {
+                    o.hold_until_s = traj.duration_s();
+                    println!(
+                        "causal: the subject never moves {:.0} mm from where it was first seen; the bar is held throughout",
+                        threshold * 1e3
+                    );
+                }
+            }
+        }
         oracle = Some(crate::pipeline::replay::add_oracle(
             &mut summary,
             &rig,

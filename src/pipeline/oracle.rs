@@ -57,6 +57,10 @@ pub struct OracleOptions {
     /// 1, so that the interior-point solver's tolerance never shows as an excess.
     pub limit_fraction: f64,
     pub mocap_seed: u64,
+    /// The plan may not move before this time (s): the causal oracle holds the bar until
+    /// the subject's [`motion_onset`]. Rounded down to a knot, so the bar may start up to
+    /// one knot spacing earlier — the bound stays an upper bound.
+    pub hold_until_s: f64,
 }
 
 impl Default for OracleOptions {
@@ -69,6 +73,7 @@ impl Default for OracleOptions {
             outside_weight: 50.0,
             limit_fraction: 0.995,
             mocap_seed: 1,
+            hold_until_s: 0.0,
         }
     }
 }
@@ -88,6 +93,31 @@ pub struct OracleReport {
     pub started_from: String,
     /// QP steps clarabel did not solve (the step was not taken).
     pub unsolved_steps: usize,
+    /// Until when the bar was held at its start (s; 0 unless causal).
+    pub held_until_s: f64,
+}
+
+/// The first time the subject is more than `threshold_m` from where it was first seen (s
+/// from the recording's start), or `None` if it never is: before it, nothing a controller
+/// has seen tells it the subject moves.
+pub fn motion_onset(traj: &Trajectory, threshold_m: f64) -> Option<f64> {
+    let first = traj.first_present()?;
+    traj.positions
+        .iter()
+        .position(|p| p.is_some_and(|p| (p - first).norm() > threshold_m))
+        .map(|k| k as f64 / traj.rate_hz)
+}
+
+/// Where the hold ends: the last knot not after `hold_until_s`.
+fn held(o: &OracleOptions) -> f64 {
+    (pinned(o, o.knot_s) - 3) as f64 * o.knot_s
+}
+
+/// How many leading control points are pinned to the start: three put the arm at rest at
+/// t = 0; each more holds it one knot spacing longer (a span is constant when its four
+/// control points are), so the hold ends at the last knot not after `hold_until_s`.
+fn pinned(o: &OracleOptions, h: f64) -> usize {
+    3 + (o.hold_until_s.max(0.0) / h + 1e-9).floor() as usize
 }
 
 /// The uniform cubic B-spline basis at fraction `u` of a knot span, and its derivatives
@@ -395,8 +425,9 @@ fn step(
             }
         }
     }
-    // the start: at rest where the arm stands (c0 = c1 = c2 = start)
-    for j in 0..3.min(m) {
+    // the start: at rest where the arm stands (c0 = c1 = c2 = start), held there until
+    // the hold ends
+    for j in 0..pinned(o, s.h).min(m) {
         for i in 0..N_JOINTS {
             push_row(
                 &[(var(j, i), 1.0)],
@@ -588,7 +619,7 @@ pub fn plan(
     let mut starts = vec![("standing still", still)];
     if let Some(c) = controller {
         let mut s = Spline::from_samples(c, rig.cycle_s, o.knot_s);
-        for p in s.c.iter_mut().take(3) {
+        for p in s.c.iter_mut().take(pinned(o, o.knot_s)) {
             *p = rig.start_q;
         }
         starts.push(("controller", s));
@@ -648,6 +679,7 @@ pub fn plan(
             objective_end: j,
             started_from: name.into(),
             unsolved_steps: unsolved,
+            held_until_s: held(o),
         };
         if best.as_ref().is_none_or(|b| j < b.0) {
             best = Some((j, s, rep));
@@ -669,6 +701,7 @@ pub fn plan(
                     objective_end: j,
                     started_from: "standing still".into(),
                     unsolved_steps: 0,
+                    held_until_s: held(o),
                 },
             )
         }

@@ -213,9 +213,15 @@ pub fn render(summary: &Summary, cpu_s: f64) -> String {
     }
     o += "\n";
     if let (Some(m), Some(r)) = (or, summary.follow_of_oracle) {
+        let which = match &summary.oracle_report {
+            Some(rep) if rep.held_until_s > 0.0 => {
+                format!("the causal oracle (held until {:.1} s)", rep.held_until_s)
+            }
+            _ => "the oracle".to_string(),
+        };
         let _ = writeln!(
             o,
-            "following keeps the marker inside the nominal volume {:.0} % as often as the oracle ({:.3} of {:.3}); the oracle: {} limit violations, peak speed {:.2}, acceleration {:.2}, jerk {:.2} of the limits",
+            "following keeps the marker inside the nominal volume {:.0} % as often as {which} ({:.3} of {:.3}); the oracle: {} limit violations, peak speed {:.2}, acceleration {:.2}, jerk {:.2} of the limits",
             100.0 * r,
             f.in_nominal_fraction,
             m.in_nominal_fraction,
