@@ -185,16 +185,24 @@ fn synthetic_validation_subjects_are_other_subjects_than_the_training_ones() {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(j["validation_seed"], 8);
-    let val = j["validation"]["cases"].as_array().expect("validation cases");
+    let val = j["validation"]["cases"]
+        .as_array()
+        .expect("validation cases");
     let names: Vec<&str> = val.iter().map(|c| c["name"].as_str().unwrap()).collect();
     assert_eq!(
         names,
-        ["synthetic Reaching (seed 8)", "synthetic SprintAcross (seed 8)"]
+        [
+            "synthetic Reaching (seed 8)",
+            "synthetic SprintAcross (seed 8)"
+        ]
     );
     let train = j["best"]["training"]["cases"].as_array().unwrap();
     assert_eq!(train.len(), 1);
     // another seed draws another reaching subject: its score is not the training one's
-    assert_ne!(train[0]["centring_error_mean_mm"], val[0]["centring_error_mean_mm"]);
+    assert_ne!(
+        train[0]["centring_error_mean_mm"],
+        val[0]["centring_error_mean_mm"]
+    );
     // the jump has no randomness: at the training's duration it is the same subject
     let o = robcap(&[
         "tune",
@@ -211,5 +219,8 @@ fn synthetic_validation_subjects_are_other_subjects_than_the_training_ones() {
     ]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(e.contains("--validate-synthetic") && e.contains("kept apart"), "{e}");
+    assert!(
+        e.contains("--validate-synthetic") && e.contains("kept apart"),
+        "{e}"
+    );
 }
