@@ -165,11 +165,13 @@ fn synthetic_validation_subjects_are_other_subjects_than_the_training_ones() {
     let o = robcap(&[
         "tune",
         "--synthetic",
-        "reaching",
+        "reaching,sprint-away",
+        "--speed",
+        "1,2",
         "--validate-synthetic",
         "reaching,sprint-across",
         "--validate-speed",
-        "1.5",
+        "1.5,3",
         "--duration",
         "4",
         "--marker",
@@ -193,15 +195,44 @@ fn synthetic_validation_subjects_are_other_subjects_than_the_training_ones() {
         names,
         [
             "synthetic Reaching (seed 8)",
-            "synthetic SprintAcross (seed 8)"
+            "synthetic SprintAcross 1.5 m/s (seed 8)",
+            "synthetic SprintAcross 3 m/s (seed 8)"
         ]
     );
     let train = j["best"]["training"]["cases"].as_array().unwrap();
-    assert_eq!(train.len(), 1);
+    let names: Vec<&str> = train.iter().map(|c| c["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "synthetic Reaching",
+            "synthetic SprintAway 1 m/s",
+            "synthetic SprintAway 2 m/s"
+        ]
+    );
     // another seed draws another reaching subject: its score is not the training one's
     assert_ne!(
         train[0]["centring_error_mean_mm"],
         val[0]["centring_error_mean_mm"]
+    );
+    // a speed no sprint has is refused, naming its flag
+    let o = robcap(&[
+        "tune",
+        "--synthetic",
+        "sprint-away",
+        "--validate-synthetic",
+        "sprint-away",
+        "--validate-speed",
+        "1,0",
+        "--marker",
+        "WRIST",
+        "--out",
+        dir.path().join("q").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("--validate-speed") && e.contains("0.1 to 12"),
+        "{e}"
     );
     // the jump has no randomness: at the training's duration it is the same subject
     let o = robcap(&[

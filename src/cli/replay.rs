@@ -26,6 +26,14 @@ pub enum SyntheticArg {
 }
 
 impl SyntheticArg {
+    /// Whether `--speed` sets this subject's speed (the sprints).
+    pub fn is_sprint(self) -> bool {
+        matches!(
+            self,
+            Self::SprintAcross | Self::SprintTowards | Self::SprintAway
+        )
+    }
+
     /// The subject, in F, before placing; sprints are turned by the bar's heading at its
     /// start pose.
     pub fn trajectory(

@@ -20,9 +20,9 @@ pub struct Args {
     /// Duration of each synthetic subject (s).
     #[arg(long, default_value_t = 20.0)]
     pub duration: f64,
-    /// Speed of the synthetic sprints (m/s).
-    #[arg(long, default_value_t = 2.5)]
-    pub speed: f64,
+    /// Speeds of the synthetic sprints (m/s): each sprint kind at each of them.
+    #[arg(long, value_delimiter = ',', num_args = 1.., default_value = "2.5")]
+    pub speed: Vec<f64>,
     /// Recordings kept apart for validation (scored, never tuned on).
     #[arg(long, num_args = 1.., value_name = "FILE_OR_DIR")]
     pub validate: Vec<PathBuf>,
@@ -32,9 +32,9 @@ pub struct Args {
     /// `jump` has no randomness, so it validates only at another duration).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub validate_synthetic: Vec<super::replay::SyntheticArg>,
-    /// Speed of the validation sprints (m/s; default: --speed).
-    #[arg(long)]
-    pub validate_speed: Option<f64>,
+    /// Speeds of the validation sprints (m/s; default: --speed).
+    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    pub validate_speed: Vec<f64>,
     /// The marker to follow in each recording: the first of these labels it has (a label
     /// matches with or without a subject prefix).
     #[arg(long, value_delimiter = ',', num_args = 1.., required = true, value_name = "LABEL")]
@@ -153,6 +153,44 @@ fn cases(
         .collect()
 }
 
+/// The synthetic subjects `kinds` (each sprint kind at each of `speeds`, named by it),
+/// seeded by `seed`, placed at the start centre.
+fn synthetic_cases(
+    rig: &Rig,
+    kinds: &[super::replay::SyntheticArg],
+    duration: f64,
+    (flag, speeds): (&'static str, &[f64]),
+    seed: u64,
+    suffix: &str,
+) -> Result<Vec<Case>, CliError> {
+    if let Some(v) = speeds
+        .iter()
+        .find(|v| !(v.is_finite() && (0.1..=12.0).contains(*v)))
+    {
+        return Err(CliError::flag(flag, v, "a sprint of 0.1 to 12 m/s"));
+    }
+    let mut out = Vec::new();
+    for kind in kinds {
+        // a subject that is not a sprint ignores the speed: one case of it
+        let at = if kind.is_sprint() {
+            speeds
+        } else {
+            &speeds[..speeds.len().min(1)]
+        };
+        for &v in at {
+            let t = kind.trajectory(rig, duration, v, seed);
+            let traj = crate::sim::subject::placed(rig, t, None)?;
+            let name = if kind.is_sprint() {
+                format!("synthetic {kind:?} {v} m/s{suffix}")
+            } else {
+                format!("synthetic {kind:?}{suffix}")
+            };
+            out.push(Case::new(rig, name, traj));
+        }
+    }
+    Ok(out)
+}
+
 pub fn run(a: &Args) -> CliResult {
     super::check_out_dir("--out", &a.out)?;
     if a.budget == 0 || a.budget > 1_000_000 {
@@ -193,43 +231,37 @@ pub fn run(a: &Args) -> CliResult {
             "must be in (0.1, 3600] s",
         ));
     }
-    if !(a.speed.is_finite() && (0.1..=12.0).contains(&a.speed)) {
-        return Err(CliError::flag(
-            "--speed",
-            a.speed,
-            "a sprint of 0.1 to 12 m/s",
-        ));
-    }
-    for kind in &a.synthetic {
-        let t = kind.trajectory(&rig, a.duration, a.speed, a.seed);
-        let traj = crate::sim::subject::placed(&rig, t, None)?;
-        train.push(Case::new(&rig, format!("synthetic {kind:?}"), traj));
-    }
+    train.extend(synthetic_cases(
+        &rig,
+        &a.synthetic,
+        a.duration,
+        ("--speed", &a.speed[..]),
+        a.seed,
+        "",
+    )?);
     let mut val = cases(&rig, &val_files, &a.marker, a.up)?;
-    let val_speed = a.validate_speed.unwrap_or(a.speed);
-    if !(val_speed.is_finite() && (0.1..=12.0).contains(&val_speed)) {
-        return Err(CliError::flag(
-            "--validate-speed",
-            val_speed,
-            "a sprint of 0.1 to 12 m/s",
-        ));
-    }
     let val_seed = a.seed.wrapping_add(1);
-    for kind in &a.validate_synthetic {
-        let t = kind.trajectory(&rig, a.duration, val_speed, val_seed);
-        let traj = crate::sim::subject::placed(&rig, t, None)?;
-        if train.iter().any(|c| c.traj.positions == traj.positions) {
+    let val_speeds = if a.validate_speed.is_empty() {
+        ("--speed", &a.speed[..])
+    } else {
+        ("--validate-speed", &a.validate_speed[..])
+    };
+    for c in synthetic_cases(
+        &rig,
+        &a.validate_synthetic,
+        a.duration,
+        val_speeds,
+        val_seed,
+        &format!(" (seed {val_seed})"),
+    )? {
+        if train.iter().any(|t| t.traj.positions == c.traj.positions) {
             return Err(CliError::flag(
                 "--validate-synthetic",
-                format!("{kind:?}"),
+                c.name,
                 "is the same subject as a training one (no randomness at this duration and speed): validation must be kept apart",
             ));
         }
-        val.push(Case::new(
-            &rig,
-            format!("synthetic {kind:?} (seed {val_seed})"),
-            traj,
-        ));
+        val.push(c);
     }
     println!(
         "tuning on {} recordings, validating on {}",
