@@ -255,3 +255,71 @@ fn synthetic_validation_subjects_are_other_subjects_than_the_training_ones() {
         "{e}"
     );
 }
+
+#[test]
+fn a_candidate_that_loses_to_standing_still_pays_for_it() {
+    use robcap::control::FollowConfig;
+    use robcap::pipeline::replay::metrics;
+    use robcap::pipeline::tune::{score, Case, Weights};
+    use robcap::sim::closed_loop::{run, LoopOptions};
+    let rig = robcap::config::rig::load_rig(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml"),
+    )
+    .unwrap();
+    let only = Weights {
+        in_nominal: 0.0,
+        centring_mean_m: 0.0,
+        centring_p95_m: 0.0,
+        visible: 0.0,
+        aggressiveness: 0.0,
+        near_limits: 0.0,
+        oscillation: 0.0,
+        behind_still_inside: 10.0,
+        behind_still_centring_m: 1.0,
+        ..Weights::default()
+    };
+    let cfg = FollowConfig::default();
+    // the jump (following centres worse than standing still) and reaching (better)
+    for (name, t) in [
+        ("jump", robcap::sim::subject::jumps(250.0, 6.0)),
+        ("reaching", robcap::sim::subject::reaching(250.0, 6.0, 1)),
+    ] {
+        let traj = robcap::sim::subject::placed(&rig, t, None).unwrap();
+        let follow = metrics(
+            &rig,
+            &traj,
+            &run(&rig, &cfg, &traj, &LoopOptions::default()),
+        );
+        let still = metrics(
+            &rig,
+            &traj,
+            &run(
+                &rig,
+                &cfg,
+                &traj,
+                &LoopOptions {
+                    follow: false,
+                    ..LoopOptions::default()
+                },
+            ),
+        );
+        let expected = 10.0 * (still.in_nominal_fraction - follow.in_nominal_fraction).max(0.0)
+            + ((follow.centring_error_mm.mean - still.centring_error_mm.mean) * 1e-3).max(0.0);
+        let case = Case::new(&rig, name.into(), traj);
+        let s = score(&rig, &cfg, std::slice::from_ref(&case), &only, 0.03);
+        assert!(
+            (s.score - expected).abs() < 1e-12,
+            "{name}: {} vs {expected}",
+            s.score
+        );
+        if name == "jump" {
+            assert!(
+                s.score > 0.0,
+                "following centres the jump worse: {}",
+                s.score
+            );
+        } else {
+            assert_eq!(s.score, 0.0, "following beats standing still on reaching");
+        }
+    }
+}

@@ -91,6 +91,12 @@ pub struct Weights {
     /// Per velocity reversal per second and joint (a reversal: the joint's speed changes
     /// sign while above 0.02 rad/s on both sides).
     pub oscillation: f64,
+    /// Per unit of the fraction of time inside the nominal volume that following loses to
+    /// the bar standing still on the same recording (the floor: following must
+    /// never lose to standing still).
+    pub behind_still_inside: f64,
+    /// Per metre of mean centring error that following loses to standing still.
+    pub behind_still_centring_m: f64,
 }
 
 impl Default for Weights {
@@ -104,6 +110,8 @@ impl Default for Weights {
             aggressive_above: 0.9,
             near_limits: 0.2,
             oscillation: 0.05,
+            behind_still_inside: 10.0,
+            behind_still_centring_m: 3.0,
         }
     }
 }
@@ -221,7 +229,11 @@ pub fn score(
             - w.visible * m.visible_fraction
             + w.aggressiveness * aggr
             + w.near_limits * near
-            + w.oscillation * osc;
+            + w.oscillation * osc
+            + w.behind_still_inside
+                * (c.still.in_nominal_fraction - m.in_nominal_fraction).max(0.0)
+            + w.behind_still_centring_m
+                * ((m.centring_error_mm.mean - c.still.centring_error_mm.mean) * 1e-3).max(0.0);
         if m.limit_violations > 0 && rejected.is_none() {
             rejected = Some(format!(
                 "{}: {} ticks beyond a joint limit",
