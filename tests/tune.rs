@@ -275,7 +275,7 @@ fn a_candidate_that_loses_to_standing_still_pays_for_it() {
         near_limits: 0.0,
         oscillation: 0.0,
         behind_still_inside: 10.0,
-        behind_still_centring_m: 1.0,
+        behind_still_centring: 1.0,
         ..Weights::default()
     };
     let cfg = FollowConfig::default();
@@ -304,7 +304,7 @@ fn a_candidate_that_loses_to_standing_still_pays_for_it() {
             ),
         );
         let expected = 10.0 * (still.in_nominal_fraction - follow.in_nominal_fraction).max(0.0)
-            + ((follow.centring_error_mm.mean - still.centring_error_mm.mean) * 1e-3).max(0.0);
+            + (follow.centring_error_mm.mean / still.centring_error_mm.mean - 1.0).max(0.0);
         let case = Case::new(&rig, name.into(), traj);
         let s = score(&rig, &cfg, std::slice::from_ref(&case), &only, 0.03);
         assert!(

@@ -95,8 +95,10 @@ pub struct Weights {
     /// the bar standing still on the same recording (the floor: following must
     /// never lose to standing still).
     pub behind_still_inside: f64,
-    /// Per metre of mean centring error that following loses to standing still.
-    pub behind_still_centring_m: f64,
+    /// Per unit of the fraction by which following's mean centring error exceeds standing
+    /// still's (relative, so that a few millimetres lost on a close recording count as much
+    /// as metres on a subject far away).
+    pub behind_still_centring: f64,
 }
 
 impl Default for Weights {
@@ -111,7 +113,7 @@ impl Default for Weights {
             near_limits: 0.2,
             oscillation: 0.05,
             behind_still_inside: 10.0,
-            behind_still_centring_m: 3.0,
+            behind_still_centring: 3.0,
         }
     }
 }
@@ -232,8 +234,9 @@ pub fn score(
             + w.oscillation * osc
             + w.behind_still_inside
                 * (c.still.in_nominal_fraction - m.in_nominal_fraction).max(0.0)
-            + w.behind_still_centring_m
-                * ((m.centring_error_mm.mean - c.still.centring_error_mm.mean) * 1e-3).max(0.0);
+            + w.behind_still_centring
+                * (m.centring_error_mm.mean / c.still.centring_error_mm.mean.max(1.0) - 1.0)
+                    .max(0.0);
         if m.limit_violations > 0 && rejected.is_none() {
             rejected = Some(format!(
                 "{}: {} ticks beyond a joint limit",
