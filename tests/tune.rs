@@ -323,3 +323,41 @@ fn a_candidate_that_loses_to_standing_still_pays_for_it() {
         }
     }
 }
+
+#[test]
+fn tune_and_replay_measure_a_subject_against_the_same_oracle() {
+    // a sprint towards the bar: the oracle planned from standing still alone finds far less
+    // than from the controller's own trajectory, so both must start from both
+    let dir = tempfile::tempdir().unwrap();
+    let subject = [
+        "--synthetic",
+        "sprint-towards",
+        "--speed",
+        "2.5",
+        "--duration",
+        "12",
+        "--oracle",
+    ];
+    let mut tune = vec!["tune", "--marker", "WRIST", "--budget", "2", "--out"];
+    let t = dir.path().join("t");
+    tune.push(t.to_str().unwrap());
+    tune.extend(subject);
+    let o = robcap(&tune);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut replay = vec!["replay", "--out"];
+    let r = dir.path().join("r");
+    replay.push(r.to_str().unwrap());
+    replay.extend(subject);
+    let o = robcap(&replay);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |p: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let tuned = &read(&t.join("report.json"))["oracle"]["synthetic SprintTowards 2.5 m/s"];
+    let replayed = &read(&r.join("summary.json"))["oracle"];
+    assert_eq!(
+        tuned["in_nominal_fraction"],
+        replayed["in_nominal_fraction"]
+    );
+    assert_eq!(tuned["centring_error_mm"], replayed["centring_error_mm"]);
+}

@@ -273,8 +273,25 @@ pub fn run(a: &Args) -> CliResult {
     if a.oracle {
         for c in train.iter_mut().chain(val.iter_mut()) {
             let t = std::time::Instant::now();
-            let (s, _) =
-                crate::pipeline::oracle::plan(&rig, &base_cfg, &c.traj, None, &Default::default());
+            // from standing still and from the starting configuration's own trajectory, as
+            // `replay --oracle` plans it: the same case gets the same yardstick in both
+            let follow = crate::sim::closed_loop::run(
+                &rig,
+                &base_cfg,
+                &c.traj,
+                &crate::sim::closed_loop::LoopOptions {
+                    servo_lag_s: lag,
+                    ..Default::default()
+                },
+            );
+            let controller: Vec<_> = follow.records.iter().map(|r| r.setpoint.q).collect();
+            let (s, _) = crate::pipeline::oracle::plan(
+                &rig,
+                &base_cfg,
+                &c.traj,
+                Some(&controller),
+                &Default::default(),
+            );
             let r = crate::pipeline::oracle::sample(&rig, &c.traj, &s, 1);
             let m = crate::pipeline::replay::metrics(&rig, &c.traj, &r);
             println!(
