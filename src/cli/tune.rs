@@ -29,7 +29,7 @@ pub struct Args {
     /// Synthetic subjects kept apart for validation, each `--duration` long, at
     /// `--validate-speed`, seeded by --seed + 1: other subjects of the same kinds than
     /// the training ones (a validation subject identical to a training one is refused —
-    /// `jump` has no randomness, so it validates only at another duration).
+    /// `jump` has no randomness, so it cannot be in both lists).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub validate_synthetic: Vec<super::replay::SyntheticArg>,
     /// Speeds of the validation sprints (m/s; default: --speed).
