@@ -153,6 +153,11 @@ fn cases(
         .collect()
 }
 
+/// The seed of the synthetic validation subjects: never the training subjects' own.
+fn validation_seed(seed: u64) -> u64 {
+    seed.wrapping_add(1)
+}
+
 /// The synthetic subjects `kinds` (each sprint kind at each of `speeds`, named by it),
 /// seeded by `seed`, placed at the start centre.
 fn synthetic_cases(
@@ -240,7 +245,7 @@ pub fn run(a: &Args) -> CliResult {
         "",
     )?);
     let mut val = cases(&rig, &val_files, &a.marker, a.up)?;
-    let val_seed = a.seed.wrapping_add(1);
+    let val_seed = validation_seed(a.seed);
     let val_speeds = if a.validate_speed.is_empty() {
         ("--speed", &a.speed[..])
     } else {
@@ -273,8 +278,8 @@ pub fn run(a: &Args) -> CliResult {
     if a.oracle {
         for c in train.iter_mut().chain(val.iter_mut()) {
             let t = std::time::Instant::now();
-            // from standing still and from the starting configuration's own trajectory, as
-            // `replay --oracle` plans it: the same case gets the same yardstick in both
+            // the same yardstick as `replay --oracle`: from standing still and from the
+            // starting configuration's own trajectory
             let follow = crate::sim::closed_loop::run(
                 &rig,
                 &base_cfg,
@@ -284,16 +289,13 @@ pub fn run(a: &Args) -> CliResult {
                     ..Default::default()
                 },
             );
-            let controller: Vec<_> = follow.records.iter().map(|r| r.setpoint.q).collect();
-            let (s, _) = crate::pipeline::oracle::plan(
+            let (_, m, _) = crate::pipeline::replay::oracle_run(
                 &rig,
                 &base_cfg,
                 &c.traj,
-                Some(&controller),
+                &follow,
                 &Default::default(),
             );
-            let r = crate::pipeline::oracle::sample(&rig, &c.traj, &s, 1);
-            let m = crate::pipeline::replay::metrics(&rig, &c.traj, &r);
             println!(
                 "oracle for {}: {:.3} inside the nominal volume ({:.1} s)",
                 c.name,
@@ -435,7 +437,7 @@ fn write_outputs(
     let ps = params();
     let report = serde_json::json!({
         "seed": a.seed,
-        "validation_seed": (!a.validate_synthetic.is_empty()).then(|| a.seed.wrapping_add(1)),
+        "validation_seed": (!a.validate_synthetic.is_empty()).then(|| validation_seed(a.seed)),
         "budget": a.budget,
         "evaluations": found.evaluations.len(),
         "interrupted": found.interrupted,

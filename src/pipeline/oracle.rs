@@ -110,14 +110,14 @@ pub fn motion_onset(traj: &Trajectory, threshold_m: f64) -> Option<f64> {
 
 /// Where the hold ends: the last knot not after `hold_until_s`.
 fn held(o: &OracleOptions) -> f64 {
-    (pinned(o, o.knot_s) - 3) as f64 * o.knot_s
+    (pinned(o) - 3) as f64 * o.knot_s
 }
 
 /// How many leading control points are pinned to the start: three put the arm at rest at
 /// t = 0; each more holds it one knot spacing longer (a span is constant when its four
 /// control points are), so the hold ends at the last knot not after `hold_until_s`.
-fn pinned(o: &OracleOptions, h: f64) -> usize {
-    3 + (o.hold_until_s.max(0.0) / h + 1e-9).floor() as usize
+fn pinned(o: &OracleOptions) -> usize {
+    3 + (o.hold_until_s.max(0.0) / o.knot_s + 1e-9).floor() as usize
 }
 
 /// The uniform cubic B-spline basis at fraction `u` of a knot span, and its derivatives
@@ -427,7 +427,7 @@ fn step(
     }
     // the start: at rest where the arm stands (c0 = c1 = c2 = start), held there until
     // the hold ends
-    for j in 0..pinned(o, s.h).min(m) {
+    for j in 0..pinned(o).min(m) {
         for i in 0..N_JOINTS {
             push_row(
                 &[(var(j, i), 1.0)],
@@ -619,7 +619,7 @@ pub fn plan(
     let mut starts = vec![("standing still", still)];
     if let Some(c) = controller {
         let mut s = Spline::from_samples(c, rig.cycle_s, o.knot_s);
-        for p in s.c.iter_mut().take(pinned(o, o.knot_s)) {
+        for p in s.c.iter_mut().take(pinned(o)) {
             *p = rig.start_q;
         }
         starts.push(("controller", s));

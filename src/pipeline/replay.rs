@@ -57,8 +57,24 @@ pub struct Summary {
     pub follow_of_oracle: Option<f64>,
 }
 
-/// Adds the oracle to a replay's summary: planned from standing still and from the
-/// controller's own set-points, sampled at the robot cycle.
+/// The oracle on a subject: planned from standing still and from the controller's own
+/// set-points (`follow`), sampled at the robot cycle — the one yardstick `replay` and
+/// `tune` both measure against.
+pub fn oracle_run(
+    rig: &Rig,
+    cfg: &FollowConfig,
+    traj: &Trajectory,
+    follow: &LoopResult,
+    opts: &crate::pipeline::oracle::OracleOptions,
+) -> (LoopResult, Metrics, crate::pipeline::oracle::OracleReport) {
+    let controller: Vec<[f64; N_JOINTS]> = follow.records.iter().map(|r| r.setpoint.q).collect();
+    let (spline, report) = crate::pipeline::oracle::plan(rig, cfg, traj, Some(&controller), opts);
+    let r = crate::pipeline::oracle::sample(rig, traj, &spline, opts.mocap_seed);
+    let m = metrics(rig, traj, &r);
+    (r, m, report)
+}
+
+/// Adds the oracle ([`oracle_run`]) to a replay's summary.
 pub fn add_oracle(
     summary: &mut Summary,
     rig: &Rig,
@@ -67,10 +83,7 @@ pub fn add_oracle(
     follow: &LoopResult,
     opts: &crate::pipeline::oracle::OracleOptions,
 ) -> LoopResult {
-    let controller: Vec<[f64; N_JOINTS]> = follow.records.iter().map(|r| r.setpoint.q).collect();
-    let (spline, report) = crate::pipeline::oracle::plan(rig, cfg, traj, Some(&controller), opts);
-    let r = crate::pipeline::oracle::sample(rig, traj, &spline, opts.mocap_seed);
-    let m = metrics(rig, traj, &r);
+    let (r, m, report) = oracle_run(rig, cfg, traj, follow, opts);
     summary.follow_of_oracle = (m.in_nominal_fraction > 0.0)
         .then(|| summary.follow.in_nominal_fraction / m.in_nominal_fraction);
     summary.oracle = Some(m);
