@@ -23,6 +23,14 @@ fn traj(rate: f64, secs: f64, f: impl Fn(f64) -> Vector3<f64>) -> Trajectory {
     }
 }
 
+/// The start centre and the horizontal direction from the robot's base through it.
+fn centre_and_away(rig: &Rig) -> (Vector3<f64>, Vector3<f64>) {
+    let c = rig.start_centre();
+    let mut away = c - rig.t_f_b.translation.vector;
+    away.z = 0.0;
+    (c, away.normalize())
+}
+
 fn oracle(rig: &Rig, t: &Trajectory) -> (Metrics, Spline) {
     let cfg = FollowConfig::default();
     let (s, rep) = plan(rig, &cfg, t, None, &OracleOptions::default());
@@ -90,11 +98,7 @@ fn a_path_on_a_circle_the_first_axis_can_follow_is_kept_centred() {
 fn a_subject_leaving_the_reachable_space_is_kept_as_long_as_the_arm_can() {
     // straight away from the robot at 1.5 m/s after a second: out of reach well before the end
     let rig = rig();
-    let c = rig.start_centre();
-    let base = rig.t_f_b.translation.vector;
-    let mut away = c - base;
-    away.z = 0.0;
-    let away = away.normalize();
+    let (c, away) = centre_and_away(&rig);
     let t = traj(100.0, 16.0, |t| c + away * 1.5 * (t - 1.0).max(0.0));
     let (m, _) = oracle(&rig, &t);
     let still = standing_still(&rig, &t);
@@ -241,11 +245,7 @@ fn the_causal_oracle_holds_the_bar_until_the_subject_has_moved() {
     // standing for 1.1 s, then away at 1.5 m/s: it is 50 mm from its first place after
     // 1.1 + 0.05 / 1.5 s, at the first 100 Hz sample beyond
     let rig = rig();
-    let c = rig.start_centre();
-    let base = rig.t_f_b.translation.vector;
-    let mut away = c - base;
-    away.z = 0.0;
-    let away = away.normalize();
+    let (c, away) = centre_and_away(&rig);
     let t = traj(100.0, 6.0, |t| c + away * 1.5 * (t - 1.1).max(0.0));
     let onset = motion_onset(&t, 0.05).expect("it moves");
     let exact = 1.1 + 0.05 / 1.5;
@@ -321,5 +321,11 @@ fn replay_refuses_a_causal_oracle_without_the_oracle() {
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--oracle"));
+    let e = String::from_utf8_lossy(&o.stderr);
+    // the refusal names --oracle as the missing flag (not just the usage's --oracle-causal)
+    assert!(
+        e.contains("required arguments were not provided")
+            && e.lines().any(|l| l.trim() == "--oracle"),
+        "{e}"
+    );
 }
