@@ -200,6 +200,18 @@ fn synthetic_movements_have_their_stated_size_and_are_seeded() {
         let d = s.displacement_m();
         assert!((d - v * 9.0).abs() < 0.1 * v * 9.0, "{v} m/s: {d} m");
     }
+    // a sprint to a stop covers its run (analytic ramps, also when they meet: 12 m/s over
+    // 5 m) and then stands: the last second's samples all equal
+    for v in [1.0, 2.5, 4.0, 12.0] {
+        let s = robcap::sim::subject::sprint_to_stop(250.0, 12.0, 5.0, v, 4);
+        assert_eq!(s.positions.len(), 3000);
+        let d = s.displacement_m();
+        assert!((d - 5.0).abs() < 0.02, "{v} m/s: {d} m");
+        let last = s.positions[2999];
+        assert!(s.positions[2750..].iter().all(|p| *p == last), "{v} m/s");
+        let peak = s.peak_speed();
+        assert!(peak > 0.9 * v.min(5.0), "{v} m/s: peak {peak}");
+    }
     // jumps: 0.4 m of flight plus the raised wrist, back on the ground between them
     let j = robcap::sim::subject::jumps(250.0, 6.0);
     let z: Vec<f64> = j.positions.iter().flatten().map(|p| p.z).collect();

@@ -326,8 +326,9 @@ fn a_candidate_that_loses_to_standing_still_pays_for_it() {
 
 #[test]
 fn tune_and_replay_measure_a_subject_against_the_same_oracle() {
-    // a sprint towards the bar: the oracle planned from standing still alone finds far less
-    // than from the controller's own trajectory, so both must start from both
+    // the oracle is a local optimum of where its plan starts: tune must plan it as replay
+    // does (from standing still and from the controller's own trajectory) for both to hold
+    // a case to the same yardstick
     let dir = tempfile::tempdir().unwrap();
     let subject = [
         "--synthetic",

@@ -17,7 +17,10 @@ pub enum SyntheticArg {
     Reaching,
     /// A sprint at --speed across the bar's view (perpendicular to its depth axis).
     SprintAcross,
-    /// A sprint at --speed straight towards the bar.
+    /// A sprint at --speed straight at the bar, from 0.5 m beyond the nominal volume's far
+    /// face to 0.5 m short of its near face (seen from the start pose), where the subject
+    /// stops and stands: a person cannot run through the arm. With --place-at it starts there
+    /// and runs as far.
     SprintTowards,
     /// A sprint at --speed straight away from the bar.
     SprintAway,
@@ -34,6 +37,28 @@ impl SyntheticArg {
         )
     }
 
+    /// The nominal volume's depth range seen from the bar (m): near and far faces.
+    fn depths(rig: &crate::config::rig::Rig) -> (f64, f64) {
+        let corners = rig.mocap.nominal.corners();
+        let z = corners.iter().map(|c| c.z);
+        (
+            z.clone().fold(f64::INFINITY, f64::min),
+            z.fold(f64::NEG_INFINITY, f64::max),
+        )
+    }
+
+    /// Where the subject's first sample goes in F unless --place-at says: the nominal
+    /// volume's centre with the bar at its start pose; for the sprint towards, 0.5 m beyond
+    /// the far face on the centre's line, so that it has the volume's depth to run.
+    pub fn start(self, rig: &crate::config::rig::Rig) -> [f64; 3] {
+        let mut c = rig.mocap.nominal.centre();
+        if let Self::SprintTowards = self {
+            c.z = Self::depths(rig).1 + 0.5;
+        }
+        let p = rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(c);
+        [p.x, p.y, p.z]
+    }
+
     /// The subject, in F, before placing; sprints are turned by the bar's heading at its
     /// start pose.
     pub fn trajectory(
@@ -43,7 +68,7 @@ impl SyntheticArg {
         speed: f64,
         seed: u64,
     ) -> Trajectory {
-        use crate::sim::subject::{jumps, sprint};
+        use crate::sim::subject::{jumps, sprint, sprint_to_stop};
         let cam = rig.camera_pose(&rig.start_q);
         let z = cam.rotation * nalgebra::Vector3::z();
         let heading = z.y.atan2(z.x);
@@ -63,7 +88,10 @@ impl SyntheticArg {
                 heading + std::f64::consts::FRAC_PI_2,
             ),
             Self::SprintTowards => turned(
-                sprint(250.0, duration_s, speed, seed),
+                {
+                    let (near, far) = Self::depths(rig);
+                    sprint_to_stop(250.0, duration_s, far - near, speed, seed)
+                },
                 heading + std::f64::consts::PI,
             ),
             Self::SprintAway => turned(sprint(250.0, duration_s, speed, seed), heading),
@@ -223,7 +251,7 @@ pub fn run(a: &Args) -> CliResult {
                 positions: t.positions.iter().map(|p| p.map(|p| yaw * p)).collect(),
             };
             (
-                placed(&rig, turned, place_at)?,
+                placed(&rig, turned, Some(place_at.unwrap_or(kind.start(&rig))))?,
                 format!("synthetic {kind:?}"),
             )
         }

@@ -159,7 +159,7 @@ fn validation_seed(seed: u64) -> u64 {
 }
 
 /// The synthetic subjects `kinds` (each sprint kind at each of `speeds`, named by it),
-/// seeded by `seed`, placed at the start centre.
+/// seeded by `seed`, each placed at its start.
 fn synthetic_cases(
     rig: &Rig,
     kinds: &[super::replay::SyntheticArg],
@@ -184,7 +184,7 @@ fn synthetic_cases(
         };
         for &v in at {
             let t = kind.trajectory(rig, duration, v, seed);
-            let traj = crate::sim::subject::placed(rig, t, None)?;
+            let traj = crate::sim::subject::placed(rig, t, Some(kind.start(rig)))?;
             let name = if kind.is_sprint() {
                 format!("synthetic {kind:?} {v} m/s{suffix}")
             } else {

@@ -110,9 +110,12 @@ pub fn place_first_at(first: &Vector3<f64>, target: &Vector3<f64>) -> Isometry3<
 
 /// Gait-like wrist motion: the body goes along +x at `speed` (with a small random drift of
 /// heading), bobbing twice per stride; the wrist swings fore and aft once per stride.
+/// The subject moves for the first `run_s` of `duration_s` and stands still after it.
+#[allow(clippy::too_many_arguments)]
 fn locomotion(
     rate_hz: f64,
     duration_s: f64,
+    run_s: f64,
     speed: f64,
     stride_hz: f64,
     swing_m: f64,
@@ -130,10 +133,12 @@ fn locomotion(
     let positions = (0..n)
         .map(|f| {
             let t = f as f64 * dt;
-            // speed ramps up over the first second and down over the last
-            let ramp = (t.min(duration_s - t) / 1.0).clamp(0.0, 1.0);
+            // speed ramps up over the run's first second and down over its last (zero after)
+            let ramp = (t.min(run_s - t) / 1.0).clamp(0.0, 1.0);
             let s = speed * (0.5 - 0.5 * (std::f64::consts::PI * ramp).cos());
-            heading += drift * dt;
+            if t < run_s {
+                heading += drift * dt;
+            }
             let dir = Vector3::new(heading.cos(), heading.sin(), 0.0);
             let side = Vector3::new(-heading.sin(), heading.cos(), 0.0);
             body += dir * s * dt;
@@ -148,21 +153,62 @@ fn locomotion(
 
 /// A long walk at 1.3 m/s: `duration_s` = 30 gives about 37 m.
 pub fn long_walk(rate_hz: f64, duration_s: f64, seed: u64) -> Trajectory {
-    locomotion(rate_hz, duration_s, 1.3, 0.9, 0.22, 0.95, seed)
+    locomotion(rate_hz, duration_s, duration_s, 1.3, 0.9, 0.22, 0.95, seed)
 }
 
 /// A sprint along +x at `speed` (m/s; ramped over the first and last second), the wrist
 /// swinging with the stride; turn it to run across, towards or away from the bar.
 pub fn sprint(rate_hz: f64, duration_s: f64, speed: f64, seed: u64) -> Trajectory {
+    sprint_for(rate_hz, duration_s, duration_s, speed, seed)
+}
+
+/// A sprint along +x at `speed` that stops after `run_m` (m) and stands for the rest of
+/// `duration_s`: a subject running up to something it cannot run through. The speed ramps
+/// over a second at each end (less when `run_m` is shorter than a second at `speed`).
+pub fn sprint_to_stop(
+    rate_hz: f64,
+    duration_s: f64,
+    run_m: f64,
+    speed: f64,
+    seed: u64,
+) -> Trajectory {
+    sprint_for(rate_hz, duration_s, run_time_s(run_m, speed), speed, seed)
+}
+
+fn sprint_for(rate_hz: f64, duration_s: f64, run_s: f64, speed: f64, seed: u64) -> Trajectory {
     locomotion(
         rate_hz,
         duration_s,
+        run_s,
         speed,
         0.9 + 0.15 * speed,
         0.2 + 0.05 * speed,
         1.0,
         seed,
     )
+}
+
+/// How long [`locomotion`]'s speed profile must last to cover `run_m` at `speed`. With a
+/// run of T ≥ 2 s each 1 s cosine ramp covers half a second's travel: `run_m` = speed·(T − 1).
+/// Shorter, the ramps meet at T/2 and the travel is speed·(T/2 − sin(πT/2)/π), increasing
+/// in T: bisected.
+fn run_time_s(run_m: f64, speed: f64) -> f64 {
+    let run_m = run_m.max(0.0);
+    if run_m >= speed {
+        return run_m / speed + 1.0;
+    }
+    let travel =
+        |t: f64| speed * (0.5 * t - (0.5 * std::f64::consts::PI * t).sin() / std::f64::consts::PI);
+    let (mut lo, mut hi) = (0.0, 2.0);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if travel(mid) < run_m {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
 }
 
 /// Standing, jumping 0.4 m every 1.5 s (0.57 s of flight, a ballistic arc), the wrist
@@ -193,7 +239,7 @@ pub fn jumps(rate_hz: f64, duration_s: f64) -> Trajectory {
 
 /// A run at 3.5 m/s with a larger, faster arm swing.
 pub fn run(rate_hz: f64, duration_s: f64, seed: u64) -> Trajectory {
-    locomotion(rate_hz, duration_s, 3.5, 1.4, 0.35, 1.05, seed)
+    locomotion(rate_hz, duration_s, duration_s, 3.5, 1.4, 0.35, 1.05, seed)
 }
 
 /// Reaching: minimum-jerk moves (0.5–1.2 s) between random targets within 0.7 m of the
