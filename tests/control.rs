@@ -68,6 +68,7 @@ fn shared_recordings_are_followed_within_every_limit() {
         (shared.join("shd01.c3d"), "RWRA"),
         (shared.join("Gait.c3d"), "RWRI"),
         (shared.join("codamotion_gaitwands_19970212.c3d"), "R.Heel"),
+        (shared.join("Eb015si.c3d"), "RFT1"),
     ]);
 }
 
