@@ -585,6 +585,13 @@ fn following_never_loses_to_standing_still_on_the_synthetic_corpus() {
             c(still)
         );
         assert_eq!(s["limit_violations"], 0, "{name}");
+        // the subject is never closer than the separation kept (the sprint towards stops
+        // 2 m from where the bar starts; following draws it back)
+        assert!(
+            f(&s, "min_separation_m") >= 1.5,
+            "{name}: {}",
+            s["min_separation_m"]
+        );
         assert!(
             f(&s, "in_nominal_fraction") >= f(still, "in_nominal_fraction"),
             "{name}: inside less than standing still"
