@@ -238,6 +238,33 @@ fn replay_with_the_oracle_writes_its_figures_beside_following_and_standing_still
         "{inside} of {} rows inside, the summary says {fraction}",
         rows.len()
     );
+    // the plots draw the oracle beside following and standing still: the same replay
+    // without it draws other images (the run itself is deterministic, so only the oracle's
+    // series can differ)
+    let plain = tempfile::tempdir().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "replay",
+            "--trajectory",
+            "data/Vicon.c3d",
+            "--marker",
+            "Daphnee:WRIST",
+            "--out",
+        ])
+        .arg(plain.path())
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert_eq!(
+        std::fs::read(plain.path().join("ticks.csv")).unwrap(),
+        ticks.as_bytes()
+    );
+    for png in ["marker_path.png", "centring_error.png", "joints.png"] {
+        let with = std::fs::read(out.path().join(png)).unwrap();
+        let without = std::fs::read(plain.path().join(png)).unwrap();
+        assert_ne!(with, without, "{png} does not show the oracle");
+    }
 }
 
 #[test]

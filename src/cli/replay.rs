@@ -346,7 +346,7 @@ pub fn run(a: &Args) -> CliResult {
         crate::io::write_output(&path, text.as_bytes())?;
         written += ", oracle_ticks.csv";
     }
-    let plots = crate::pipeline::replay::plots(&out_dir, &rig, &follow, &still)?;
+    let plots = crate::pipeline::replay::plots(&out_dir, &rig, &follow, &still, oracle.as_ref())?;
     println!("{}", crate::pipeline::replay::render(&summary, elapsed));
     println!(
         "wrote {}/summary.json, {written}, {}",

@@ -337,14 +337,36 @@ pub fn ticks_csv(r: &LoopResult) -> Result<String, csv::Error> {
 }
 
 /// The three plots a person looks at: the marker's path in C against the nominal box, the
-/// centring error over time (following vs standing still), the joints against their limits.
+/// centring error over time (following vs standing still, and the oracle's when it was
+/// planned), the joints against their limits.
 pub fn plots(
     dir: &Path,
     rig: &Rig,
     follow: &LoopResult,
     still: &LoopResult,
+    oracle: Option<&LoopResult>,
 ) -> Result<Vec<PathBuf>, crate::io::OutputError> {
-    plots_inner(dir, rig, follow, still).map_err(|e| crate::io::OutputError::new(dir, e))
+    plots_inner(dir, rig, follow, still, oracle).map_err(|e| crate::io::OutputError::new(dir, e))
+}
+
+/// The runs drawn, each in its colour: the oracle under the others (it is the reference).
+fn runs<'a>(
+    still: &'a LoopResult,
+    follow: &'a LoopResult,
+    oracle: Option<&'a LoopResult>,
+) -> Vec<(&'a LoopResult, plotters::style::RGBColor, &'static str)> {
+    use plotters::style::RGBColor;
+    let mut v = Vec::with_capacity(3);
+    if let Some(o) = oracle {
+        v.push((
+            o,
+            RGBColor(150, 80, 200),
+            "oracle (knows the whole recording)",
+        ));
+    }
+    v.push((still, RGBColor(200, 60, 60), "bar standing still"));
+    v.push((follow, RGBColor(0, 140, 0), "bar following"));
+    v
 }
 
 fn plots_inner(
@@ -352,6 +374,7 @@ fn plots_inner(
     rig: &Rig,
     follow: &LoopResult,
     still: &LoopResult,
+    oracle: Option<&LoopResult>,
 ) -> Result<Vec<PathBuf>, String> {
     use plotters::prelude::*;
     super::plots::register_font();
@@ -402,10 +425,7 @@ fn plots_inner(
                 .label(label)
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
         }
-        for (r, colour, label) in [
-            (still, RGBColor(200, 60, 60), "bar standing still"),
-            (follow, RGBColor(0, 140, 0), "bar following"),
-        ] {
+        for (r, colour, label) in runs(still, follow, oracle) {
             let pts: Vec<(f64, f64)> = r
                 .records
                 .iter()
@@ -438,6 +458,7 @@ fn plots_inner(
             .records
             .iter()
             .chain(&still.records)
+            .chain(oracle.iter().flat_map(|o| &o.records))
             .filter_map(|r| r.centring_error_m)
             .fold(0.1f64, f64::max)
             * 1e3
@@ -458,10 +479,7 @@ fn plots_inner(
             .y_desc("centring error (mm)")
             .draw()
             .map_err(e)?;
-        for (r, colour, label) in [
-            (still, RGBColor(200, 60, 60), "bar standing still"),
-            (follow, RGBColor(0, 140, 0), "bar following"),
-        ] {
+        for (r, colour, label) in runs(still, follow, oracle) {
             let pts: Vec<(f64, f64)> = r
                 .records
                 .iter()
@@ -517,6 +535,20 @@ fn plots_inner(
                     ))
                     .map_err(e)?;
             }
+            if let Some(o) = oracle {
+                chart
+                    .draw_series(LineSeries::new(
+                        o.records
+                            .iter()
+                            .map(|r| (r.t, r.setpoint.q[i].to_degrees())),
+                        RGBColor(150, 80, 200),
+                    ))
+                    .map_err(e)?
+                    .label("oracle")
+                    .legend(|(x, y)| {
+                        PathElement::new([(x, y), (x + 20, y)], RGBColor(150, 80, 200))
+                    });
+            }
             chart
                 .draw_series(LineSeries::new(
                     follow
@@ -525,7 +557,17 @@ fn plots_inner(
                         .map(|r| (r.t, r.setpoint.q[i].to_degrees())),
                     BLUE,
                 ))
-                .map_err(e)?;
+                .map_err(e)?
+                .label("following")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE));
+            if oracle.is_some() {
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(e)?;
+            }
         }
         root.present().map_err(e)?;
     }
