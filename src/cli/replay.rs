@@ -15,14 +15,16 @@ pub enum SyntheticArg {
     Walk,
     Run,
     Reaching,
-    /// A sprint at --speed across the bar's view (perpendicular to its depth axis).
+    /// A sprint at --speed across the bar's view (perpendicular to its depth axis), from the
+    /// nominal volume's centre, for the whole --duration.
     SprintAcross,
     /// A sprint at --speed straight at the bar, from 0.5 m beyond the nominal volume's far
     /// face to 0.5 m short of its near face (seen from the start pose), where the subject
     /// stops and stands: a person cannot run through the arm. With --place-at it starts there
     /// and runs as far.
     SprintTowards,
-    /// A sprint at --speed straight away from the bar.
+    /// A sprint at --speed straight away from the bar, from the nominal volume's centre, for
+    /// the whole --duration.
     SprintAway,
     /// Standing, jumping 0.4 m every 1.5 s.
     Jump,
