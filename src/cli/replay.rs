@@ -39,26 +39,19 @@ impl SyntheticArg {
         )
     }
 
-    /// The nominal volume's depth range seen from the bar (m): near and far faces.
-    fn depths(rig: &crate::config::rig::Rig) -> (f64, f64) {
-        let corners = rig.mocap.nominal.corners();
-        let z = corners.iter().map(|c| c.z);
-        (
-            z.clone().fold(f64::INFINITY, f64::min),
-            z.fold(f64::NEG_INFINITY, f64::max),
-        )
-    }
-
     /// Where the subject's first sample goes in F unless --place-at says: the nominal
     /// volume's centre with the bar at its start pose; for the sprint towards, 0.5 m beyond
     /// the far face on the centre's line, so that it has the volume's depth to run.
     pub fn start(self, rig: &crate::config::rig::Rig) -> [f64; 3] {
-        let mut c = rig.mocap.nominal.centre();
-        if let Self::SprintTowards = self {
-            c.z = Self::depths(rig).1 + 0.5;
-        }
-        let p = rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(c);
-        [p.x, p.y, p.z]
+        let p = match self {
+            Self::SprintTowards => {
+                let mut c = rig.mocap.nominal.centre();
+                c.z = rig.mocap.nominal.depth_range().1 + 0.5;
+                (rig.camera_pose(&rig.start_q) * nalgebra::Point3::from(c)).coords
+            }
+            _ => rig.start_centre(),
+        };
+        p.into()
     }
 
     /// The subject, in F, before placing; sprints are turned by the bar's heading at its
@@ -91,7 +84,7 @@ impl SyntheticArg {
             ),
             Self::SprintTowards => turned(
                 {
-                    let (near, far) = Self::depths(rig);
+                    let (near, far) = rig.mocap.nominal.depth_range();
                     sprint_to_stop(250.0, duration_s, far - near, speed, seed)
                 },
                 heading + std::f64::consts::PI,

@@ -190,6 +190,14 @@ impl Volume {
         Vector3::new(sx * x, sy * y, z)
     }
 
+    /// The depths of the near and far faces (m, along the camera's z).
+    pub fn depth_range(&self) -> (f64, f64) {
+        match *self {
+            Volume::Box { center, size } => (center[2] - 0.5 * size[2], center[2] + 0.5 * size[2]),
+            Volume::Frustum { near, far, .. } => (near, far),
+        }
+    }
+
     /// The point the follow controller centres the marker on.
     pub fn centre(&self) -> Vector3<f64> {
         match *self {
@@ -291,6 +299,13 @@ mod tests {
         );
         for c in f.corners() {
             assert!(f.contains(&(c * (1.0 - 1e-9) + Vector3::new(0.0, 0.0, 1e-9))));
+        }
+        // the depth range is the corners' nearest and farthest depth, for either shape
+        for v in [f, nominal()] {
+            let z: Vec<f64> = v.corners().iter().map(|c| c.z).collect();
+            let lo = z.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = z.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            assert_eq!(v.depth_range(), (lo, hi));
         }
     }
 
