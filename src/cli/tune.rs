@@ -555,11 +555,7 @@ fn plot(
         .map_err(|x| e(&x))?
         .label("best so far")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(200, 40, 40)));
-        ch.configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()
-            .map_err(|x| e(&x))?;
+        crate::pipeline::plots::legend(&mut ch)?;
         root.present().map_err(|x| e(&x))
     })?;
     let path = out.join("cases.png");
@@ -669,11 +665,7 @@ fn plot(
                     .label("oracle")
                     .legend(|(x, y)| Cross::new((x + 7, y), 5, BLACK));
             }
-            ch.configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw()
-                .map_err(|x| e(&x))?;
+            crate::pipeline::plots::legend(&mut ch)?;
         }
         root.present().map_err(|x| e(&x))
     })?;

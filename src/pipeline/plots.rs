@@ -6,6 +6,18 @@ use plotters::prelude::*;
 
 use super::evaluate::{Overlay, SweepPoint};
 
+/// The legend of every plot: the series' labels in a white box with a black border.
+pub fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 /// DejaVu Sans (see data/README.md), so that bitmap plots draw text on any machine.
 const FONT: &[u8] = include_bytes!("../../data/fonts/DejaVuSans.ttf");
 
@@ -96,12 +108,7 @@ fn overlay_inner(path: &Path, o: &Overlay, marker: &str) -> Result<(), String> {
                 .label("RobCap, calibrated")
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], green));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| e.to_string())?;
+        legend(&mut chart)?;
     }
     root.present().map_err(|e| e.to_string())
 }
@@ -149,11 +156,6 @@ fn nc_sweep_inner(path: &Path, sweep: &[SweepPoint]) -> Result<(), String> {
         .map_err(|e| e.to_string())?
         .label("max")
         .legend(|(x, y)| Cross::new((x + 10, y), 5, RED));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| e.to_string())?;
+    legend(&mut chart)?;
     root.present().map_err(|e| e.to_string())
 }

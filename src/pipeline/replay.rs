@@ -349,6 +349,9 @@ pub fn plots(
     plots_inner(dir, rig, follow, still, oracle).map_err(|e| crate::io::OutputError::new(dir, e))
 }
 
+/// The oracle's colour in every plot.
+const ORACLE: plotters::style::RGBColor = plotters::style::RGBColor(150, 80, 200);
+
 /// The runs drawn, each in its colour: the oracle under the others (it is the reference).
 fn runs<'a>(
     still: &'a LoopResult,
@@ -358,11 +361,7 @@ fn runs<'a>(
     use plotters::style::RGBColor;
     let mut v = Vec::with_capacity(3);
     if let Some(o) = oracle {
-        v.push((
-            o,
-            RGBColor(150, 80, 200),
-            "oracle (knows the whole recording)",
-        ));
+        v.push((o, ORACLE, "oracle (knows the whole recording)"));
     }
     v.push((still, RGBColor(200, 60, 60), "bar standing still"));
     v.push((follow, RGBColor(0, 140, 0), "bar following"));
@@ -437,12 +436,7 @@ fn plots_inner(
                 .label(label)
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e)?;
+        super::plots::legend(&mut chart)?;
         root.present().map_err(e)?;
     }
     tmp.commit().map_err(|e| e.to_string())?;
@@ -491,12 +485,7 @@ fn plots_inner(
                 .label(label)
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e)?;
+        super::plots::legend(&mut chart)?;
         root.present().map_err(e)?;
     }
     tmp.commit().map_err(|e| e.to_string())?;
@@ -541,13 +530,11 @@ fn plots_inner(
                         o.records
                             .iter()
                             .map(|r| (r.t, r.setpoint.q[i].to_degrees())),
-                        RGBColor(150, 80, 200),
+                        ORACLE,
                     ))
                     .map_err(e)?
                     .label("oracle")
-                    .legend(|(x, y)| {
-                        PathElement::new([(x, y), (x + 20, y)], RGBColor(150, 80, 200))
-                    });
+                    .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], ORACLE));
             }
             chart
                 .draw_series(LineSeries::new(
@@ -561,12 +548,7 @@ fn plots_inner(
                 .label("following")
                 .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE));
             if oracle.is_some() {
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(e)?;
+                super::plots::legend(&mut chart)?;
             }
         }
         root.present().map_err(e)?;
