@@ -7,13 +7,8 @@ use std::process::Command;
 
 use serde_json::Value;
 
-fn robcap(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_robcap"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(args)
-        .output()
-        .expect("robcap runs")
-}
+mod common;
+use common::robcap;
 
 fn figure_is_consistent(name: &str, v: &Value) -> u64 {
     let f = |k: &str| {

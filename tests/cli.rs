@@ -1,14 +1,9 @@
 //! The `robcap` binary as a user runs it.
 
 use std::path::Path;
-use std::process::Command;
 
-fn robcap(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_robcap"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+mod common;
+use common::robcap;
 
 fn text(o: &std::process::Output) -> String {
     format!(

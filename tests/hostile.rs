@@ -8,13 +8,7 @@ use std::time::{Duration, Instant};
 
 mod common;
 
-fn robcap(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_robcap"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap()
-}
+use common::robcap;
 
 fn text(o: &Output) -> String {
     format!(

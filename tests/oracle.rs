@@ -10,6 +10,9 @@ use robcap::pipeline::replay::{metrics, Metrics};
 use robcap::sim::closed_loop::{run, LoopOptions};
 use robcap::sim::subject::Trajectory;
 
+mod common;
+use common::robcap;
+
 fn rig() -> Rig {
     load_rig(&std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml")).unwrap()
 }
@@ -169,20 +172,16 @@ fn the_markers_joint_jacobian_agrees_with_finite_differences() {
 #[test]
 fn replay_with_the_oracle_writes_its_figures_beside_following_and_standing_still() {
     let out = tempfile::tempdir().unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "replay",
-            "--trajectory",
-            "data/Vicon.c3d",
-            "--marker",
-            "Daphnee:WRIST",
-            "--oracle",
-            "--out",
-        ])
-        .arg(out.path())
-        .output()
-        .unwrap();
+    let vicon = [
+        "replay",
+        "--trajectory",
+        "data/Vicon.c3d",
+        "--marker",
+        "Daphnee:WRIST",
+        "--out",
+    ];
+    let dir = |d: &tempfile::TempDir| d.path().to_str().unwrap().to_owned();
+    let o = robcap(&[&vicon[..], &[dir(&out).as_str(), "--oracle"]].concat());
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
@@ -242,19 +241,7 @@ fn replay_with_the_oracle_writes_its_figures_beside_following_and_standing_still
     // without it draws other images (the run itself is deterministic, so only the oracle's
     // series can differ)
     let plain = tempfile::tempdir().unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "replay",
-            "--trajectory",
-            "data/Vicon.c3d",
-            "--marker",
-            "Daphnee:WRIST",
-            "--out",
-        ])
-        .arg(plain.path())
-        .output()
-        .unwrap();
+    let o = robcap(&[&vicon[..], &[dir(&plain).as_str()]].concat());
     assert!(o.status.success());
     assert_eq!(
         std::fs::read(plain.path().join("ticks.csv")).unwrap(),
@@ -333,20 +320,18 @@ fn the_causal_oracle_holds_the_bar_until_the_subject_has_moved() {
 
 #[test]
 fn replay_refuses_a_causal_oracle_without_the_oracle() {
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "replay",
-            "--synthetic",
-            "walk",
-            "--duration",
-            "2",
-            "--oracle-causal",
-            "--out",
-        ])
-        .arg(tempfile::tempdir().unwrap().path().join("o"))
-        .output()
-        .unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let out = out.path().join("o");
+    let o = robcap(&[
+        "replay",
+        "--synthetic",
+        "walk",
+        "--duration",
+        "2",
+        "--oracle-causal",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     // the refusal names --oracle as the missing flag (not just the usage's --oracle-causal)

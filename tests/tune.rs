@@ -3,17 +3,11 @@
 //! where it started, its best.toml loadable by --follow, every evaluation recorded.
 
 use std::path::Path;
-use std::process::Command;
 
 use robcap::core::recording::{Recording, Sample};
 
-fn robcap(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_robcap"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(args)
-        .output()
-        .expect("robcap runs")
-}
+mod common;
+use common::robcap;
 
 /// A synthetic reaching subject as a CSV recording (marker "WRIST").
 fn synthetic(path: &Path) {

@@ -1,5 +1,15 @@
 //! Helpers shared by test binaries.
 
+/// Runs the `robcap` binary from the crate's root (so `config/` and `data/` resolve).
+#[allow(dead_code)]
+pub fn robcap(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .output()
+        .expect("robcap runs")
+}
+
 /// Crafted C3D files like the hostile-input audit's: Intel, float storage, a POINT group, 10
 /// frames × 1 point at (1, 2, 3) mm, 1536 bytes; each case changes one parameter.
 #[allow(dead_code)]
