@@ -39,6 +39,15 @@ impl SyntheticArg {
         )
     }
 
+    /// A sprint's speed given with `flag`, refused unless a person could run it.
+    pub fn check_speed(flag: &'static str, v: f64) -> Result<(), CliError> {
+        if v.is_finite() && (0.1..=12.0).contains(&v) {
+            Ok(())
+        } else {
+            Err(CliError::flag(flag, v, "a sprint of 0.1 to 12 m/s"))
+        }
+    }
+
     /// Where the subject's first sample goes in F unless --place-at says: the nominal
     /// volume's centre with the bar at its start pose; for the sprint towards, 0.5 m beyond
     /// the far face on the centre's line, so that it has the volume's depth to run.
@@ -231,13 +240,7 @@ pub fn run(a: &Args) -> CliResult {
                     "is shorter than two samples at 250 Hz",
                 ));
             }
-            if !(a.speed.is_finite() && (0.1..=12.0).contains(&a.speed)) {
-                return Err(CliError::flag(
-                    "--speed",
-                    a.speed,
-                    "a sprint of 0.1 to 12 m/s",
-                ));
-            }
+            SyntheticArg::check_speed("--speed", a.speed)?;
             let t = kind.trajectory(&rig, a.duration, a.speed, a.seed);
             let yaw =
                 nalgebra::Isometry3::rotation(nalgebra::Vector3::z() * a.yaw_deg.to_radians());

@@ -168,11 +168,8 @@ fn synthetic_cases(
     seed: u64,
     suffix: &str,
 ) -> Result<Vec<Case>, CliError> {
-    if let Some(v) = speeds
-        .iter()
-        .find(|v| !(v.is_finite() && (0.1..=12.0).contains(*v)))
-    {
-        return Err(CliError::flag(flag, v, "a sprint of 0.1 to 12 m/s"));
+    for &v in speeds {
+        super::replay::SyntheticArg::check_speed(flag, v)?;
     }
     let mut out = Vec::new();
     for kind in kinds {
