@@ -5,7 +5,10 @@
 use nalgebra::{Point3, Vector3};
 use robcap::config::rig::{load_rig, Rig};
 use robcap::control::FollowConfig;
-use robcap::pipeline::oracle::{marker_in_c, motion_onset, plan, sample, OracleOptions, Spline};
+use robcap::pipeline::oracle::{
+    marker_in_c, motion_onset, plan, plan_receding, sample, OracleOptions, Spline,
+    PREDICTION_WINDOW_S,
+};
 use robcap::pipeline::replay::{metrics, Metrics};
 use robcap::sim::closed_loop::{run, LoopOptions};
 use robcap::sim::subject::Trajectory;
@@ -340,4 +343,105 @@ fn replay_refuses_a_causal_oracle_without_the_oracle() {
             && e.lines().any(|l| l.trim() == "--oracle"),
         "{e}"
     );
+}
+
+#[test]
+fn the_receding_horizon_planner_sees_only_the_past() {
+    // Two subjects, the same until 1.1 s: one stands on, the other leaves at 1.5 m/s. The
+    // span from t to t + 0.2 s is planned at t, so every control point committed at t ≤ 1.0 s
+    // (spans 0–5: control points 0–8) must be the same bit for bit.
+    let rig = rig();
+    let (c, away) = centre_and_away(&rig);
+    let stays = traj(100.0, 4.0, |_| c);
+    let leaves = traj(100.0, 4.0, |t| c + away * 1.5 * (t - 1.1).max(0.0));
+    let cfg = FollowConfig::default();
+    let o = OracleOptions::default();
+    let (a, rep) = plan_receding(&rig, &cfg, &stays, &o, 2.0, PREDICTION_WINDOW_S);
+    let (b, _) = plan_receding(&rig, &cfg, &leaves, &o, 2.0, PREDICTION_WINDOW_S);
+    assert_eq!(rep.receding_horizon_s, Some(2.0));
+    assert_eq!(a.c.len(), b.c.len());
+    assert_eq!(a.c[..9], b.c[..9], "planned from the same past");
+    // the subject standing at the centre: the bar stays where it is
+    for p in &a.c {
+        for i in 0..6 {
+            assert!((p[i] - rig.start_q[i]).abs() < 1e-4, "{p:?}");
+        }
+    }
+    // the one leaving is followed once it has been seen to leave, within every limit
+    let moved = b.c[9..]
+        .iter()
+        .map(|p| {
+            (0..6)
+                .map(|i| (p[i] - rig.start_q[i]).abs())
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    assert!(moved > 0.01, "it follows: {moved} rad");
+    let m = metrics(&rig, &leaves, &sample(&rig, &leaves, &b, 1));
+    let still = standing_still(&rig, &leaves);
+    assert_eq!(m.limit_violations, 0);
+    assert!(m.max_joint_speed_ratio <= 1.0 && m.max_joint_accel_ratio <= 1.0);
+    assert!(m.max_joint_jerk_ratio <= 1.0);
+    assert!(
+        m.in_nominal_fraction >= still.in_nominal_fraction,
+        "{} against standing still's {}",
+        m.in_nominal_fraction,
+        still.in_nominal_fraction
+    );
+}
+
+#[test]
+fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
+    let out = tempfile::tempdir().unwrap();
+    let dir = out.path().to_str().unwrap();
+    let args = |h: &str| {
+        robcap(&[
+            "replay",
+            "--synthetic",
+            "sprint-away",
+            "--duration",
+            "3",
+            "--oracle",
+            "--oracle-receding",
+            h,
+            "--out",
+            dir,
+        ])
+    };
+    let o = args("1.5");
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        text.contains("as often as the receding-horizon planner (1.5 s)"),
+        "{text}"
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(j["oracle_report"]["receding_horizon_s"], 1.5);
+    assert_eq!(j["oracle"]["limit_violations"], 0);
+    for bad in ["0.1", "NaN", "11"] {
+        let o = args(bad);
+        assert!(!o.status.success(), "{bad} accepted");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains("--oracle-receding"), "{bad}: {e}");
+    }
+    let o = robcap(&[
+        "replay",
+        "--synthetic",
+        "walk",
+        "--duration",
+        "2",
+        "--oracle",
+        "--oracle-causal",
+        "--oracle-receding",
+        "2",
+        "--out",
+        dir,
+    ]);
+    assert!(!o.status.success(), "causal and receding together");
 }

@@ -169,6 +169,20 @@ pub struct Args {
     /// subject does is worth.
     #[arg(long, requires = "oracle")]
     pub oracle_causal: bool,
+    /// With --oracle: a planner that sees only the past instead — at every knot (0.2 s) it
+    /// re-plans the next HORIZON_S seconds by the oracle's optimiser, predicting the subject
+    /// to go on at its mean velocity over the last 0.2 s, and keeps the first 0.2 s. The
+    /// best a model-predictive controller with a constant-velocity prediction could do
+    /// (given the true past: no noise, no latency); its gap to the plain oracle is what
+    /// knowing where the subject goes next is worth. A few seconds of CPU per second of
+    /// recording.
+    #[arg(
+        long,
+        requires = "oracle",
+        conflicts_with = "oracle_causal",
+        value_name = "HORIZON_S"
+    )]
+    pub oracle_receding: Option<f64>,
 }
 
 pub fn run(a: &Args) -> CliResult {
@@ -283,6 +297,21 @@ pub fn run(a: &Args) -> CliResult {
             mocap_seed: a.seed,
             ..Default::default()
         };
+        if let Some(h) = a.oracle_receding {
+            let knot = o.knot_s;
+            if !(h.is_finite() && h >= knot && h <= 10.0) {
+                return Err(CliError::flag(
+                    "--oracle-receding",
+                    h,
+                    format!("the horizon must be between one knot ({knot} s) and 10 s"),
+                ));
+            }
+            o.receding_horizon_s = Some(h);
+            println!(
+                "receding horizon: re-planned every {knot} s over the next {h} s, the subject predicted at its velocity over the last {} s",
+                crate::pipeline::oracle::PREDICTION_WINDOW_S
+            );
+        }
         if a.oracle_causal {
             let threshold = cfg
                 .dead_band_m

@@ -61,7 +61,15 @@ pub struct OracleOptions {
     /// the subject's [`motion_onset`]. Rounded down to a knot, so the bar may start up to
     /// one knot spacing earlier — the bound stays an upper bound.
     pub hold_until_s: f64,
+    /// Instead of knowing the whole recording: re-plan at every knot over this horizon (s)
+    /// from the past alone ([`plan_receding`]).
+    pub receding_horizon_s: Option<f64>,
 }
+
+/// The receding-horizon planner predicts the subject at its mean velocity over this last
+/// stretch (s): long enough to steady the velocity, short enough to follow a turn (0.6 s,
+/// most of a stride, gave the same bounds to within 0.8 % of 12 s on the corpus' leavers).
+pub const PREDICTION_WINDOW_S: f64 = 0.2;
 
 impl Default for OracleOptions {
     fn default() -> Self {
@@ -74,6 +82,7 @@ impl Default for OracleOptions {
             limit_fraction: 0.995,
             mocap_seed: 1,
             hold_until_s: 0.0,
+            receding_horizon_s: None,
         }
     }
 }
@@ -95,6 +104,9 @@ pub struct OracleReport {
     pub unsolved_steps: usize,
     /// Until when the bar was held at its start (s; 0 unless causal).
     pub held_until_s: f64,
+    /// The horizon re-planned at every knot (s), for the receding-horizon planner.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub receding_horizon_s: Option<f64>,
 }
 
 /// The first time the subject is more than `threshold_m` from where it was first seen (s
@@ -307,7 +319,7 @@ fn step(
     faces: &[(Vector3<f64>, f64)],
     o: &OracleOptions,
     trust: f64,
-    start: &Joints,
+    pins: &[Joints],
 ) -> Option<Vec<Joints>> {
     let m = s.c.len();
     let nq = m * N_JOINTS;
@@ -425,13 +437,13 @@ fn step(
             }
         }
     }
-    // the start: at rest where the arm stands (c0 = c1 = c2 = start), held there until
-    // the hold ends
-    for j in 0..pinned(o).min(m) {
+    // the pinned control points: from rest, c0 = c1 = c2 = the start (held there until
+    // the hold ends); in a receding horizon, the three that fix the state already planned
+    for (j, pin) in pins.iter().enumerate().take(m) {
         for i in 0..N_JOINTS {
             push_row(
                 &[(var(j, i), 1.0)],
-                start[i],
+                pin[i],
                 &mut ai,
                 &mut aj,
                 &mut av,
@@ -439,7 +451,7 @@ fn step(
             );
             push_row(
                 &[(var(j, i), -1.0)],
-                -start[i],
+                -pin[i],
                 &mut ai,
                 &mut aj,
                 &mut av,
@@ -451,13 +463,8 @@ fn step(
     let h = s.h;
     for i in 0..N_JOINTS {
         let l = &rig.chain.joints[i].limits;
-        let f = o.limit_fraction;
         let margin = 0.5 * cfg.limit_margin_rad;
-        let (vmax, amax, jmax) = (
-            f * l.vel_rad_s * h,
-            f * l.acc_rad_s2 * h * h,
-            f * l.jerk_rad_s3 * h * h * h,
-        );
+        let [vmax, amax, jmax] = difference_bounds(rig, o, h, i);
         for j in 0..m {
             let x = var(j, i);
             let hi = (l.max_rad - margin).min(s.c[j][i] + trust);
@@ -536,6 +543,35 @@ fn step(
     c.iter().flatten().all(|v| v.is_finite()).then_some(c)
 }
 
+/// The bounds on joint `i`'s first, second and third control-point differences that keep
+/// its speed, acceleration and jerk within `limit_fraction` of the limits (knot spacing h).
+fn difference_bounds(rig: &Rig, o: &OracleOptions, h: f64, i: usize) -> [f64; 3] {
+    let l = &rig.chain.joints[i].limits;
+    let f = o.limit_fraction;
+    [
+        f * l.vel_rad_s * h,
+        f * l.acc_rad_s2 * h * h,
+        f * l.jerk_rad_s3 * h * h * h,
+    ]
+}
+
+/// Whether control points already meet every bound the QP puts on them (positions within
+/// half the limit margin; differences within [`difference_bounds`]).
+fn within_bounds(rig: &Rig, cfg: &FollowConfig, o: &OracleOptions, s: &Spline) -> bool {
+    let margin = 0.5 * cfg.limit_margin_rad;
+    (0..N_JOINTS).all(|i| {
+        let l = &rig.chain.joints[i].limits;
+        let [v, a, j] = difference_bounds(rig, o, s.h, i);
+        let x: Vec<f64> = s.c.iter().map(|p| p[i]).collect();
+        x.iter()
+            .all(|p| *p >= l.min_rad + margin && *p <= l.max_rad - margin)
+            && x.windows(2).all(|w| (w[1] - w[0]).abs() <= v)
+            && x.windows(3).all(|w| (w[2] - 2.0 * w[1] + w[0]).abs() <= a)
+            && x.windows(4)
+                .all(|w| (w[3] - 3.0 * w[2] + 3.0 * w[1] - w[0]).abs() <= j)
+    })
+}
+
 /// Clamps the control points onto the position bounds (the interior-point solution is
 /// within its tolerance of them; the differences' bounds carry the `limit_fraction` margin,
 /// far larger than that tolerance).
@@ -597,6 +633,78 @@ pub fn sample(rig: &Rig, traj: &Trajectory, s: &Spline, mocap_seed: u64) -> Loop
     }
 }
 
+/// One SCP run: its result and how it went.
+struct Run {
+    spline: Spline,
+    j0: f64,
+    j: f64,
+    iterations: usize,
+    unsolved: usize,
+}
+
+/// Sequential convex programming from `s` with the control points `pins` fixed; `None` if
+/// no step made the start feasible. `feasible`: the start is inside the limits' constraints
+/// already (else the first step, with a wide trust region, projects it).
+#[allow(clippy::too_many_arguments)]
+fn optimise(
+    rig: &Rig,
+    cfg: &FollowConfig,
+    mut s: Spline,
+    samples: &[(f64, Vector3<f64>)],
+    faces: &[(Vector3<f64>, f64)],
+    o: &OracleOptions,
+    pins: &[Joints],
+    mut feasible: bool,
+) -> Option<Run> {
+    let j0 = objective(rig, &s, samples, faces, o.outside_weight);
+    let mut j = j0;
+    let mut trust = o.trust_rad;
+    let (mut its, mut unsolved) = (0, 0);
+    // the start must itself be inside the limits' constraints: a first step with a
+    // wide trust region projects it (the controller's trajectory is within the limits
+    // at the cycle but its knot samples need not be)
+    for _ in 0..o.iterations {
+        its += 1;
+        let t = if feasible { trust } else { 10.0 };
+        match step(rig, cfg, &s, samples, faces, o, t, pins) {
+            Some(mut c) => {
+                repair(rig, cfg, &mut c);
+                let cand = Spline { h: s.h, c };
+                let jc = objective(rig, &cand, samples, faces, o.outside_weight);
+                if !feasible || jc < j {
+                    let gain = j - jc;
+                    s = cand;
+                    j = jc;
+                    feasible = true;
+                    trust = (trust * 1.5).min(1.0);
+                    if gain.abs() < 1e-6 * j.max(1e-9) {
+                        break;
+                    }
+                } else {
+                    trust *= 0.5;
+                    if trust < 1e-4 {
+                        break;
+                    }
+                }
+            }
+            None => {
+                unsolved += 1;
+                trust *= 0.5;
+                if trust < 1e-4 {
+                    break;
+                }
+            }
+        }
+    }
+    feasible.then_some(Run {
+        spline: s,
+        j0,
+        j,
+        iterations: its,
+        unsolved,
+    })
+}
+
 /// Plans the oracle trajectory. `controller` is the controller's own set-points at the
 /// robot cycle (a second start), if any.
 pub fn plan(
@@ -624,52 +732,23 @@ pub fn plan(
         }
         starts.push(("controller", s));
     }
+    let pins = vec![rig.start_q; pinned(o)];
     let mut best: Option<(f64, Spline, OracleReport)> = None;
-    for (name, mut s) in starts {
-        let j0 = objective(rig, &s, &samples, &faces, o.outside_weight);
-        let mut j = j0;
-        let mut trust = o.trust_rad;
-        let (mut its, mut unsolved) = (0, 0);
-        // the start must itself be inside the limits' constraints: a first step with a
-        // wide trust region projects it (the controller's trajectory is within the limits
-        // at the cycle but its knot samples need not be)
-        let mut feasible = name == "standing still";
-        for _ in 0..o.iterations {
-            its += 1;
-            let t = if feasible { trust } else { 10.0 };
-            match step(rig, cfg, &s, &samples, &faces, o, t, &rig.start_q) {
-                Some(mut c) => {
-                    repair(rig, cfg, &mut c);
-                    let cand = Spline { h: s.h, c };
-                    let jc = objective(rig, &cand, &samples, &faces, o.outside_weight);
-                    if !feasible || jc < j {
-                        let gain = j - jc;
-                        s = cand;
-                        j = jc;
-                        feasible = true;
-                        trust = (trust * 1.5).min(1.0);
-                        if gain.abs() < 1e-6 * j.max(1e-9) {
-                            break;
-                        }
-                    } else {
-                        trust *= 0.5;
-                        if trust < 1e-4 {
-                            break;
-                        }
-                    }
-                }
-                None => {
-                    unsolved += 1;
-                    trust *= 0.5;
-                    if trust < 1e-4 {
-                        break;
-                    }
-                }
-            }
-        }
-        if !feasible {
+    for (name, s) in starts {
+        let Some(run) = optimise(
+            rig,
+            cfg,
+            s,
+            &samples,
+            &faces,
+            o,
+            &pins,
+            name == "standing still",
+        ) else {
             continue;
-        }
+        };
+        let (s, j0, j, its, unsolved) = (run.spline, run.j0, run.j, run.iterations, run.unsolved);
+
         let rep = OracleReport {
             method: "sequential convex programming over uniform cubic B-spline control points in joint space (sparse QP per step, clarabel); limits by the convex-hull property; L1 penalty of leaving the nominal volume, then squared centring error; trust region".into(),
             knots: s.c.len(),
@@ -680,6 +759,7 @@ pub fn plan(
             started_from: name.into(),
             unsolved_steps: unsolved,
             held_until_s: held(o),
+            receding_horizon_s: None,
         };
         if best.as_ref().is_none_or(|b| j < b.0) {
             best = Some((j, s, rep));
@@ -702,8 +782,96 @@ pub fn plan(
                     started_from: "standing still".into(),
                     unsolved_steps: 0,
                     held_until_s: held(o),
+                    receding_horizon_s: None,
                 },
             )
         }
     }
+}
+
+/// A predictive planner that knows only the past: at every knot (every `knot_s`) it
+/// re-plans the next `horizon_s` by the same SCP as [`plan`], predicting the subject to go
+/// on at its mean velocity over the last `window_s`, and keeps the plan's first span only.
+/// What a model-predictive controller with a constant-velocity prediction could do at best
+/// (it is given the true positions up to now: no sensor noise, no latency). Causal: the
+/// span from t to t + `knot_s` depends on the subject up to t alone. Limits hold by
+/// construction: each span's control point is constrained with the three before it, which
+/// fix the state the span starts from, and each re-plan keeps every limit over its horizon.
+pub fn plan_receding(
+    rig: &Rig,
+    cfg: &FollowConfig,
+    traj: &Trajectory,
+    o: &OracleOptions,
+    horizon_s: f64,
+    window_s: f64,
+) -> (Spline, OracleReport) {
+    let faces = half_spaces(&rig.mocap.nominal);
+    let duration = traj.duration_s();
+    let h = o.knot_s;
+    let mut global = Spline::still(rig.start_q, duration, h);
+    let spans = global.c.len() - 3;
+    let n_local = (horizon_s / h).ceil().max(1.0) as usize + 3;
+    let mut local = vec![rig.start_q; n_local];
+    // the last prediction: (time, position, velocity)
+    let mut prediction: Option<(f64, Vector3<f64>, Vector3<f64>)> = None;
+    let (mut iterations, mut unsolved, mut j0_sum, mut j_sum) = (0, 0, 0.0, 0.0);
+    for span in 0..spans {
+        let t0 = span as f64 * h;
+        if let Some(p) = truth_at(traj, t0) {
+            let back = window_s.min(t0);
+            let v = match truth_at(traj, t0 - back) {
+                Some(q) if back > 0.0 => (p - q) / back,
+                _ => Vector3::zeros(),
+            };
+            prediction = Some((t0, p, v));
+        }
+        // the local spline starts at this span: its first three control points are fixed
+        local[..3].copy_from_slice(&global.c[span..span + 3]);
+        let samples: Vec<(f64, Vector3<f64>)> = match prediction {
+            Some((tp, p, v)) => (0..)
+                .map(|k| k as f64 * o.sample_s)
+                .take_while(|tau| *tau < horizon_s && t0 + tau < duration)
+                .map(|tau| (tau, p + v * (t0 + tau - tp)))
+                .collect(),
+            None => Vec::new(),
+        };
+        if !samples.is_empty() {
+            let s = Spline {
+                h,
+                c: local.clone(),
+            };
+            let pins = local[..3].to_vec();
+            // the warm start is the last plan one knot on: projected first only if its
+            // appended end breaks a bound (a projection is kept even where it is worse)
+            let feasible = within_bounds(rig, cfg, o, &s);
+            if let Some(run) = optimise(rig, cfg, s, &samples, &faces, o, &pins, feasible) {
+                iterations += run.iterations;
+                unsolved += run.unsolved;
+                j0_sum += run.j0;
+                j_sum += run.j;
+                local = run.spline.c;
+            }
+        }
+        global.c[span + 3] = local[3];
+        // the warm start of the next span: this plan, one knot on
+        local.rotate_left(1);
+        let last = local[n_local - 2];
+        local[n_local - 1] = last;
+    }
+    let samples = (duration / o.sample_s).floor() as usize;
+    (
+        global,
+        OracleReport {
+            method: format!("receding horizon: at every knot the SCP of the oracle over the next {horizon_s} s, the subject predicted at its velocity over the last {window_s} s; the first span kept"),
+            knots: spans + 3,
+            samples,
+            iterations,
+            objective_start: j0_sum / spans.max(1) as f64,
+            objective_end: j_sum / spans.max(1) as f64,
+            started_from: "standing still".into(),
+            unsolved_steps: unsolved,
+            held_until_s: 0.0,
+            receding_horizon_s: Some(horizon_s),
+        },
+    )
 }

@@ -68,7 +68,17 @@ pub fn oracle_run(
     opts: &crate::pipeline::oracle::OracleOptions,
 ) -> (LoopResult, Metrics, crate::pipeline::oracle::OracleReport) {
     let controller: Vec<[f64; N_JOINTS]> = follow.records.iter().map(|r| r.setpoint.q).collect();
-    let (spline, report) = crate::pipeline::oracle::plan(rig, cfg, traj, Some(&controller), opts);
+    let (spline, report) = match opts.receding_horizon_s {
+        Some(h) => crate::pipeline::oracle::plan_receding(
+            rig,
+            cfg,
+            traj,
+            opts,
+            h,
+            crate::pipeline::oracle::PREDICTION_WINDOW_S,
+        ),
+        None => crate::pipeline::oracle::plan(rig, cfg, traj, Some(&controller), opts),
+    };
     let r = crate::pipeline::oracle::sample(rig, traj, &spline, opts.mocap_seed);
     let m = metrics(rig, traj, &r);
     (r, m, report)
@@ -230,6 +240,10 @@ pub fn render(summary: &Summary, cpu_s: f64) -> String {
             Some(rep) if rep.held_until_s > 0.0 => {
                 format!("the causal oracle (held until {:.1} s)", rep.held_until_s)
             }
+            Some(crate::pipeline::oracle::OracleReport {
+                receding_horizon_s: Some(h),
+                ..
+            }) => format!("the receding-horizon planner ({h} s)"),
             _ => "the oracle".to_string(),
         };
         let _ = writeln!(
