@@ -424,11 +424,25 @@ fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
             .unwrap();
     assert_eq!(j["oracle_report"]["receding_horizon_s"], 1.5);
     assert_eq!(j["oracle"]["limit_violations"], 0);
+    // refused before anything runs: nothing written
+    let fresh = tempfile::tempdir().unwrap();
     for bad in ["0.1", "NaN", "11"] {
-        let o = args(bad);
+        let o = robcap(&[
+            "replay",
+            "--synthetic",
+            "walk",
+            "--duration",
+            "3",
+            "--oracle",
+            "--oracle-receding",
+            bad,
+            "--out",
+            fresh.path().to_str().unwrap(),
+        ]);
         assert!(!o.status.success(), "{bad} accepted");
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(e.contains("--oracle-receding"), "{bad}: {e}");
+        assert!(!fresh.path().join("summary.json").exists(), "{bad}");
     }
     let o = robcap(&[
         "replay",

@@ -174,8 +174,8 @@ pub struct Args {
     /// to go on at its mean velocity over the last 0.2 s, and keeps the first 0.2 s. The
     /// best a model-predictive controller with a constant-velocity prediction could do
     /// (given the true past: no noise, no latency); its gap to the plain oracle is what
-    /// knowing where the subject goes next is worth. A few seconds of CPU per second of
-    /// recording.
+    /// knowing where the subject goes next is worth. About 1.5 s of CPU per second of
+    /// recording at a 2 s horizon.
     #[arg(
         long,
         requires = "oracle",
@@ -279,6 +279,17 @@ pub fn run(a: &Args) -> CliResult {
             ))
         }
     };
+    // checked before anything runs, so a bad horizon costs nothing
+    let knot = crate::pipeline::oracle::OracleOptions::default().knot_s;
+    if let Some(h) = a.oracle_receding {
+        if !(h.is_finite() && h >= knot && h <= 10.0) {
+            return Err(CliError::flag(
+                "--oracle-receding",
+                h,
+                format!("the horizon must be between one knot ({knot} s) and 10 s"),
+            ));
+        }
+    }
     let target = traj.first_present().unwrap_or_default();
     println!("replaying {source}: {} frames at {} Hz ({:.1} s), first sample placed at ({:.2}, {:.2}, {:.2}) m", traj.positions.len(), traj.rate_hz, traj.duration_s(), target.x, target.y, target.z);
     let opts = LoopOptions {
@@ -291,26 +302,18 @@ pub fn run(a: &Args) -> CliResult {
     let elapsed = wall.elapsed().as_secs_f64();
     let mut oracle = None;
     if a.oracle {
-        println!("planning the oracle (knows the whole recording) …");
         let t = std::time::Instant::now();
         let mut o = crate::pipeline::oracle::OracleOptions {
             mocap_seed: a.seed,
+            receding_horizon_s: a.oracle_receding,
             ..Default::default()
         };
-        if let Some(h) = a.oracle_receding {
-            let knot = o.knot_s;
-            if !(h.is_finite() && h >= knot && h <= 10.0) {
-                return Err(CliError::flag(
-                    "--oracle-receding",
-                    h,
-                    format!("the horizon must be between one knot ({knot} s) and 10 s"),
-                ));
-            }
-            o.receding_horizon_s = Some(h);
-            println!(
-                "receding horizon: re-planned every {knot} s over the next {h} s, the subject predicted at its velocity over the last {} s",
+        match a.oracle_receding {
+            Some(h) => println!(
+                "receding-horizon planner (sees only the past): re-planned every {knot} s over the next {h} s, the subject predicted at its velocity over the last {} s …",
                 crate::pipeline::oracle::PREDICTION_WINDOW_S
-            );
+            ),
+            None => println!("planning the oracle (knows the whole recording) …"),
         }
         if a.oracle_causal {
             let threshold = cfg
