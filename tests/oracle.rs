@@ -7,7 +7,6 @@ use robcap::config::rig::{load_rig, Rig};
 use robcap::control::FollowConfig;
 use robcap::pipeline::oracle::{
     marker_in_c, motion_onset, plan, plan_receding, sample, OracleOptions, Spline,
-    PREDICTION_WINDOW_S,
 };
 use robcap::pipeline::replay::{metrics, Metrics};
 use robcap::sim::closed_loop::{run, LoopOptions};
@@ -356,8 +355,8 @@ fn the_receding_horizon_planner_sees_only_the_past() {
     let leaves = traj(100.0, 4.0, |t| c + away * 1.5 * (t - 1.1).max(0.0));
     let cfg = FollowConfig::default();
     let o = OracleOptions::default();
-    let (a, rep) = plan_receding(&rig, &cfg, &stays, &o, 2.0, PREDICTION_WINDOW_S);
-    let (b, _) = plan_receding(&rig, &cfg, &leaves, &o, 2.0, PREDICTION_WINDOW_S);
+    let (a, rep) = plan_receding(&rig, &cfg, &stays, &o, 2.0);
+    let (b, _) = plan_receding(&rig, &cfg, &leaves, &o, 2.0);
     assert_eq!(rep.receding_horizon_s, Some(2.0));
     assert_eq!(a.c.len(), b.c.len());
     assert_eq!(a.c[..9], b.c[..9], "planned from the same past");
@@ -392,23 +391,20 @@ fn the_receding_horizon_planner_sees_only_the_past() {
 
 #[test]
 fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
-    let out = tempfile::tempdir().unwrap();
-    let dir = out.path().to_str().unwrap();
-    let args = |h: &str| {
-        robcap(&[
+    let replay = |extra: &[&str], out: &tempfile::TempDir| {
+        let head = [
             "replay",
             "--synthetic",
             "sprint-away",
             "--duration",
             "3",
             "--oracle",
-            "--oracle-receding",
-            h,
-            "--out",
-            dir,
-        ])
+        ];
+        let tail = ["--out", out.path().to_str().unwrap()];
+        robcap(&[&head[..], extra, &tail[..]].concat())
     };
-    let o = args("1.5");
+    let out = tempfile::tempdir().unwrap();
+    let o = replay(&["--oracle-receding", "1.5"], &out);
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
@@ -427,35 +423,14 @@ fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
     // refused before anything runs: nothing written
     let fresh = tempfile::tempdir().unwrap();
     for bad in ["0.1", "NaN", "11"] {
-        let o = robcap(&[
-            "replay",
-            "--synthetic",
-            "walk",
-            "--duration",
-            "3",
-            "--oracle",
-            "--oracle-receding",
-            bad,
-            "--out",
-            fresh.path().to_str().unwrap(),
-        ]);
+        let o = replay(&["--oracle-receding", bad], &fresh);
         assert!(!o.status.success(), "{bad} accepted");
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(e.contains("--oracle-receding"), "{bad}: {e}");
         assert!(!fresh.path().join("summary.json").exists(), "{bad}");
     }
-    let o = robcap(&[
-        "replay",
-        "--synthetic",
-        "walk",
-        "--duration",
-        "2",
-        "--oracle",
-        "--oracle-causal",
-        "--oracle-receding",
-        "2",
-        "--out",
-        dir,
-    ]);
+    let o = replay(&["--oracle-causal", "--oracle-receding", "2"], &fresh);
     assert!(!o.status.success(), "causal and receding together");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("cannot be used with"), "{e}");
 }

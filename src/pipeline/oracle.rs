@@ -67,8 +67,9 @@ pub struct OracleOptions {
 }
 
 /// The receding-horizon planner predicts the subject at its mean velocity over this last
-/// stretch (s): long enough to steady the velocity, short enough to follow a turn (0.6 s,
-/// most of a stride, gave the same bounds to within 0.8 % of 12 s on the corpus' leavers).
+/// stretch (s). With 0.6 s instead (most of a stride), at a 2 s horizon: the same time
+/// inside on the run and the 4 m/s sprint away, less on the 2.5 m/s one (18.0 against
+/// 18.4 %) and on the walk (27.5 against 31.4 %).
 pub const PREDICTION_WINDOW_S: f64 = 0.2;
 
 impl Default for OracleOptions {
@@ -95,7 +96,9 @@ pub struct OracleReport {
     pub samples: usize,
     pub iterations: usize,
     /// The objective (outside penalty + squared centring error, per sample) at the start
-    /// and at the end.
+    /// and at the end. For the receding-horizon planner, `iterations` and `unsolved_steps`
+    /// are summed over its re-plans and these two are their means, each on its own
+    /// predicted samples.
     pub objective_start: f64,
     pub objective_end: f64,
     /// Which start gave the result: "standing still" or "controller".
@@ -791,7 +794,8 @@ pub fn plan(
 
 /// A predictive planner that knows only the past: at every knot (every `knot_s`) it
 /// re-plans the next `horizon_s` by the same SCP as [`plan`], predicting the subject to go
-/// on at its mean velocity over the last `window_s`, and keeps the plan's first span only.
+/// on at its mean velocity over the last [`PREDICTION_WINDOW_S`], and keeps the plan's first
+/// span only.
 /// What a model-predictive controller with a constant-velocity prediction could do at best
 /// (it is given the true positions up to now: no sensor noise, no latency). Causal: the
 /// span from t to t + `knot_s` depends on the subject up to t alone. Limits hold by
@@ -803,8 +807,8 @@ pub fn plan_receding(
     traj: &Trajectory,
     o: &OracleOptions,
     horizon_s: f64,
-    window_s: f64,
 ) -> (Spline, OracleReport) {
+    let window_s = PREDICTION_WINDOW_S;
     let faces = half_spaces(&rig.mocap.nominal);
     let duration = traj.duration_s();
     let h = o.knot_s;

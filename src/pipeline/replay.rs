@@ -57,9 +57,9 @@ pub struct Summary {
     pub follow_of_oracle: Option<f64>,
 }
 
-/// The oracle on a subject: planned from standing still and from the controller's own
-/// set-points (`follow`), sampled at the robot cycle — the one yardstick `replay` and
-/// `tune` both measure against.
+/// The oracle on a subject, sampled at the robot cycle — the one yardstick `replay` and
+/// `tune` both measure against: planned from standing still and from the controller's own
+/// set-points (`follow`), or with `opts.receding_horizon_s` re-planned from the past alone.
 pub fn oracle_run(
     rig: &Rig,
     cfg: &FollowConfig,
@@ -67,17 +67,13 @@ pub fn oracle_run(
     follow: &LoopResult,
     opts: &crate::pipeline::oracle::OracleOptions,
 ) -> (LoopResult, Metrics, crate::pipeline::oracle::OracleReport) {
-    let controller: Vec<[f64; N_JOINTS]> = follow.records.iter().map(|r| r.setpoint.q).collect();
     let (spline, report) = match opts.receding_horizon_s {
-        Some(h) => crate::pipeline::oracle::plan_receding(
-            rig,
-            cfg,
-            traj,
-            opts,
-            h,
-            crate::pipeline::oracle::PREDICTION_WINDOW_S,
-        ),
-        None => crate::pipeline::oracle::plan(rig, cfg, traj, Some(&controller), opts),
+        Some(h) => crate::pipeline::oracle::plan_receding(rig, cfg, traj, opts, h),
+        None => {
+            let controller: Vec<[f64; N_JOINTS]> =
+                follow.records.iter().map(|r| r.setpoint.q).collect();
+            crate::pipeline::oracle::plan(rig, cfg, traj, Some(&controller), opts)
+        }
     };
     let r = crate::pipeline::oracle::sample(rig, traj, &spline, opts.mocap_seed);
     let m = metrics(rig, traj, &r);
