@@ -174,8 +174,8 @@ pub struct Args {
     /// to go on at its mean velocity over the last 0.2 s, and keeps the first 0.2 s. The
     /// best a model-predictive controller with a constant-velocity prediction could do
     /// (given the true past: no noise, no latency); its gap to the plain oracle is what
-    /// knowing where the subject goes next is worth. 1–1.5 s of CPU per second of
-    /// recording at a 2 s horizon.
+    /// knowing where the subject goes next is worth. Up to 1.5 s of CPU per second
+    /// of recording at a 2 s horizon.
     #[arg(
         long,
         requires = "oracle",
