@@ -738,16 +738,9 @@ pub fn plan(
     let pins = vec![rig.start_q; pinned(o)];
     let mut best: Option<(f64, Spline, OracleReport)> = None;
     for (name, s) in starts {
-        let Some(run) = optimise(
-            rig,
-            cfg,
-            s,
-            &samples,
-            &faces,
-            o,
-            &pins,
-            name == "standing still",
-        ) else {
+        // standing still is inside every bound; the controller's knot samples need not be
+        let feasible = within_bounds(rig, cfg, o, &s);
+        let Some(run) = optimise(rig, cfg, s, &samples, &faces, o, &pins, feasible) else {
             continue;
         };
         let (s, j0, j, its, unsolved) = (run.spline, run.j0, run.j, run.iterations, run.unsolved);
