@@ -209,3 +209,33 @@ fn replay_writes_its_summary_and_is_byte_identical_twice() {
         text(&o)
     );
 }
+
+/// Run from a folder with no `config/`, a command's rig defaults to the shipped one: the
+/// same replay as from the checkout, byte for byte.
+#[test]
+fn the_default_rig_is_found_from_any_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |cwd: &std::path::Path, out: &str| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
+            .current_dir(cwd)
+            .args(["replay", "--synthetic", "jump", "--duration", "0.5"])
+            .arg("--out")
+            .arg(dir.path().join(out))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+        std::fs::read(dir.path().join(out).join("summary.json")).unwrap()
+    };
+    let elsewhere = tempfile::tempdir().unwrap();
+    assert_eq!(
+        run(elsewhere.path(), "elsewhere"),
+        run(std::path::Path::new(env!("CARGO_MANIFEST_DIR")), "checkout")
+    );
+    let help = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .current_dir(elsewhere.path())
+        .args(["volume", "--help"])
+        .output()
+        .unwrap();
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/config/rig.toml");
+    assert!(text(&help).contains(shipped), "{}", text(&help));
+}

@@ -14,7 +14,7 @@ pub enum Command {
         #[arg(long)]
         samples: PathBuf,
         /// Rig file (for the robot model).
-        #[arg(long, default_value = "config/rig.toml")]
+        #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
         config: PathBuf,
         /// Output TOML with [mount] and [base].
         #[arg(long)]

@@ -9,7 +9,7 @@ use crate::io::coda::ByteOrder;
 pub struct BridgeArgs {
     /// The bridge's file: the UDP port the RTnet server streams to, byte order, rate, the
     /// CX1 → C rotation and the marker map.
-    #[arg(long, default_value = "config/coda.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("coda.toml"))]
     pub config: PathBuf,
     /// Service-name prefix (processes that talk share it).
     #[arg(long, default_value = "robcap")]
@@ -31,7 +31,7 @@ pub struct SimArgs {
     #[command(flatten)]
     pub mocap: super::sim::MocapArgs,
     /// The bridge's file (where to send, the CX1 → C rotation, the device ID).
-    #[arg(long, default_value = "config/coda.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("coda.toml"))]
     pub coda: PathBuf,
     /// The byte order of the datagrams (the SDK's is big).
     #[arg(long, value_enum, default_value = "big")]

@@ -14,7 +14,7 @@ pub enum ClockArg {
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Rig file (robot, Mocap, mount, base, and the robot cycle the daemon ticks at).
-    #[arg(long, default_value = "config/rig.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub config: PathBuf,
     /// Follow-controller settings (default: the built-in values of config/follow.toml).
     #[arg(long, value_name = "FILE")]

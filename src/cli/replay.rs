@@ -125,7 +125,7 @@ pub struct Args {
     /// Speed of a synthetic sprint (m/s).
     #[arg(long, default_value_t = 2.5, allow_negative_numbers = true)]
     pub speed: f64,
-    /// Rig file (its cycle_ms is the tick). Default: config/rig.toml; with --log, the rig the
+    /// Rig file (its cycle_ms is the tick). Default: config/rig.toml (in the working folder, else robcap's source tree); with --log, the rig the
     /// log's header names.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -197,9 +197,9 @@ pub fn run(a: &Args) -> CliResult {
         return Ok(());
     }
     let rig = crate::config::rig::load_rig(
-        a.config
-            .as_deref()
-            .unwrap_or(std::path::Path::new("config/rig.toml")),
+        &a.config
+            .clone()
+            .unwrap_or_else(|| crate::config::default_file("rig.toml")),
     )?;
     let Some(out_dir) = a.out.clone() else {
         return Err(CliError::flag(

@@ -8,10 +8,10 @@ use crate::io::rsi::AXES;
 #[derive(clap::Args, Debug)]
 pub struct DriverArgs {
     /// The RSI file: where the controller's packets come from and how they are answered.
-    #[arg(long, default_value = "config/rsi.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("rsi.toml"))]
     pub config: PathBuf,
     /// Rig file (the robot's limits and the cycle the daemon plans for).
-    #[arg(long, default_value = "config/rig.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub rig: PathBuf,
     /// Service-name prefix (processes that talk share it).
     #[arg(long, default_value = "robcap")]
@@ -25,10 +25,10 @@ pub struct DriverArgs {
 #[derive(clap::Args, Debug)]
 pub struct SimArgs {
     /// The RSI file of the driver to talk to (its address and correction mode).
-    #[arg(long, default_value = "config/rsi.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("rsi.toml"))]
     pub config: PathBuf,
     /// Rig file (joint limits, start pose, cycle).
-    #[arg(long, default_value = "config/rig.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub rig: PathBuf,
     /// The RSI cycle (ms): 4 (#IPO_FAST) or 12 (#IPO); default the rig's cycle_ms.
     #[arg(long, value_name = "MS")]

@@ -8,7 +8,7 @@ use crate::ipc::messages::JOINTS;
 #[derive(clap::Args, Debug)]
 pub struct DriverArgs {
     /// Rig file (its cycle_ms is the driver's cycle).
-    #[arg(long, default_value = "config/rig.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub config: PathBuf,
     /// Service-name prefix (processes that talk share it).
     #[arg(long, default_value = "robcap")]
@@ -34,7 +34,7 @@ pub struct DriverArgs {
 #[derive(clap::Args, Debug)]
 pub struct MocapArgs {
     /// Rig file (the Mocap model, mount and base).
-    #[arg(long, default_value = "config/rig.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub config: PathBuf,
     /// Service-name prefix (processes that talk share it).
     #[arg(long, default_value = "robcap")]

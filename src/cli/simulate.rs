@@ -37,7 +37,7 @@ pub struct DatasetArgs {
 #[derive(clap::Args, Debug)]
 pub struct HandEyeArgs {
     /// Rig file: its mount and base are the truth, slightly perturbed.
-    #[arg(long, default_value = "config/rig.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub config: PathBuf,
     /// Output CSV.
     #[arg(long)]

@@ -57,7 +57,7 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     pub follow: Option<PathBuf>,
     /// Rig file.
-    #[arg(long, default_value = "config/rig.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub config: PathBuf,
     /// The recordings' up axis.
     #[arg(long, value_enum, default_value = "z")]

@@ -8,7 +8,7 @@ use crate::pipeline::volume::{analyse, render, write_views, VolumeOptions};
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Rig file (robot, Mocap, mount, base).
-    #[arg(long, default_value = "config/rig.toml")]
+    #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub config: PathBuf,
     /// Output folder.
     #[arg(long)]

@@ -74,6 +74,20 @@ impl ConfigError {
     }
 }
 
+/// The default of a `--config`-style flag: `config/NAME` in the working folder when there is
+/// one (a checkout), else the copy in the source tree robcap was built from — so a command
+/// run from another folder still finds the shipped rig. `--help` shows which one it is.
+pub fn default_file(name: &str) -> std::path::PathBuf {
+    let here = Path::new("config").join(name);
+    if here.exists() {
+        here
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("config")
+            .join(name)
+    }
+}
+
 /// Reads `path` as TOML into `T`.
 pub fn load_toml<T: DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
     parse_toml(&read_text(path)?, path)

@@ -27,11 +27,10 @@ pub struct DemoReport {
 
 /// The folder of `rig.toml` and `follow.toml`: `config/` here, else the crate's own.
 pub fn config_dir() -> PathBuf {
-    if Path::new("config/rig.toml").exists() {
-        PathBuf::from("config")
-    } else {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config")
-    }
+    crate::config::default_file("rig.toml")
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
 }
 
 /// Runs the closed loop over shared memory on the bundled recording, writing into `out`.
