@@ -645,9 +645,48 @@ struct Run {
     unsolved: usize,
 }
 
+/// Progress on a long plan, logged at most every [`Progress::EVERY_S`] of wall time (so a
+/// short plan says nothing), with the time left extrapolated from the work done.
+struct Progress {
+    what: &'static str,
+    start: std::time::Instant,
+    last: std::time::Instant,
+}
+
+impl Progress {
+    const EVERY_S: f64 = 5.0;
+
+    fn new(what: &'static str) -> Self {
+        let now = std::time::Instant::now();
+        Progress {
+            what,
+            start: now,
+            last: now,
+        }
+    }
+
+    /// `done` of `total` units of work (SCP steps, or seconds of recording planned).
+    fn report(&mut self, done: f64, total: f64, unit: &str) {
+        if self.last.elapsed().as_secs_f64() < Self::EVERY_S || done <= 0.0 {
+            return;
+        }
+        self.last = std::time::Instant::now();
+        let elapsed = self.start.elapsed().as_secs_f64();
+        let left = elapsed / done * (total - done).max(0.0);
+        let tenth = |x: f64| (x * 10.0).round() / 10.0;
+        tracing::info!(
+            "{}: {} of {} {unit}, {elapsed:.0} s so far, about {left:.0} s left",
+            self.what,
+            tenth(done),
+            tenth(total)
+        );
+    }
+}
+
 /// Sequential convex programming from `s` with the control points `pins` fixed; `None` if
 /// no step made the start feasible. `feasible`: the start is inside the limits' constraints
-/// already (else the first step, with a wide trust region, projects it).
+/// already (else the first step, with a wide trust region, projects it). `progress` is
+/// called after each step with the steps done.
 #[allow(clippy::too_many_arguments)]
 fn optimise(
     rig: &Rig,
@@ -658,6 +697,7 @@ fn optimise(
     o: &OracleOptions,
     pins: &[Joints],
     mut feasible: bool,
+    mut progress: impl FnMut(usize),
 ) -> Option<Run> {
     let j0 = objective(rig, &s, samples, faces, o.outside_weight);
     let mut j = j0;
@@ -698,6 +738,7 @@ fn optimise(
                 }
             }
         }
+        progress(its);
     }
     feasible.then_some(Run {
         spline: s,
@@ -737,10 +778,19 @@ pub fn plan(
     }
     let pins = vec![rig.start_q; pinned(o)];
     let mut best: Option<(f64, Spline, OracleReport)> = None;
-    for (name, s) in starts {
+    let total = (starts.len() * o.iterations) as f64;
+    let mut progress = Progress::new("oracle");
+    for (k, (name, s)) in starts.into_iter().enumerate() {
         // standing still is inside every bound; the controller's knot samples need not be
         let feasible = within_bounds(rig, cfg, o, &s);
-        let Some(run) = optimise(rig, cfg, s, &samples, &faces, o, &pins, feasible) else {
+        let done_before = k * o.iterations;
+        let Some(run) = optimise(rig, cfg, s, &samples, &faces, o, &pins, feasible, |i| {
+            progress.report(
+                (done_before + i) as f64,
+                total,
+                "SCP steps (fewer if it converges)",
+            )
+        }) else {
             continue;
         };
         let (s, j0, j, its, unsolved) = (run.spline, run.j0, run.j, run.iterations, run.unsolved);
@@ -812,7 +862,13 @@ pub fn plan_receding(
     // the last prediction: (time, position, velocity)
     let mut prediction: Option<(f64, Vector3<f64>, Vector3<f64>)> = None;
     let (mut iterations, mut unsolved, mut j0_sum, mut j_sum) = (0, 0, 0.0, 0.0);
+    let mut progress = Progress::new("receding-horizon planner");
     for span in 0..spans {
+        progress.report(
+            span as f64 * h,
+            spans as f64 * h,
+            "s of the recording planned",
+        );
         let t0 = span as f64 * h;
         if let Some(p) = truth_at(traj, t0) {
             let back = window_s.min(t0);
@@ -841,7 +897,7 @@ pub fn plan_receding(
             // the warm start is the last plan one knot on: projected first only if its
             // appended end breaks a bound (a projection is kept even where it is worse)
             let feasible = within_bounds(rig, cfg, o, &s);
-            if let Some(run) = optimise(rig, cfg, s, &samples, &faces, o, &pins, feasible) {
+            if let Some(run) = optimise(rig, cfg, s, &samples, &faces, o, &pins, feasible, |_| {}) {
                 iterations += run.iterations;
                 unsolved += run.unsolved;
                 j0_sum += run.j0;
