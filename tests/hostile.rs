@@ -1263,3 +1263,54 @@ fn l6_an_acquisition_without_a_usable_plate_pose_is_rejected() {
         report["acquisitions"]
     );
 }
+
+/// A followed marker that no frame has: the error names the file and the marker (or the
+/// centroid's markers), for replay and tune alike, and nothing is written.
+#[test]
+fn a_marker_never_present_is_named_with_its_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("empty_wrist.csv");
+    std::fs::write(
+        &csv,
+        "frame,time,W_x,W_y,W_z,V_x,V_y,V_z\n0,0,,,,1,2,3\n1,0.01,,,,1,2,3\n2,0.02,,,,4,5,6\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    refused(
+        &[
+            "replay",
+            "--trajectory",
+            s(&csv),
+            "--marker",
+            "W",
+            "--out",
+            s(&out),
+        ],
+        "empty_wrist.csv: marker W is never present",
+    );
+    refused(
+        &[
+            "replay",
+            "--trajectory",
+            s(&csv),
+            "--marker",
+            "V,W",
+            "--out",
+            s(&out),
+        ],
+        "empty_wrist.csv: the centroid of V, W is never present",
+    );
+    refused(
+        &[
+            "tune",
+            "--trajectories",
+            s(&csv),
+            "--marker",
+            "W",
+            "--out",
+            s(&out),
+        ],
+        "empty_wrist.csv: marker W is never present",
+    );
+    assert!(!out.exists());
+}

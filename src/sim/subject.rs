@@ -295,6 +295,11 @@ pub enum SubjectError {
     NoMarker,
     #[error("the followed marker is never present in the subject's path")]
     NeverPresent,
+    #[error("{}: {} never present (no frame has {})", path.display(), if markers.len() == 1 { format!("marker {} is", markers[0]) } else { format!("the centroid of {} is", markers.join(", ")) }, if markers.len() == 1 { "it" } else { "all of them" })]
+    NeverPresentIn {
+        path: std::path::PathBuf,
+        markers: Vec<String>,
+    },
 }
 
 /// Where a subject's first present sample goes in F: given, or the nominal volume's centre
@@ -329,5 +334,11 @@ pub fn load_placed(
         path: path.to_path_buf(),
         source,
     })?;
-    placed(rig, raw, place_at)
+    placed(rig, raw, place_at).map_err(|e| match e {
+        SubjectError::NeverPresent => SubjectError::NeverPresentIn {
+            path: path.to_path_buf(),
+            markers: markers.to_vec(),
+        },
+        e => e,
+    })
 }
