@@ -1314,3 +1314,61 @@ fn a_marker_never_present_is_named_with_its_file() {
     );
     assert!(!out.exists());
 }
+
+/// `tune --weights`: every weight of `[score]` is checked when loaded — a NaN, infinite or
+/// negative one (which would reward what it should penalise) is refused by file, table and
+/// key before any work.
+#[test]
+fn tune_weights_are_checked_when_loaded() {
+    let shipped =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/tune.toml")).unwrap();
+    let cases = [
+        (
+            "in_nominal = 1.0",
+            "in_nominal = nan",
+            "[score] in_nominal = NaN",
+        ),
+        (
+            "oscillation = 0.05",
+            "oscillation = -1",
+            "[score] oscillation = -1",
+        ),
+        (
+            "behind_still_inside = 10.0",
+            "behind_still_inside = inf",
+            "[score] behind_still_inside = inf",
+        ),
+        (
+            "aggressive_above = 0.9",
+            "aggressive_above = 1.5",
+            "[score] aggressive_above = 1.5",
+        ),
+    ];
+    for (from, to, needle) in cases {
+        let dir = tempfile::tempdir().unwrap();
+        let w = dir.path().join("weights.toml");
+        assert!(shipped.contains(from), "{from:?} not in tune.toml");
+        std::fs::write(&w, shipped.replacen(from, to, 1)).unwrap();
+        let out = dir.path().join("out");
+        let t = refused(
+            &[
+                "tune",
+                "--synthetic",
+                "jump",
+                "--duration",
+                "0.5",
+                "--marker",
+                "W",
+                "--budget",
+                "2",
+                "--weights",
+                s(&w),
+                "--out",
+                s(&out),
+            ],
+            needle,
+        );
+        assert!(t.contains("weights.toml"), "{t}");
+        assert!(!out.exists(), "{to}: wrote {out:?}");
+    }
+}

@@ -213,7 +213,11 @@ pub fn run(a: &Args) -> CliResult {
     let base_cfg = crate::config::follow::load_follow_or_default(a.follow.as_deref())?;
     let base = base_cfg.settings();
     let weights = match &a.weights {
-        Some(p) => crate::config::load_toml::<WeightsFile>(p)?.score,
+        Some(p) => {
+            let w = crate::config::load_toml::<WeightsFile>(p)?.score;
+            w.check(p)?;
+            w
+        }
         None => Weights::default(),
     };
     let train_files = recordings(&a.trajectories, "--trajectories")?;

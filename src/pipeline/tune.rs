@@ -118,6 +118,46 @@ impl Default for Weights {
     }
 }
 
+impl Weights {
+    /// Every weight finite and in [0, 1e6] (a negative one would reward what it should
+    /// penalise), `aggressive_above` in [0, 1] (a fraction of the limits); `path` is the file
+    /// they came from, for the error.
+    pub fn check(&self, path: &std::path::Path) -> Result<(), crate::config::ConfigError> {
+        let weights = [
+            ("in_nominal", self.in_nominal),
+            ("centring_mean_m", self.centring_mean_m),
+            ("centring_p95_m", self.centring_p95_m),
+            ("visible", self.visible),
+            ("aggressiveness", self.aggressiveness),
+            ("near_limits", self.near_limits),
+            ("oscillation", self.oscillation),
+            ("behind_still_inside", self.behind_still_inside),
+            ("behind_still_centring", self.behind_still_centring),
+        ];
+        for (key, v) in weights {
+            if !(0.0..=1e6).contains(&v) {
+                return Err(crate::config::ConfigError::invalid(
+                    path,
+                    "score",
+                    key,
+                    v,
+                    "a weight must be finite and in [0, 1e6]",
+                ));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.aggressive_above) {
+            return Err(crate::config::ConfigError::invalid(
+                path,
+                "score",
+                "aggressive_above",
+                self.aggressive_above,
+                "a fraction of the limits, in [0, 1]",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// A recording to tune on: its name, the subject placed in F, and (optionally) the oracle's
 /// in-nominal fraction on it.
 pub struct Case {
@@ -426,6 +466,7 @@ mod tests {
         }
         let f: File = toml::from_str(include_str!("../../config/tune.toml")).unwrap();
         assert_eq!(f.score, Weights::default());
+        assert!(f.score.check(std::path::Path::new("tune.toml")).is_ok());
     }
 
     #[test]
