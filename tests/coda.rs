@@ -139,6 +139,12 @@ fn exposures_are_true_and_no_frame_is_lost() {
     let frames = truth["frames"].as_u64().unwrap();
     assert_eq!(b["frames"].as_u64().unwrap(), frames, "{b}\n{truth}");
     assert_eq!(b["malformed"], 0);
+    // the marker map as config/coda.toml gives it
+    assert_eq!(
+        b["markers"],
+        serde_json::json!([{"slot": 0, "id": 1, "label": "Daphnee:WRIST"}]),
+        "{b}"
+    );
     let t0 = truth["first_exposure_ns"].as_u64().unwrap();
     let mut checked = 0;
     for (seq, exposure) in &seen {

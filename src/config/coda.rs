@@ -145,6 +145,26 @@ pub fn load_coda(path: &Path) -> Result<CodaConfig, ConfigError> {
                 "each ID once",
             ));
         }
+        // the label names the slot in the bridge's log and summary: it must tell slots apart
+        if m.label.trim().is_empty()
+            || m.label.chars().count() > 64
+            || m.label.chars().any(char::is_control)
+        {
+            return Err(bad(
+                &format!("marker #{}", k + 1),
+                "label",
+                &format!("{:?}", m.label),
+                "1 to 64 printable characters",
+            ));
+        }
+        if f.marker[..k].iter().any(|o| o.label == m.label) {
+            return Err(bad(
+                &format!("marker #{}", k + 1),
+                "label",
+                &m.label,
+                "each label once",
+            ));
+        }
     }
     let [r, p, y] = f.rotation_rpy_deg.map(f64::to_radians);
     Ok(CodaConfig {
@@ -190,6 +210,12 @@ mod tests {
             ("latency_ms = 10.0", "latency_ms = -1.0", "latency_ms"),
             ("unit = 0", "unit = 9", "unit"),
             ("id = 1", "id = 0", "id"),
+            ("label = \"Daphnee:WRIST\"", "label = \" \"", "label"),
+            (
+                "label = \"Daphnee:WRIST\"",
+                "label = \"Daphnee:WRIST\"\n[[marker]]\nid = 2\nlabel = \"Daphnee:WRIST\"",
+                "each label once",
+            ),
             (
                 "byte_order = \"auto\"",
                 "byte_order = \"middle\"",

@@ -35,6 +35,17 @@ pub struct BridgeSummary {
     /// Host ns at tick 0 (before the latency), and the device clock's drift (ppm).
     pub clock_offset_ns: Option<f64>,
     pub clock_drift_ppm: Option<f64>,
+    /// The marker map: slot k of `MarkerFrame` is CX1 marker `id`, named `label`; slot 0 is
+    /// the one followed.
+    pub markers: Vec<SlotSummary>,
+}
+
+/// One slot of the marker map in [`BridgeSummary`].
+#[derive(Debug, Clone, Serialize)]
+pub struct SlotSummary {
+    pub slot: usize,
+    pub id: u16,
+    pub label: String,
 }
 
 fn udp_error(what: &str, addr: impl std::fmt::Display) -> impl FnOnce(std::io::Error) -> IpcError {
@@ -105,6 +116,10 @@ pub fn run_bridge(
     let node = node("robcap-coda-bridge")?;
     let mut bridge = Bridge::new(cfg.clone(), 1 << 20);
     tracing::info!(listen = %cfg.listen, server = %cfg.server, rate_hz = cfg.rate_hz, order = ?cfg.byte_order, prefix, "CODA bridge ready");
+    for (slot, (id, label)) in cfg.markers.iter().enumerate() {
+        let role = if slot == 0 { " (followed)" } else { "" };
+        tracing::info!("marker slot {slot}{role}: CX1 marker {id}, {label}");
+    }
     let mut out: Option<
         iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, MarkerFrame, ()>,
     > = None;
@@ -184,6 +199,16 @@ pub fn run_bridge(
         receipt_to_publish_us: percentiles(&mut publish_us),
         clock_offset_ns: offset,
         clock_drift_ppm: drift,
+        markers: cfg
+            .markers
+            .iter()
+            .enumerate()
+            .map(|(slot, (id, label))| SlotSummary {
+                slot,
+                id: *id,
+                label: label.clone(),
+            })
+            .collect(),
     };
     tracing::info!(
         datagrams = s.counts.datagrams,
