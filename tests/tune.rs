@@ -152,6 +152,39 @@ fn tune_refuses_validation_on_a_training_recording_and_unknown_markers() {
     assert!(e.contains("NOSE") && e.contains("Vicon.c3d"), "{e}");
 }
 
+/// `--marker` names a marker in recordings: needed with --trajectories or --validate, not
+/// for synthetic subjects alone.
+#[test]
+fn the_marker_is_asked_for_only_with_recordings() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let o = robcap(&[
+        "tune",
+        "--synthetic",
+        "jump",
+        "--duration",
+        "0.5",
+        "--budget",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("best.toml").exists());
+    for recordings in [
+        &["--trajectories", "data/Vicon.c3d"][..],
+        &["--synthetic", "jump", "--validate", "data/Vicon.c3d"][..],
+    ] {
+        let mut args = vec!["tune"];
+        args.extend_from_slice(recordings);
+        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        let o = robcap(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains("--marker"), "{args:?}: {e}");
+    }
+}
+
 #[test]
 fn synthetic_validation_subjects_are_other_subjects_than_the_training_ones() {
     let dir = tempfile::tempdir().unwrap();

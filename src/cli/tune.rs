@@ -11,7 +11,13 @@ use crate::pipeline::tune::{params, score, search, Case, Scored, Weights};
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Recordings to tune on (C3D or CSV files, or folders of them).
-    #[arg(long, num_args = 1.., required_unless_present = "synthetic", value_name = "FILE_OR_DIR")]
+    #[arg(
+        long,
+        num_args = 1..,
+        required_unless_present = "synthetic",
+        requires = "marker",
+        value_name = "FILE_OR_DIR"
+    )]
     pub trajectories: Vec<PathBuf>,
     /// Synthetic subjects to tune on as well (as `replay --synthetic`), each `--duration`
     /// long, seeded by --seed.
@@ -24,7 +30,7 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', num_args = 1.., default_value = "2.5")]
     pub speed: Vec<f64>,
     /// Recordings kept apart for validation (scored, never tuned on).
-    #[arg(long, num_args = 1.., value_name = "FILE_OR_DIR")]
+    #[arg(long, num_args = 1.., requires = "marker", value_name = "FILE_OR_DIR")]
     pub validate: Vec<PathBuf>,
     /// Synthetic subjects kept apart for validation, each `--duration` long, at
     /// `--validate-speed`, seeded by --seed + 1: other subjects of the same kinds than
@@ -36,8 +42,8 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', num_args = 1..)]
     pub validate_speed: Vec<f64>,
     /// The marker to follow in each recording: the first of these labels it has (a label
-    /// matches with or without a subject prefix).
-    #[arg(long, value_delimiter = ',', num_args = 1.., required = true, value_name = "LABEL")]
+    /// matches with or without a subject prefix). Needed with --trajectories or --validate.
+    #[arg(long, value_delimiter = ',', num_args = 1.., value_name = "LABEL")]
     pub marker: Vec<String>,
     /// How many candidate configurations to evaluate (each a replay of every training
     /// recording).
