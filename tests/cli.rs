@@ -239,3 +239,140 @@ fn the_default_rig_is_found_from_any_folder() {
     let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/config/rig.toml");
     assert!(text(&help).contains(shipped), "{}", text(&help));
 }
+
+/// A flag that would do nothing for the subject given is refused, not ignored: a speed for a
+/// subject that is not a sprint, a marker or an up axis for a synthetic subject, a duration
+/// or speed for a recording, and the simulation's flags with --log.
+#[test]
+fn flags_that_would_do_nothing_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let out = out.to_str().unwrap();
+    let vicon = concat!(env!("CARGO_MANIFEST_DIR"), "/data/Vicon.c3d");
+    let cases: &[(&[&str], i32, &str)] = &[
+        (
+            &[
+                "replay",
+                "--synthetic",
+                "walk",
+                "--speed",
+                "3",
+                "--out",
+                out,
+            ],
+            1,
+            "--speed 3: a synthetic Walk has no speed",
+        ),
+        (
+            &[
+                "replay",
+                "--synthetic",
+                "jump",
+                "--marker",
+                "W",
+                "--out",
+                out,
+            ],
+            2,
+            "cannot be used with",
+        ),
+        (
+            &["replay", "--synthetic", "run", "--up", "y", "--out", out],
+            2,
+            "cannot be used with",
+        ),
+        (
+            &[
+                "replay",
+                "--trajectory",
+                vicon,
+                "--marker",
+                "WRIST",
+                "--duration",
+                "5",
+                "--out",
+                out,
+            ],
+            2,
+            "cannot be used with",
+        ),
+        (
+            &[
+                "replay",
+                "--trajectory",
+                vicon,
+                "--marker",
+                "WRIST",
+                "--speed",
+                "3",
+                "--out",
+                out,
+            ],
+            2,
+            "cannot be used with",
+        ),
+        (
+            &["replay", "--log", "session.log", "--oracle"],
+            2,
+            "cannot be used with",
+        ),
+        (
+            &[
+                "replay",
+                "--log",
+                "session.log",
+                "--follow",
+                "config/follow.toml",
+            ],
+            2,
+            "cannot be used with",
+        ),
+        (
+            &[
+                "tune",
+                "--synthetic",
+                "walk,jump",
+                "--speed",
+                "3",
+                "--out",
+                out,
+            ],
+            1,
+            "--speed 3: no synthetic subject is a sprint",
+        ),
+        (
+            &[
+                "tune",
+                "--synthetic",
+                "sprint-away",
+                "--validate-synthetic",
+                "walk",
+                "--validate-speed",
+                "3",
+                "--out",
+                out,
+            ],
+            1,
+            "--validate-speed 3: no subject of --validate-synthetic is a sprint",
+        ),
+    ];
+    for (args, code, needle) in cases {
+        let o = robcap(args);
+        let t = text(&o);
+        assert_eq!(o.status.code(), Some(*code), "{args:?}: {t}");
+        assert!(t.contains(needle), "{args:?}: expected {needle:?} in {t}");
+    }
+    assert!(!std::path::Path::new(out).exists());
+    // the sprint's speed is still the sprint's, and the default stays 2.5 m/s
+    let run = |extra: &[&str], name: &str| {
+        let o = dir.path().join(name);
+        let mut args = vec!["replay", "--synthetic", "sprint-away", "--duration", "1"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", o.to_str().unwrap()]);
+        let r = robcap(&args);
+        assert!(r.status.success(), "{}", text(&r));
+        std::fs::read(o.join("ticks.csv")).unwrap()
+    };
+    assert_eq!(run(&[], "default"), run(&["--speed", "2.5"], "given"));
+    assert_ne!(run(&[], "default"), run(&["--speed", "4"], "faster"));
+}

@@ -10,6 +10,9 @@ use crate::config::follow::load_follow_or_default;
 use crate::sim::closed_loop::LoopOptions;
 use crate::sim::subject::{load_placed, long_walk, placed, reaching, run as running, Trajectory};
 
+/// A synthetic sprint's speed when `--speed` is not given (m/s).
+pub const DEFAULT_SPRINT_SPEED: f64 = 2.5;
+
 #[derive(ValueEnum, Clone, Copy, Debug)]
 pub enum SyntheticArg {
     Walk,
@@ -110,21 +113,29 @@ pub struct Args {
     #[arg(long, value_name = "FILE", required_unless_present_any = ["synthetic", "log"], conflicts_with_all = ["synthetic", "log"])]
     pub trajectory: Option<PathBuf>,
     /// The marker to follow; several (comma-separated) follow their centroid.
-    #[arg(long, value_delimiter = ',', required_unless_present_any = ["synthetic", "log"])]
+    #[arg(long, value_delimiter = ',', required_unless_present_any = ["synthetic", "log"], conflicts_with = "synthetic")]
     pub marker: Vec<String>,
     /// Instead: run a daemon's session log back through the controller and check that it
-    /// reproduces the daemon's set-points bit for bit (with the rig of --config).
-    #[arg(long, value_name = "LOG", conflicts_with = "synthetic")]
+    /// reproduces the daemon's set-points bit for bit (with the rig of --config; the follow
+    /// settings, the subject and the robot are the log's, so the flags that set them for a
+    /// simulated replay cannot be given with it).
+    #[arg(long, value_name = "LOG", conflicts_with_all = ["synthetic", "marker", "duration", "speed", "follow", "out", "up", "place_at", "yaw_deg", "servo_lag_ms", "seed", "oracle"])]
     pub log: Option<PathBuf>,
     /// A synthetic subject instead of a recording.
     #[arg(long, value_enum)]
     pub synthetic: Option<SyntheticArg>,
-    /// Duration of a synthetic subject (s), at most 3600.
-    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
+    /// Duration of a synthetic subject (s), at most 3600 (a recording lasts as long as it
+    /// does).
+    #[arg(
+        long,
+        default_value_t = 30.0,
+        allow_negative_numbers = true,
+        conflicts_with = "trajectory"
+    )]
     pub duration: f64,
-    /// Speed of a synthetic sprint (m/s).
-    #[arg(long, default_value_t = 2.5, allow_negative_numbers = true)]
-    pub speed: f64,
+    /// Speed of a synthetic sprint (m/s) [default: 2.5]; only the sprints have one.
+    #[arg(long, allow_negative_numbers = true, conflicts_with = "trajectory")]
+    pub speed: Option<f64>,
     /// Rig file (its cycle_ms is the tick). Default: config/rig.toml (in the working folder, else robcap's source tree); with --log, the rig the
     /// log's header names.
     #[arg(long)]
@@ -135,8 +146,8 @@ pub struct Args {
     /// Output folder.
     #[arg(long, required_unless_present = "log")]
     pub out: Option<PathBuf>,
-    /// The recording's up axis.
-    #[arg(long, value_enum, default_value = "z")]
+    /// The recording's up axis (a synthetic subject is z-up).
+    #[arg(long, value_enum, default_value = "z", conflicts_with = "synthetic")]
     pub up: UpArg,
     /// Put the first valid sample here (x,y,z in m, fixed frame) instead of at the centre of
     /// the nominal volume with the bar at its start pose.
@@ -254,8 +265,19 @@ pub fn run(a: &Args) -> CliResult {
                     "is shorter than two samples at 250 Hz",
                 ));
             }
-            SyntheticArg::check_speed("--speed", a.speed)?;
-            let t = kind.trajectory(&rig, a.duration, a.speed, a.seed);
+            let speed = match a.speed {
+                Some(v) if !kind.is_sprint() => {
+                    return Err(CliError::flag(
+                        "--speed",
+                        v,
+                        format!("a synthetic {kind:?} has no speed: only the sprints do"),
+                    ))
+                }
+                Some(v) => v,
+                None => DEFAULT_SPRINT_SPEED,
+            };
+            SyntheticArg::check_speed("--speed", speed)?;
+            let t = kind.trajectory(&rig, a.duration, speed, a.seed);
             let yaw =
                 nalgebra::Isometry3::rotation(nalgebra::Vector3::z() * a.yaw_deg.to_radians());
             let turned = Trajectory {

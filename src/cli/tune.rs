@@ -26,8 +26,9 @@ pub struct Args {
     /// Duration of each synthetic subject (s).
     #[arg(long, default_value_t = 20.0)]
     pub duration: f64,
-    /// Speeds of the synthetic sprints (m/s): each sprint kind at each of them.
-    #[arg(long, value_delimiter = ',', num_args = 1.., default_value = "2.5")]
+    /// Speeds of the synthetic sprints (m/s): each sprint kind at each of them [default:
+    /// 2.5]. Only the sprints have one.
+    #[arg(long, value_delimiter = ',', num_args = 1..)]
     pub speed: Vec<f64>,
     /// Recordings kept apart for validation (scored, never tuned on).
     #[arg(long, num_args = 1.., requires = "marker", value_name = "FILE_OR_DIR")]
@@ -243,18 +244,46 @@ pub fn run(a: &Args) -> CliResult {
             "must be in (0.1, 3600] s",
         ));
     }
+    let sprints = |kinds: &[super::replay::SyntheticArg]| kinds.iter().any(|k| k.is_sprint());
+    // --speed is the validation sprints' too unless --validate-speed is given
+    let speed_used =
+        sprints(&a.synthetic) || (a.validate_speed.is_empty() && sprints(&a.validate_synthetic));
+    if let Some(v) = a.speed.first().filter(|_| !speed_used) {
+        return Err(CliError::flag(
+            "--speed",
+            v,
+            "no synthetic subject is a sprint: only the sprints have a speed",
+        ));
+    }
+    if let Some(v) = a
+        .validate_speed
+        .first()
+        .filter(|_| !sprints(&a.validate_synthetic))
+    {
+        return Err(CliError::flag(
+            "--validate-speed",
+            v,
+            "no subject of --validate-synthetic is a sprint: only the sprints have a speed",
+        ));
+    }
+    let default_speed = [super::replay::DEFAULT_SPRINT_SPEED];
+    let speed = if a.speed.is_empty() {
+        &default_speed[..]
+    } else {
+        &a.speed[..]
+    };
     train.extend(synthetic_cases(
         &rig,
         &a.synthetic,
         a.duration,
-        ("--speed", &a.speed[..]),
+        ("--speed", speed),
         a.seed,
         "",
     )?);
     let mut val = cases(&rig, &val_files, &a.marker, a.up)?;
     let val_seed = validation_seed(a.seed);
     let val_speeds = if a.validate_speed.is_empty() {
-        ("--speed", &a.speed[..])
+        ("--speed", speed)
     } else {
         ("--validate-speed", &a.validate_speed[..])
     };
