@@ -356,7 +356,27 @@ fn flags_that_would_do_nothing_are_refused() {
             "--validate-speed 3: no subject of --validate-synthetic is a sprint",
         ),
     ];
-    for (args, code, needle) in cases {
+    let more: &[(&[&str], i32, &str)] = &[
+        (
+            &["simulate-dataset", "--out", out, "--markers", "A,B,C,D"],
+            2,
+            "--subject",
+        ),
+        (
+            &[
+                "simulate-dataset",
+                "--out",
+                out,
+                "--subject",
+                vicon,
+                "--frames",
+                "10",
+            ],
+            2,
+            "cannot be used with",
+        ),
+    ];
+    for (args, code, needle) in cases.iter().chain(more) {
         let o = robcap(args);
         let t = text(&o);
         assert_eq!(o.status.code(), Some(*code), "{args:?}: {t}");

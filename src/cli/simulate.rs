@@ -13,8 +13,9 @@ pub struct DatasetArgs {
     /// Number of acquisitions.
     #[arg(long, default_value_t = 12)]
     pub acquisitions: usize,
-    /// Frames per acquisition (synthetic subject), 2 to 1 000 000.
-    #[arg(long, default_value_t = 1000)]
+    /// Frames per acquisition (synthetic subject), 2 to 1 000 000; a --subject recording
+    /// lasts as long as it does.
+    #[arg(long, default_value_t = 1000, conflicts_with = "subject")]
     pub frames: usize,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
@@ -26,7 +27,8 @@ pub struct DatasetArgs {
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "Daphnee:WRIST,Daphnee:STYLr,Daphnee:STYLu,Daphnee:INDEX"
+        default_value = "Daphnee:WRIST,Daphnee:STYLr,Daphnee:STYLu,Daphnee:INDEX",
+        requires = "subject"
     )]
     pub markers: Vec<String>,
     /// The plate's true angle AOB (degrees); dataset.toml says 90.
