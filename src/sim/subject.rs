@@ -295,11 +295,22 @@ pub enum SubjectError {
     NoMarker,
     #[error("the followed marker is never present in the subject's path")]
     NeverPresent,
-    #[error("{}: {} never present (no frame has {})", path.display(), if markers.len() == 1 { format!("marker {} is", markers[0]) } else { format!("the centroid of {} is", markers.join(", ")) }, if markers.len() == 1 { "it" } else { "all of them" })]
+    #[error("{}: {}", path.display(), never_present(markers))]
     NeverPresentIn {
         path: std::path::PathBuf,
         markers: Vec<String>,
     },
+}
+
+/// "marker W is never present (no frame has it)", or for a centroid, of all its markers.
+fn never_present(markers: &[String]) -> String {
+    match markers {
+        [one] => format!("marker {one} is never present (no frame has it)"),
+        _ => format!(
+            "the centroid of {} is never present (no frame has all of them)",
+            markers.join(", ")
+        ),
+    }
 }
 
 /// Where a subject's first present sample goes in F: given, or the nominal volume's centre
