@@ -356,36 +356,37 @@ fn tune_and_replay_measure_a_subject_against_the_same_oracle() {
     // the oracle is a local optimum of where its plan starts: tune must plan it as replay
     // does (from standing still and from the controller's own trajectory) for both to hold
     // a case to the same yardstick
+    // two subjects, whose oracles tune plans side by side: each must be its own
     let dir = tempfile::tempdir().unwrap();
-    let subject = [
-        "--synthetic",
-        "sprint-towards",
-        "--speed",
-        "2.5",
-        "--duration",
-        "12",
-        "--oracle",
-    ];
-    let mut tune = vec!["tune", "--marker", "WRIST", "--budget", "2", "--out"];
+    let common = ["--speed", "2.5", "--duration", "12", "--oracle"];
     let t = dir.path().join("t");
-    tune.push(t.to_str().unwrap());
-    tune.extend(subject);
+    let mut tune = vec!["tune", "--budget", "2", "--out", t.to_str().unwrap()];
+    tune.extend(["--synthetic", "sprint-towards,sprint-away"]);
+    tune.extend(common);
     let o = robcap(&tune);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let mut replay = vec!["replay", "--out"];
-    let r = dir.path().join("r");
-    replay.push(r.to_str().unwrap());
-    replay.extend(subject);
-    let o = robcap(&replay);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let read = |p: &std::path::Path| -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
     };
-    let tuned = &read(&t.join("report.json"))["oracle"]["synthetic SprintTowards 2.5 m/s"];
-    let replayed = &read(&r.join("summary.json"))["oracle"];
-    assert_eq!(
-        tuned["in_nominal_fraction"],
-        replayed["in_nominal_fraction"]
-    );
-    assert_eq!(tuned["centring_error_mm"], replayed["centring_error_mm"]);
+    let report = read(&t.join("report.json"));
+    for (kind, name) in [
+        ("sprint-towards", "synthetic SprintTowards 2.5 m/s"),
+        ("sprint-away", "synthetic SprintAway 2.5 m/s"),
+    ] {
+        let r = dir.path().join(kind);
+        let mut replay = vec!["replay", "--out", r.to_str().unwrap(), "--synthetic", kind];
+        replay.extend(common);
+        let o = robcap(&replay);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let tuned = &report["oracle"][name];
+        let replayed = &read(&r.join("summary.json"))["oracle"];
+        assert_eq!(
+            tuned["in_nominal_fraction"], replayed["in_nominal_fraction"],
+            "{name}"
+        );
+        assert_eq!(
+            tuned["centring_error_mm"], replayed["centring_error_mm"],
+            "{name}"
+        );
+    }
 }
