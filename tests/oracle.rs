@@ -434,3 +434,77 @@ fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("cannot be used with"), "{e}");
 }
+
+/// Ctrl-C while the oracle plans a long recording abandons the plan and loses nothing else:
+/// following's and standing still's results are written, the summary's `oracle_report`
+/// says `interrupted`, and there is no oracle figure or trajectory.
+#[test]
+fn ctrl_c_during_the_oracle_keeps_the_replay() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "replay",
+            "--synthetic",
+            "walk",
+            "--duration",
+            "60",
+            "--oracle",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let mut text = String::new();
+    // a 60 s walk takes tens of seconds to plan: the signal comes while it does
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        text += &line;
+        text.push('\n');
+        if line.starts_with("planning the oracle") {
+            break;
+        }
+    }
+    // SAFETY: kill(2) on our own child's pid
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    for line in lines {
+        text += &line.unwrap();
+        text.push('\n');
+    }
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?}: {text}");
+    assert!(text.contains("oracle interrupted (Ctrl-C)"), "{text}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["oracle_report"]["interrupted"], true, "{summary}");
+    assert!(summary.get("oracle").is_none(), "{summary}");
+    assert!(summary.get("follow_of_oracle").is_none(), "{summary}");
+    assert!(summary["in_nominal_fraction"].as_f64().unwrap() > 0.0);
+    assert!(out.join("ticks.csv").exists() && out.join("joints.png").exists());
+    assert!(!out.join("oracle_ticks.csv").exists());
+}
+
+/// `OracleOptions::stop` is asked as the plans go: asked yes, both planners come back
+/// marked interrupted after one step; never asked, not.
+#[test]
+fn a_stop_request_interrupts_both_planners() {
+    let rig = rig();
+    let (c, away) = centre_and_away(&rig);
+    let t = traj(100.0, 4.0, |t| c + away * 1.5 * t);
+    let cfg = FollowConfig::default();
+    let stop = OracleOptions {
+        stop: Some(|| true),
+        ..OracleOptions::default()
+    };
+    let (_, rep) = plan(&rig, &cfg, &t, None, &stop);
+    assert!(rep.interrupted && rep.iterations <= 1, "{rep:?}");
+    let (_, rep) = plan_receding(&rig, &cfg, &t, &stop, 1.0);
+    assert!(rep.interrupted && rep.iterations == 0, "{rep:?}");
+    let (_, rep) = plan(&rig, &cfg, &t, None, &OracleOptions::default());
+    assert!(!rep.interrupted && rep.iterations > 1, "{rep:?}");
+}

@@ -170,7 +170,9 @@ pub struct Args {
     /// Also plan the best the arm could do knowing the whole recording (an offline
     /// optimiser within every joint limit and the separation distance) and report it beside
     /// following and standing still (summary.json's `oracle`, same keys), with the
-    /// controller's time in the nominal volume as a fraction of the oracle's.
+    /// controller's time in the nominal volume as a fraction of the oracle's. Ctrl-C while
+    /// it plans abandons it and writes the rest (the summary's `oracle_report` then says
+    /// `interrupted`).
     #[arg(long)]
     pub oracle: bool,
     /// With --oracle: the causal oracle instead — the bar held at its start until the
@@ -325,9 +327,13 @@ pub fn run(a: &Args) -> CliResult {
     let mut oracle = None;
     if a.oracle {
         let t = std::time::Instant::now();
+        // Ctrl-C abandons the plan, and following's and standing still's results are
+        // still written
+        crate::ipc::handle_termination();
         let mut o = crate::pipeline::oracle::OracleOptions {
             mocap_seed: a.seed,
             receding_horizon_s: a.oracle_receding,
+            stop: Some(crate::ipc::termination_requested),
             ..Default::default()
         };
         match a.oracle_receding {
@@ -360,15 +366,13 @@ pub fn run(a: &Args) -> CliResult {
                 }
             }
         }
-        oracle = Some(crate::pipeline::replay::add_oracle(
-            &mut summary,
-            &rig,
-            &cfg,
-            &traj,
-            &follow,
-            &o,
-        ));
-        if let Some(r) = &summary.oracle_report {
+        oracle = crate::pipeline::replay::add_oracle(&mut summary, &rig, &cfg, &traj, &follow, &o);
+        if oracle.is_none() {
+            println!(
+                "oracle interrupted (Ctrl-C) after {:.1} s: writing following's and standing still's results without it (summary.json's oracle_report says interrupted)",
+                t.elapsed().as_secs_f64()
+            );
+        } else if let Some(r) = &summary.oracle_report {
             println!(
                 "oracle planned in {:.1} s: {} SCP steps from {} ({} knots, {} samples), objective {:.4} → {:.4}",
                 t.elapsed().as_secs_f64(),

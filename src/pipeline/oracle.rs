@@ -40,7 +40,7 @@ use crate::sim::mocap::MocapSim;
 use crate::sim::subject::Trajectory;
 
 /// The optimiser's settings.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct OracleOptions {
     /// Knot spacing of the B-spline (s).
     pub knot_s: f64,
@@ -64,6 +64,9 @@ pub struct OracleOptions {
     /// Instead of knowing the whole recording: re-plan at every knot over this horizon (s)
     /// from the past alone ([`plan_receding`]).
     pub receding_horizon_s: Option<f64>,
+    /// Asked after every SCP step (and before every re-plan): `true` abandons the plan,
+    /// which then comes back with [`OracleReport::interrupted`] set (Ctrl-C on a long one).
+    pub stop: Option<fn() -> bool>,
 }
 
 /// The receding-horizon planner predicts the subject at its mean velocity over this last
@@ -84,6 +87,7 @@ impl Default for OracleOptions {
             mocap_seed: 1,
             hold_until_s: 0.0,
             receding_horizon_s: None,
+            stop: None,
         }
     }
 }
@@ -110,6 +114,9 @@ pub struct OracleReport {
     /// The horizon re-planned at every knot (s), for the receding-horizon planner.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub receding_horizon_s: Option<f64>,
+    /// The plan was abandoned part-way (`OracleOptions::stop`): not the oracle.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub interrupted: bool,
 }
 
 /// The first time the subject is more than `threshold_m` from where it was first seen (s
@@ -643,6 +650,13 @@ struct Run {
     j: f64,
     iterations: usize,
     unsolved: usize,
+    /// Left part-way at `OracleOptions::stop`.
+    interrupted: bool,
+}
+
+/// Whether the caller asked the plan to stop (`OracleOptions::stop`).
+fn asked_to_stop(o: &OracleOptions) -> bool {
+    o.stop.is_some_and(|stop| stop())
 }
 
 /// Progress on a long plan, logged at most every [`Progress::EVERY_S`] of wall time (so a
@@ -702,7 +716,7 @@ fn optimise(
     let j0 = objective(rig, &s, samples, faces, o.outside_weight);
     let mut j = j0;
     let mut trust = o.trust_rad;
-    let (mut its, mut unsolved) = (0, 0);
+    let (mut its, mut unsolved, mut interrupted) = (0, 0, false);
     // the start must itself be inside the limits' constraints: a first step with a
     // wide trust region projects it (the controller's trajectory is within the limits
     // at the cycle but its knot samples need not be)
@@ -739,6 +753,10 @@ fn optimise(
             }
         }
         progress(its);
+        if asked_to_stop(o) {
+            interrupted = true;
+            break;
+        }
     }
     feasible.then_some(Run {
         spline: s,
@@ -746,6 +764,7 @@ fn optimise(
         j,
         iterations: its,
         unsolved,
+        interrupted,
     })
 }
 
@@ -793,6 +812,7 @@ pub fn plan(
         }) else {
             continue;
         };
+        let interrupted = run.interrupted;
         let (s, j0, j, its, unsolved) = (run.spline, run.j0, run.j, run.iterations, run.unsolved);
 
         let rep = OracleReport {
@@ -806,7 +826,11 @@ pub fn plan(
             unsolved_steps: unsolved,
             held_until_s: held(o),
             receding_horizon_s: None,
+            interrupted,
         };
+        if interrupted {
+            return (s, rep);
+        }
         if best.as_ref().is_none_or(|b| j < b.0) {
             best = Some((j, s, rep));
         }
@@ -829,6 +853,8 @@ pub fn plan(
                     unsolved_steps: 0,
                     held_until_s: held(o),
                     receding_horizon_s: None,
+                    // a start left before it was feasible ends here too
+                    interrupted: asked_to_stop(o),
                 },
             )
         }
@@ -863,7 +889,12 @@ pub fn plan_receding(
     let mut prediction: Option<(f64, Vector3<f64>, Vector3<f64>)> = None;
     let (mut iterations, mut unsolved, mut j0_sum, mut j_sum) = (0, 0, 0.0, 0.0);
     let mut progress = Progress::new("receding-horizon planner");
+    let mut interrupted = false;
     for span in 0..spans {
+        if asked_to_stop(o) {
+            interrupted = true;
+            break;
+        }
         progress.report(
             span as f64 * h,
             spans as f64 * h,
@@ -925,6 +956,7 @@ pub fn plan_receding(
             unsolved_steps: unsolved,
             held_until_s: 0.0,
             receding_horizon_s: Some(horizon_s),
+            interrupted,
         },
     )
 }

@@ -80,7 +80,8 @@ pub fn oracle_run(
     (r, m, report)
 }
 
-/// Adds the oracle ([`oracle_run`]) to a replay's summary.
+/// Adds the oracle ([`oracle_run`]) to a replay's summary; `None` if its plan was
+/// interrupted (`opts.stop`): then only its report, marked `interrupted`, is added.
 pub fn add_oracle(
     summary: &mut Summary,
     rig: &Rig,
@@ -88,13 +89,17 @@ pub fn add_oracle(
     traj: &Trajectory,
     follow: &LoopResult,
     opts: &crate::pipeline::oracle::OracleOptions,
-) -> LoopResult {
+) -> Option<LoopResult> {
     let (r, m, report) = oracle_run(rig, cfg, traj, follow, opts);
+    let interrupted = report.interrupted;
+    summary.oracle_report = Some(report);
+    if interrupted {
+        return None;
+    }
     summary.follow_of_oracle = (m.in_nominal_fraction > 0.0)
         .then(|| summary.follow.in_nominal_fraction / m.in_nominal_fraction);
     summary.oracle = Some(m);
-    summary.oracle_report = Some(report);
-    r
+    Some(r)
 }
 
 /// Reduces a run to its figures.
