@@ -136,8 +136,8 @@ pub struct Args {
     /// Speed of a synthetic sprint (m/s) [default: 2.5]; only the sprints have one.
     #[arg(long, allow_negative_numbers = true, conflicts_with = "trajectory")]
     pub speed: Option<f64>,
-    /// Rig file (its cycle_ms is the tick). Default: config/rig.toml (in the working folder, else robcap's source tree); with --log, the rig the
-    /// log's header names.
+    /// Rig file (its cycle_ms is the tick). Default: config/rig.toml (in the working
+    /// folder, else robcap's source tree); with --log, the rig the log's header names.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Follow-controller settings (default: the built-in values of config/follow.toml).
