@@ -798,18 +798,40 @@ pub fn plan(
     let pins = vec![rig.start_q; pinned(o)];
     let mut best: Option<(f64, Spline, OracleReport)> = None;
     let total = (starts.len() * o.iterations) as f64;
-    let mut progress = Progress::new("oracle");
-    for (k, (name, s)) in starts.into_iter().enumerate() {
-        // standing still is inside every bound; the controller's knot samples need not be
-        let feasible = within_bounds(rig, cfg, o, &s);
-        let done_before = k * o.iterations;
-        let Some(run) = optimise(rig, cfg, s, &samples, &faces, o, &pins, feasible, |i| {
-            progress.report(
-                (done_before + i) as f64,
-                total,
-                "SCP steps (fewer if it converges)",
-            )
-        }) else {
+    // the starts are independent: each optimised on its own core, taken in their order
+    let progress = std::sync::Mutex::new(Progress::new("oracle"));
+    let steps = std::sync::atomic::AtomicUsize::new(0);
+    let runs: Vec<(&str, Option<Run>)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = starts
+            .into_iter()
+            .map(|(name, s)| {
+                let (samples, faces, pins) = (&samples, &faces, &pins);
+                let (progress, steps) = (&progress, &steps);
+                let handle = scope.spawn(move || {
+                    // standing still is inside every bound; the controller's knot samples
+                    // need not be
+                    let feasible = within_bounds(rig, cfg, o, &s);
+                    optimise(rig, cfg, s, samples, faces, o, pins, feasible, |_| {
+                        let done = steps.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                        if let Ok(mut p) = progress.lock() {
+                            p.report(done as f64, total, "SCP steps (fewer if it converges)");
+                        }
+                    })
+                });
+                (name, handle)
+            })
+            .collect();
+        handles
+            .into_iter()
+            // a panic in a start's thread is the planner's, as it was on one thread
+            .map(|(name, h)| {
+                let run = h.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+                (name, run)
+            })
+            .collect()
+    });
+    for (name, run) in runs {
+        let Some(run) = run else {
             continue;
         };
         let interrupted = run.interrupted;
