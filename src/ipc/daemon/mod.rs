@@ -281,7 +281,7 @@ fn log_lines(rx: Receiver<Line>, robot_timeout_s: f64, log: Option<PathBuf>) {
             ),
             Notice::FastJointStates { gap_ns } => tracing::warn!(
                 gap_ms = gap_ns as f64 * 1e-6,
-                "joint states arrive faster than the robot cycle (cycle_ms of the rig file): taken as measurements, but the daemon ticks no faster than once per cycle"
+                "joint states arrive faster than the robot cycle (cycle_ms of the rig file): taken as measurements, but the daemon ticks no faster than once per cycle (a driver on another cycle, or two drivers on one --services prefix?)"
             ),
         }
     }
