@@ -54,8 +54,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Also plan the oracle on each recording and score time inside the nominal volume as a
-    /// fraction of the oracle's (slower: seconds per recording, the recordings planned on
-    /// every core).
+    /// fraction of the oracle's (slower: seconds per recording).
     #[arg(long)]
     pub oracle: bool,
     /// The score's weights (`[score]` table; default: config/tune.toml's values).
@@ -313,60 +312,28 @@ pub fn run(a: &Args) -> CliResult {
     let lag = a.servo_lag_ms * 1e-3;
     let mut oracle = serde_json::Map::new();
     if a.oracle {
-        // one oracle per case, pure and seconds each: planned on every core, reported in
-        // the cases' order
-        let planned = {
-            let all: Vec<&Case> = train.iter().chain(val.iter()).collect();
-            let next = std::sync::atomic::AtomicUsize::new(0);
-            let slots: Vec<std::sync::Mutex<Option<(crate::pipeline::replay::Metrics, f64)>>> =
-                all.iter().map(|_| std::sync::Mutex::new(None)).collect();
-            let workers = std::thread::available_parallelism()
-                .map_or(1, |n| n.get())
-                .min(all.len());
-            std::thread::scope(|scope| {
-                for _ in 0..workers {
-                    scope.spawn(|| loop {
-                        let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(c) = all.get(k) else { break };
-                        let t = std::time::Instant::now();
-                        // the same yardstick as `replay --oracle`: from standing still and
-                        // from the starting configuration's own trajectory
-                        let follow = crate::sim::closed_loop::run(
-                            &rig,
-                            &base_cfg,
-                            &c.traj,
-                            &crate::sim::closed_loop::LoopOptions {
-                                servo_lag_s: lag,
-                                ..Default::default()
-                            },
-                        );
-                        let (_, m, _) = crate::pipeline::replay::oracle_run(
-                            &rig,
-                            &base_cfg,
-                            &c.traj,
-                            &follow,
-                            &Default::default(),
-                        );
-                        let secs = t.elapsed().as_secs_f64();
-                        if let Ok(mut slot) = slots[k].lock() {
-                            *slot = Some((m, secs));
-                        }
-                    });
-                }
-            });
-            slots
-                .into_iter()
-                .map(|m| m.into_inner().ok().flatten())
-                .collect::<Vec<_>>()
-        };
-        for (c, r) in train.iter_mut().chain(val.iter_mut()).zip(planned) {
-            let Some((m, secs)) = r else {
-                return Err(CliError::flag(
-                    "--oracle",
-                    &c.name,
-                    "the oracle's planning thread failed",
-                ));
-            };
+        // each oracle plans its two starts on two cores (`oracle::plan`)
+        for c in train.iter_mut().chain(val.iter_mut()) {
+            let t = std::time::Instant::now();
+            // the same yardstick as `replay --oracle`: from standing still and from the
+            // starting configuration's own trajectory
+            let follow = crate::sim::closed_loop::run(
+                &rig,
+                &base_cfg,
+                &c.traj,
+                &crate::sim::closed_loop::LoopOptions {
+                    servo_lag_s: lag,
+                    ..Default::default()
+                },
+            );
+            let (_, m, _) = crate::pipeline::replay::oracle_run(
+                &rig,
+                &base_cfg,
+                &c.traj,
+                &follow,
+                &Default::default(),
+            );
+            let secs = t.elapsed().as_secs_f64();
             println!(
                 "oracle for {}: {:.3} inside the nominal volume ({secs:.1} s)",
                 c.name, m.in_nominal_fraction
