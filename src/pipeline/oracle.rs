@@ -700,7 +700,7 @@ impl Progress {
 /// Sequential convex programming from `s` with the control points `pins` fixed; `None` if
 /// no step made the start feasible. `feasible`: the start is inside the limits' constraints
 /// already (else the first step, with a wide trust region, projects it). `progress` is
-/// called after each step with the steps done.
+/// called after each step.
 #[allow(clippy::too_many_arguments)]
 fn optimise(
     rig: &Rig,
@@ -711,7 +711,7 @@ fn optimise(
     o: &OracleOptions,
     pins: &[Joints],
     mut feasible: bool,
-    mut progress: impl FnMut(usize),
+    mut progress: impl FnMut(),
 ) -> Option<Run> {
     let j0 = objective(rig, &s, samples, faces, o.outside_weight);
     let mut j = j0;
@@ -752,7 +752,7 @@ fn optimise(
                 }
             }
         }
-        progress(its);
+        progress();
         if asked_to_stop(o) {
             interrupted = true;
             break;
@@ -811,7 +811,7 @@ pub fn plan(
                     // standing still is inside every bound; the controller's knot samples
                     // need not be
                     let feasible = within_bounds(rig, cfg, o, &s);
-                    optimise(rig, cfg, s, samples, faces, o, pins, feasible, |_| {
+                    optimise(rig, cfg, s, samples, faces, o, pins, feasible, || {
                         let done = steps.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                         if let Ok(mut p) = progress.lock() {
                             p.report(done as f64, total, "SCP steps (fewer if it converges)");
@@ -950,7 +950,7 @@ pub fn plan_receding(
             // the warm start is the last plan one knot on: projected first only if its
             // appended end breaks a bound (a projection is kept even where it is worse)
             let feasible = within_bounds(rig, cfg, o, &s);
-            if let Some(run) = optimise(rig, cfg, s, &samples, &faces, o, &pins, feasible, |_| {}) {
+            if let Some(run) = optimise(rig, cfg, s, &samples, &faces, o, &pins, feasible, || {}) {
                 iterations += run.iterations;
                 unsolved += run.unsolved;
                 j0_sum += run.j0;
