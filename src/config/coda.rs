@@ -146,10 +146,7 @@ pub fn load_coda(path: &Path) -> Result<CodaConfig, ConfigError> {
             ));
         }
         // the label names the slot in the bridge's log and summary: it must tell slots apart
-        if m.label.trim().is_empty()
-            || m.label.chars().count() > 64
-            || m.label.chars().any(char::is_control)
-        {
+        if !super::printable_name(&m.label, 64) {
             return Err(bad(
                 &format!("marker #{}", k + 1),
                 "label",

@@ -45,10 +45,7 @@ fn check(f: LaunchFile, origin: &Path) -> Result<LaunchFile, ConfigError> {
     for (k, p) in f.processes.iter().enumerate() {
         let table = format!("process #{}", k + 1);
         // the name prefixes every line of the process's log and names it in the outcome
-        if p.name.trim().is_empty()
-            || p.name.chars().count() > 32
-            || p.name.chars().any(char::is_control)
-        {
+        if !super::printable_name(&p.name, 32) {
             return Err(ConfigError::invalid(
                 origin,
                 table,

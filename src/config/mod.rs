@@ -88,6 +88,12 @@ pub fn default_file(name: &str) -> std::path::PathBuf {
     }
 }
 
+/// A name that labels something in logs and summaries: not blank, at most `max` characters,
+/// no control character (a newline would forge a log line).
+pub fn printable_name(name: &str, max: usize) -> bool {
+    !name.trim().is_empty() && name.chars().count() <= max && !name.chars().any(char::is_control)
+}
+
 /// Reads `path` as TOML into `T`.
 pub fn load_toml<T: DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
     parse_toml(&read_text(path)?, path)
