@@ -1276,42 +1276,31 @@ fn a_marker_never_present_is_named_with_its_file() {
     )
     .unwrap();
     let out = dir.path().join("out");
-    refused(
-        &[
+    for (command, flag, marker, needle) in [
+        (
             "replay",
             "--trajectory",
-            s(&csv),
-            "--marker",
             "W",
-            "--out",
-            s(&out),
-        ],
-        "empty_wrist.csv: marker W is never present",
-    );
-    refused(
-        &[
+            "empty_wrist.csv: marker W is never present",
+        ),
+        (
             "replay",
             "--trajectory",
-            s(&csv),
-            "--marker",
             "V,W",
-            "--out",
-            s(&out),
-        ],
-        "empty_wrist.csv: the centroid of V, W is never present",
-    );
-    refused(
-        &[
+            "empty_wrist.csv: the centroid of V, W is never present",
+        ),
+        (
             "tune",
             "--trajectories",
-            s(&csv),
-            "--marker",
             "W",
-            "--out",
-            s(&out),
-        ],
-        "empty_wrist.csv: marker W is never present",
-    );
+            "empty_wrist.csv: marker W is never present",
+        ),
+    ] {
+        refused(
+            &[command, flag, s(&csv), "--marker", marker, "--out", s(&out)],
+            needle,
+        );
+    }
     assert!(!out.exists());
 }
 
