@@ -356,7 +356,7 @@ fn tune_and_replay_measure_a_subject_against_the_same_oracle() {
     // the oracle is a local optimum of where its plan starts: tune must plan it as replay
     // does (from standing still and from the controller's own trajectory) for both to hold
     // a case to the same yardstick
-    // two subjects, whose oracles tune plans side by side: each must be its own
+    // two subjects: each case of tune must carry its own oracle
     let dir = tempfile::tempdir().unwrap();
     let common = ["--speed", "2.5", "--duration", "12", "--oracle"];
     let t = dir.path().join("t");
