@@ -411,15 +411,10 @@ fn bilateral(points: &[Correspondence], w: &[f64]) -> Option<(AffineMap, AffineM
             .sum();
         data + mu * (12..24).map(|k| (x[k] - identity[k]).powi(2)).sum::<f64>()
     };
-    let mut x = pack(&g0, &AffineMap::identity());
-    let mut c = cost(&x);
-    let mut lambda: f64 = 1e-6;
-    let mut cond = 1.0;
-    let mut iters = 0;
-    for it in 0..100 {
-        iters = it + 1;
-        let (g, e) = unpack(&x);
-        let rows = 3 * n + 12 + 24;
+    // Rows: the weighted data, then the prior's 12 (E's parameters against I).
+    let linearise = |x: &[f64; 24]| -> (DMatrix<f64>, DVector<f64>) {
+        let (g, e) = unpack(x);
+        let rows = 3 * n + 12;
         let mut jac = DMatrix::zeros(rows, 24);
         let mut r = DVector::zeros(rows);
         for (k, cp) in points.iter().enumerate() {
@@ -441,44 +436,36 @@ fn bilateral(points: &[Correspondence], w: &[f64]) -> Option<(AffineMap, AffineM
                 r[row] = sw * res[i];
             }
         }
-        if it == 0 {
-            let sv = jac.rows(0, 3 * n).singular_values();
-            cond = sv.max() / sv.min().max(1e-300);
-        }
         let smu = mu.sqrt();
         for p in 0..12 {
             jac[(3 * n + p, 12 + p)] = smu;
             r[3 * n + p] = smu * (x[12 + p] - identity[12 + p]);
         }
-        let mut improved = false;
-        for _ in 0..10 {
-            let sl = lambda.sqrt();
-            for p in 0..24 {
-                jac[(3 * n + 12 + p, p)] = sl;
-                r[3 * n + 12 + p] = 0.0;
+        (jac, r)
+    };
+    let x0 = pack(&g0, &AffineMap::identity());
+    // the data's conditioning at the start, reported with the fit
+    let sv = linearise(&x0).0.rows(0, 3 * n).singular_values();
+    let cond = sv.max() / sv.min().max(1e-300);
+    let out = super::lm::minimise(
+        x0,
+        &super::lm::Settings {
+            lambda: 1e-6,
+            rel_tol: 1e-12,
+            max_iterations: 100,
+        },
+        linearise,
+        |x, d| {
+            let mut t = *x;
+            for (t, d) in t.iter_mut().zip(d) {
+                *t += d;
             }
-            let step = jac.clone().svd(true, true).solve(&(-&r), 1e-14).ok()?;
-            let mut trial = x;
-            for p in 0..24 {
-                trial[p] += step[p];
-            }
-            let tc = cost(&trial);
-            if tc.is_finite() && tc <= c {
-                let done = c - tc <= 1e-12 * c.max(1e-30);
-                x = trial;
-                c = tc;
-                lambda = (lambda / 3.0).max(1e-12);
-                improved = !done;
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !improved {
-            break;
-        }
-    }
-    let (g, e) = unpack(&x);
-    Some((g, e, cond, iters))
+            t
+        },
+        cost,
+    )?;
+    let (g, e) = unpack(&out.x);
+    Some((g, e, cond, out.iterations))
 }
 
 fn median(v: &[f64]) -> f64 {

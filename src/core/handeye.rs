@@ -208,58 +208,44 @@ pub fn calibrate(
         };
     let rows = 9 * n;
     let mut r = DVector::zeros(rows);
-    let (mut x, mut z) = (x0, z0);
-    residuals(&x, &z, &mut r);
+    residuals(&x0, &z0, &mut r);
     let closed_form_rms = (r.norm_squared() / (3 * n) as f64).sqrt();
-    let mut cost = r.norm_squared();
-    let mut lambda: f64 = 1e-3;
-    let mut iterations = 0;
-    let mut jac = DMatrix::zeros(rows + 12, 12);
-    let mut rp = DVector::zeros(rows);
-    for it in 0..100 {
-        iterations = it + 1;
+    // the Jacobian by forward differences on the 12 increments
+    let linearise = |(x, z): &(Isometry3<f64>, Isometry3<f64>)| {
+        let mut r = DVector::zeros(rows);
+        residuals(x, z, &mut r);
+        let mut jac = DMatrix::zeros(rows, 12);
+        let mut rp = DVector::zeros(rows);
         let h = 1e-7;
         for p in 0..12 {
             let mut d = [0.0; 12];
             d[p] = h;
-            let (xp, zp) = apply(&x, &z, &d);
+            let (xp, zp) = apply(x, z, &d);
             residuals(&xp, &zp, &mut rp);
             for i in 0..rows {
                 jac[(i, p)] = (rp[i] - r[i]) / h;
             }
         }
-        let mut improved = false;
-        for _ in 0..10 {
-            let mut rhs = DVector::zeros(rows + 12);
-            rhs.rows_mut(0, rows).copy_from(&(-&r));
-            for p in 0..12 {
-                jac[(rows + p, p)] = lambda.sqrt();
-            }
-            let step = jac
-                .clone()
-                .svd(true, true)
-                .solve(&rhs, 1e-14)
-                .map_err(|_| HandEyeError::Numerical("LM step"))?;
-            let d: Vec<f64> = step.iter().copied().collect();
-            let (xt, zt) = apply(&x, &z, &d);
-            residuals(&xt, &zt, &mut rp);
-            let c = rp.norm_squared();
-            if c.is_finite() && c <= cost {
-                let done = cost - c <= 1e-14 * cost.max(1e-30);
-                x = xt;
-                z = zt;
-                r.copy_from(&rp);
-                cost = c;
-                lambda = (lambda / 3.0).max(1e-12);
-                improved = !done;
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !improved {
-            break;
-        }
-    }
+        (jac, r)
+    };
+    let out = super::lm::minimise(
+        (x0, z0),
+        &super::lm::Settings {
+            lambda: 1e-3,
+            rel_tol: 1e-14,
+            max_iterations: 100,
+        },
+        linearise,
+        |(x, z), d| apply(x, z, d),
+        |(x, z)| {
+            let mut r = DVector::zeros(rows);
+            residuals(x, z, &mut r);
+            r.norm_squared()
+        },
+    )
+    .ok_or(HandEyeError::Numerical("LM step"))?;
+    let ((x, z), cost, iterations) = (out.x, out.cost, out.iterations);
+    residuals(&x, &z, &mut r);
     let max = (0..3 * n)
         .map(|k| r.fixed_rows::<3>(3 * k).norm())
         .fold(0.0, f64::max);

@@ -8,6 +8,7 @@ pub mod gaps;
 pub mod geometry;
 pub mod handeye;
 pub mod kinematics;
+pub mod lm;
 pub mod mocap;
 pub mod recording;
 pub mod rng;
