@@ -68,8 +68,9 @@ pub enum SessionError {
 const TAG_TICK: u8 = 1;
 const TAG_MARKERS: u8 = 2;
 
-/// One tick: exactly what `Controller::step` received, and what it returned.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One tick: exactly what `Controller::step` received, and what it returned. The default
+/// is the blank tick (no input, the zero set-point).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TickLog {
     pub now_s: f64,
     pub enable: bool,
@@ -437,15 +438,7 @@ pub fn read(path: &Path) -> Result<SessionFile, SessionError> {
 /// The size of a whole record with this tag, or `None` for an unknown tag.
 fn record_size(tag: u8) -> Option<usize> {
     let blank = match tag {
-        TAG_TICK => Record::Tick(TickLog {
-            now_s: 0.0,
-            enable: false,
-            robot: None,
-            n_markers: 0,
-            markers: [(0.0, [0.0; 3]); MAX_MARKERS],
-            setpoint: SetPoint::default(),
-            state: 0,
-        }),
+        TAG_TICK => Record::Tick(TickLog::default()),
         TAG_MARKERS => Record::Markers(MarkersLog {
             exposure_s: 0.0,
             count: 0,

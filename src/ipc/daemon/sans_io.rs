@@ -13,8 +13,7 @@ use nalgebra::{Point3, Vector3};
 
 use crate::config::rig::Rig;
 use crate::control::{
-    Controller, FollowConfig, MarkerSample, Probe, RobotState, SetPoint, State, StopReason,
-    TickInputs,
+    Controller, FollowConfig, MarkerSample, Probe, RobotState, State, StopReason, TickInputs,
 };
 use crate::core::mocap::Volume;
 use crate::core::stats::percentiles;
@@ -265,15 +264,7 @@ impl Daemon {
             setpoint: None,
             globals: [empty_globals; MAX_MARKERS],
             n_globals: 0,
-            tick_log: TickLog {
-                now_s: 0.0,
-                enable: false,
-                robot: None,
-                n_markers: 0,
-                markers: [(0.0, [0.0; 3]); MAX_MARKERS],
-                setpoint: SetPoint::default(),
-                state: 0,
-            },
+            tick_log: TickLog::default(),
             status: Status {
                 schema: SCHEMA_VERSION,
                 state: 0,
