@@ -435,6 +435,75 @@ fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
     assert!(e.contains("cannot be used with"), "{e}");
 }
 
+/// `--oracle-knot` sets the plan's time grain: the causal oracle's hold ends at the last
+/// 0.05 s knot not after the onset (not the last 0.2 s one), and the summary says which
+/// knot and samples were used. A knot outside 0.02–1 s is refused before anything runs.
+#[test]
+fn replay_plans_the_oracle_on_a_finer_knot_and_checks_it() {
+    let replay = |extra: &[&str], out: &std::path::Path| {
+        let head = ["replay", "--synthetic", "sprint-away", "--duration", "1.5"];
+        let tail = ["--out", out.to_str().unwrap()];
+        robcap(&[&head[..], extra, &tail[..]].concat())
+    };
+    let out = tempfile::tempdir().unwrap();
+    let o = replay(
+        &["--oracle", "--oracle-causal", "--oracle-knot", "0.05"],
+        out.path(),
+    );
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // "causal: the subject first moves 50 mm from where it was first seen at T s"
+    let onset: f64 = text
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("causal: the subject first moves 50 mm from where it was first seen at ")
+        })
+        .and_then(|l| l.split(' ').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no onset line: {text}"));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
+            .unwrap();
+    let rep = &j["oracle_report"];
+    assert_eq!(rep["knot_s"], 0.05);
+    assert_eq!(rep["sample_s"], 0.01);
+    // 1.5 s of 0.05 s spans, plus the cubic spline's three
+    assert_eq!(rep["knots"], 33);
+    assert_eq!(rep["samples"], 150);
+    let held = rep["held_until_s"].as_f64().unwrap();
+    let expect = (onset / 0.05 + 1e-9).floor() * 0.05;
+    assert!((held - expect).abs() < 1e-9, "held {held}, onset {onset}");
+    // a knot of 0.2 s would have held it to a whole 0.2 s: here it is finer
+    assert!(
+        held > (onset / 0.2).floor() * 0.2 + 1e-9,
+        "held {held}, onset {onset}"
+    );
+    assert!(
+        text.contains(&format!(
+            "as often as the causal oracle (held until {} s)",
+            (held * 1e3).round() / 1e3
+        )),
+        "{text}"
+    );
+    assert_eq!(j["oracle"]["limit_violations"], 0);
+    let fresh = tempfile::tempdir().unwrap();
+    for bad in ["0", "0.01", "NaN", "2"] {
+        let o = replay(&["--oracle", "--oracle-knot", bad], fresh.path());
+        assert!(!o.status.success(), "{bad} accepted");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains("--oracle-knot"), "{bad}: {e}");
+        assert!(!fresh.path().join("summary.json").exists(), "{bad}");
+    }
+    let o = replay(&["--oracle-knot", "0.05"], fresh.path());
+    assert!(!o.status.success(), "a knot without the oracle");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.lines().any(|l| l.trim() == "--oracle"), "{e}");
+}
+
 /// Ctrl-C while the oracle plans a long recording abandons the plan and loses nothing else:
 /// following's and standing still's results are written, the summary's `oracle_report`
 /// says `interrupted`, and there is no oracle figure or trajectory.

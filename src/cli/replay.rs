@@ -182,7 +182,8 @@ pub struct Args {
     /// subject does is worth.
     #[arg(long, requires = "oracle")]
     pub oracle_causal: bool,
-    /// With --oracle: a planner that sees only the past instead — at every knot (0.2 s) it
+    /// With --oracle: a planner that sees only the past instead — at every knot (0.2 s, or
+    /// --oracle-knot) it
     /// re-plans the next HORIZON_S seconds by the oracle's optimiser, predicting the subject
     /// to go on at its mean velocity over the last 0.2 s, and keeps the first 0.2 s. The
     /// best a model-predictive controller with a constant-velocity prediction could do
@@ -196,6 +197,13 @@ pub struct Args {
         value_name = "HORIZON_S"
     )]
     pub oracle_receding: Option<f64>,
+    /// With --oracle: the knot spacing of the planned joint spline (s) [default: 0.2], from
+    /// 0.02 to 1; the objective is sampled five times per knot. The knot is the time grain
+    /// of every plan: the causal oracle's hold ends at a knot, the receding planner
+    /// re-plans at each. Finer knots tell a 5 mm onset from a 50 mm one, and cost more CPU
+    /// (0.05 s: about six times the default's).
+    #[arg(long, requires = "oracle", value_name = "S")]
+    pub oracle_knot: Option<f64>,
 }
 
 pub fn run(a: &Args) -> CliResult {
@@ -303,8 +311,18 @@ pub fn run(a: &Args) -> CliResult {
             ))
         }
     };
-    // checked before anything runs, so a bad horizon costs nothing
-    let knot = crate::pipeline::oracle::OracleOptions::default().knot_s;
+    // checked before anything runs, so a bad knot or horizon costs nothing
+    let knot = match a.oracle_knot {
+        Some(k) if !(k.is_finite() && (0.02..=1.0).contains(&k)) => {
+            return Err(CliError::flag(
+                "--oracle-knot",
+                k,
+                "the knot spacing must be between 0.02 and 1 s",
+            ))
+        }
+        Some(k) => k,
+        None => crate::pipeline::oracle::OracleOptions::default().knot_s,
+    };
     if let Some(h) = a.oracle_receding {
         if !(h.is_finite() && h >= knot && h <= 10.0) {
             return Err(CliError::flag(
@@ -334,6 +352,8 @@ pub fn run(a: &Args) -> CliResult {
             mocap_seed: a.seed,
             receding_horizon_s: a.oracle_receding,
             stop: Some(crate::ipc::termination_requested),
+            knot_s: knot,
+            sample_s: knot / crate::pipeline::oracle::SAMPLES_PER_KNOT,
             ..Default::default()
         };
         match a.oracle_receding {

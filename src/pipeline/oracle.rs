@@ -75,11 +75,15 @@ pub struct OracleOptions {
 /// 18.4 %) and on the walk (27.5 against 31.4 %).
 pub const PREDICTION_WINDOW_S: f64 = 0.2;
 
+/// Samples of the objective per knot (the default 0.04 s in 0.2 s knots); `replay
+/// --oracle-knot` keeps the ratio.
+pub const SAMPLES_PER_KNOT: f64 = 5.0;
+
 impl Default for OracleOptions {
     fn default() -> Self {
         Self {
             knot_s: 0.2,
-            sample_s: 0.04,
+            sample_s: 0.2 / SAMPLES_PER_KNOT,
             iterations: 25,
             trust_rad: 0.25,
             outside_weight: 50.0,
@@ -96,6 +100,9 @@ impl Default for OracleOptions {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct OracleReport {
     pub method: String,
+    /// The spline's knot spacing and sample spacing (s), and how many of each.
+    pub knot_s: f64,
+    pub sample_s: f64,
     pub knots: usize,
     pub samples: usize,
     pub iterations: usize,
@@ -839,6 +846,8 @@ pub fn plan(
 
         let rep = OracleReport {
             method: "sequential convex programming over uniform cubic B-spline control points in joint space (sparse QP per step, clarabel); limits by the convex-hull property; L1 penalty of leaving the nominal volume, then squared centring error; trust region".into(),
+            knot_s: o.knot_s,
+            sample_s: o.sample_s,
             knots: s.c.len(),
             samples: samples.len(),
             iterations: its,
@@ -866,6 +875,8 @@ pub fn plan(
                 s,
                 OracleReport {
                     method: "standing still (no step could be solved)".into(),
+                    knot_s: o.knot_s,
+                    sample_s: o.sample_s,
                     knots: 0,
                     samples: samples.len(),
                     iterations: 0,
@@ -969,6 +980,8 @@ pub fn plan_receding(
         global,
         OracleReport {
             method: format!("receding horizon: at every knot the SCP of the oracle over the next {horizon_s} s, the subject predicted at its velocity over the last {window_s} s; the first span kept"),
+            knot_s: o.knot_s,
+            sample_s: o.sample_s,
             knots: spans + 3,
             samples,
             iterations,

@@ -239,7 +239,11 @@ pub fn render(summary: &Summary, cpu_s: f64) -> String {
     if let (Some(m), Some(r)) = (or, summary.follow_of_oracle) {
         let which = match &summary.oracle_report {
             Some(rep) if rep.held_until_s > 0.0 => {
-                format!("the causal oracle (held until {:.1} s)", rep.held_until_s)
+                // to the millisecond, without trailing zeros: knots may be finer than 0.1 s
+                format!(
+                    "the causal oracle (held until {} s)",
+                    (rep.held_until_s * 1e3).round() / 1e3
+                )
             }
             Some(crate::pipeline::oracle::OracleReport {
                 receding_horizon_s: Some(h),
