@@ -504,6 +504,61 @@ fn replay_plans_the_oracle_on_a_finer_knot_and_checks_it() {
     assert!(e.lines().any(|l| l.trim() == "--oracle"), "{e}");
 }
 
+/// A plan of more than `MAX_SPANS` knot spans (about 6 GB) would fail on allocation: it is
+/// refused before anything runs, by replay and by tune, saying what grain would do.
+#[test]
+fn an_oracle_too_large_to_plan_is_refused_before_anything_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    // 400 s in 0.02 s knots: 20000 spans
+    let o = robcap(&[
+        "replay",
+        "--synthetic",
+        "walk",
+        "--duration",
+        "400",
+        "--oracle",
+        "--oracle-knot",
+        "0.02",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("--oracle-knot 0.02") && e.contains("20000 spans") && e.contains("0.023 s"),
+        "{e}"
+    );
+    assert!(!out.exists());
+    // a recording of 3700 s (10 Hz) is longer than one plan at tune's 0.2 s
+    let csv = dir.path().join("long.csv");
+    let mut text = String::from("frame,time,W_x,W_y,W_z\n");
+    for f in 0..37_001 {
+        let t = f as f64 * 0.1;
+        text += &format!("{f},{t:.1},{:.1},0.0,1000.0\n", (t % 10.0) * 10.0);
+    }
+    std::fs::write(&csv, text).unwrap();
+    let o = robcap(&[
+        "tune",
+        "--trajectories",
+        csv.to_str().unwrap(),
+        "--marker",
+        "W",
+        "--oracle",
+        "--budget",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("--oracle") && e.contains("long.csv") && e.contains("18500 spans"),
+        "{e}"
+    );
+    assert!(!out.join("report.json").exists());
+}
+
 /// Ctrl-C while the oracle plans a long recording abandons the plan and loses nothing else:
 /// following's and standing still's results are written, the summary's `oracle_report`
 /// says `interrupted`, and there is no oracle figure or trajectory.

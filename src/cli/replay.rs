@@ -323,6 +323,11 @@ pub fn run(a: &Args) -> CliResult {
         Some(k) => k,
         None => crate::pipeline::oracle::OracleOptions::default().knot_s,
     };
+    if let Some(why) = crate::pipeline::oracle::too_many_spans(traj.duration_s(), knot) {
+        if a.oracle {
+            return Err(CliError::flag("--oracle-knot", knot, why));
+        }
+    }
     if let Some(h) = a.oracle_receding {
         if !(h.is_finite() && h >= knot && h <= 10.0) {
             return Err(CliError::flag(

@@ -312,6 +312,17 @@ pub fn run(a: &Args) -> CliResult {
     let lag = a.servo_lag_ms * 1e-3;
     let mut oracle = serde_json::Map::new();
     if a.oracle {
+        // refused before any case is planned: a case too long for one plan
+        let knot = crate::pipeline::oracle::OracleOptions::default().knot_s;
+        for c in train.iter().chain(val.iter()) {
+            if let Some(why) = crate::pipeline::oracle::too_many_spans(c.traj.duration_s(), knot) {
+                return Err(CliError::flag(
+                    "--oracle",
+                    &c.name,
+                    format!("cannot be planned: {why} (tune plans at 0.2 s; `replay --oracle --oracle-knot` plans one recording at another grain)"),
+                ));
+            }
+        }
         // each oracle plans its two starts on two cores (`oracle::plan`)
         for c in train.iter_mut().chain(val.iter_mut()) {
             let t = std::time::Instant::now();

@@ -75,6 +75,23 @@ pub struct OracleOptions {
 /// 18.4 %) and on the walk (27.5 against 31.4 %).
 pub const PREDICTION_WINDOW_S: f64 = 0.2;
 
+/// The most knot spans one plan may have: an hour at the default 0.2 s. The oracle's memory
+/// grows by about 0.35 MB a knot (a 30 s walk: 64 MB at 153 knots, 222 MB at 603), so this
+/// is about 6 GB; beyond it a plan would fail on allocation, not with an error.
+pub const MAX_SPANS: f64 = 18_000.0;
+
+/// Why a plan of `duration_s` in knots of `knot_s` is refused (more than [`MAX_SPANS`]
+/// spans), or `None` if it may be planned.
+pub fn too_many_spans(duration_s: f64, knot_s: f64) -> Option<String> {
+    let spans = duration_s / knot_s;
+    (spans > MAX_SPANS).then(|| {
+        format!(
+            "{duration_s:.0} s in knots of {knot_s} s is {spans:.0} spans, more than the {MAX_SPANS:.0} one plan may have (about 6 GB); knots of at least {:.3} s would do",
+            (duration_s / MAX_SPANS * 1e3).ceil() / 1e3
+        )
+    })
+}
+
 /// Samples of the objective per knot (the default 0.04 s in 0.2 s knots); `replay
 /// --oracle-knot` keeps the ratio.
 pub const SAMPLES_PER_KNOT: f64 = 5.0;
