@@ -76,8 +76,10 @@ pub struct OracleOptions {
 pub const PREDICTION_WINDOW_S: f64 = 0.2;
 
 /// The most knot spans one plan may have: an hour at the default 0.2 s. The oracle's memory
-/// grows by about 0.35 MB a knot (a 30 s walk: 64 MB at 153 knots, 222 MB at 603), so this
-/// is about 6 GB; beyond it a plan would fail on allocation, not with an error.
+/// grows by about 0.35 MB a knot and its time by about the knot count to the power 1.5 (a
+/// 30 s walk: 64 MB and 7 s at 153 knots, 222 MB and 55 s at 603), so this is about 6 GB
+/// and, extrapolated, hours of planning. Beyond it lie plans that fail on allocation (an hour in 0.02 s
+/// knots: 180000 spans, some 60 GB) rather than with an error.
 pub const MAX_SPANS: f64 = 18_000.0;
 
 /// Why a plan of `duration_s` in knots of `knot_s` is refused (more than [`MAX_SPANS`]
