@@ -6,7 +6,8 @@ use nalgebra::{Point3, Vector3};
 use robcap::config::rig::{load_rig, Rig};
 use robcap::control::FollowConfig;
 use robcap::pipeline::oracle::{
-    marker_in_c, motion_onset, plan, plan_receding, sample, OracleOptions, Spline,
+    marker_in_c, motion_onset, plan, plan_receding, sample, Forecast, OracleOptions, Prediction,
+    Spline, PREDICTION_WINDOW_S,
 };
 use robcap::pipeline::replay::{metrics, Metrics};
 use robcap::sim::closed_loop::{run, LoopOptions};
@@ -389,6 +390,112 @@ fn the_receding_horizon_planner_sees_only_the_past() {
     );
 }
 
+/// The forecasts against a subject at constant acceleration (exact: a window's mean
+/// velocity is then the velocity at its middle): the acceleration forecast is the path
+/// itself until the speed cap, then a straight line at the cap; the velocity forecast is
+/// the tangent at the window's middle, moved to now.
+#[test]
+fn forecasts_of_a_subject_at_constant_acceleration() {
+    let (p0, v0, a) = (
+        Vector3::new(0.5, -1.0, 1.0),
+        Vector3::new(0.3, 0.0, 0.1),
+        Vector3::new(1.5, -0.5, 0.2),
+    );
+    let truth = |t: f64| p0 + v0 * t + a * (0.5 * t * t);
+    let speed = |t: f64| (v0 + a * t).norm();
+    let t = traj(100.0, 4.0, truth);
+    let now = 1.0;
+    let w = PREDICTION_WINDOW_S;
+    let f = Forecast::from_past(&t, now, Prediction::Acceleration, 10.0).unwrap();
+    assert!((f.a - a).norm() < 1e-9, "{:?}", f.a);
+    assert!((f.v - (v0 + a * now)).norm() < 1e-9, "{:?}", f.v);
+    for tau in [0.0, 0.3, 1.0, 2.5] {
+        assert!((f.at(now + tau) - truth(now + tau)).norm() < 1e-8, "{tau}");
+    }
+    // capped at 2.5 m/s: find when the true speed gets there by bisection
+    let cap = 2.5;
+    let capped = Forecast::from_past(&t, now, Prediction::Acceleration, cap).unwrap();
+    let (mut lo, mut hi) = (now, 10.0);
+    for _ in 0..80 {
+        let mid = 0.5 * (lo + hi);
+        if speed(mid) < cap {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let t_cap = lo;
+    assert!(t_cap > now + 0.1 && t_cap < now + 2.0, "{t_cap}");
+    for tau in [0.0, 0.5 * (t_cap - now), t_cap - now] {
+        assert!(
+            (capped.at(now + tau) - truth(now + tau)).norm() < 1e-8,
+            "{tau}"
+        );
+    }
+    for after in [0.1, 1.0, 3.0] {
+        let expected = truth(t_cap) + (v0 + a * t_cap) * after;
+        assert!(
+            (capped.at(t_cap + after) - expected).norm() < 1e-6,
+            "{after}"
+        );
+        // at the cap, by finite differences
+        let d = 1e-4;
+        let v = (capped.at(t_cap + after + d) - capped.at(t_cap + after - d)) / (2.0 * d);
+        assert!((v.norm() - cap).abs() < 1e-6, "{after}: {}", v.norm());
+    }
+    // a subject already faster than the cap keeps its speed, never slowing to the cap
+    let slow_cap = Forecast::from_past(&t, now, Prediction::Acceleration, 0.1).unwrap();
+    assert!((slow_cap.at(now + 1.0) - (truth(now) + (v0 + a * now))).norm() < 1e-8);
+    // the velocity forecast: the mean over the last window, no acceleration
+    let fv = Forecast::from_past(&t, now, Prediction::Velocity, 10.0).unwrap();
+    assert_eq!(fv.a, Vector3::zeros());
+    assert!((fv.v - (v0 + a * (now - 0.5 * w))).norm() < 1e-9);
+    assert!((fv.at(now + 1.0) - (truth(now) + fv.v)).norm() < 1e-12);
+    // too short a past: no acceleration yet, and at the first sample no velocity
+    let early = Forecast::from_past(&t, 1.5 * w, Prediction::Acceleration, 10.0).unwrap();
+    assert_eq!(early.a, Vector3::zeros());
+    let first = Forecast::from_past(&t, 0.0, Prediction::Acceleration, 10.0).unwrap();
+    assert_eq!((first.v, first.a), (Vector3::zeros(), Vector3::zeros()));
+    // not seen now: no forecast
+    let mut gap = t.clone();
+    gap.positions[100] = None;
+    assert!(Forecast::from_past(&gap, now, Prediction::Acceleration, 10.0).is_none());
+}
+
+/// Told the truth, the receding planner is no longer causal: it moves for a departure it
+/// has not seen yet, within every limit; a subject standing on still keeps the bar still.
+#[test]
+fn the_receding_planner_told_the_future_moves_before_the_subject() {
+    let rig = rig();
+    let (c, away) = centre_and_away(&rig);
+    let stays = traj(100.0, 4.0, |_| c);
+    let leaves = traj(100.0, 4.0, |t| c + away * 1.5 * (t - 1.1).max(0.0));
+    let cfg = FollowConfig::default();
+    let o = OracleOptions {
+        prediction: Prediction::Truth,
+        ..OracleOptions::default()
+    };
+    let (a, rep) = plan_receding(&rig, &cfg, &stays, &o, 2.0);
+    let (b, _) = plan_receding(&rig, &cfg, &leaves, &o, 2.0);
+    assert_eq!(rep.prediction, Some(Prediction::Truth));
+    assert!(rep.method.contains("true future"), "{}", rep.method);
+    for p in &a.c {
+        for i in 0..6 {
+            assert!((p[i] - rig.start_q[i]).abs() < 1e-4, "{p:?}");
+        }
+    }
+    let early = b.c[..9]
+        .iter()
+        .zip(&a.c[..9])
+        .map(|(p, q)| (0..6).map(|i| (p[i] - q[i]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    assert!(early > 1e-3, "it moves before 1.1 s: {early} rad");
+    let m = metrics(&rig, &leaves, &sample(&rig, &leaves, &b, 1));
+    assert_eq!(m.limit_violations, 0);
+    assert!(m.max_joint_speed_ratio <= 1.0 && m.max_joint_accel_ratio <= 1.0);
+    assert!(m.max_joint_jerk_ratio <= 1.0);
+}
+
 #[test]
 fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
     let replay = |extra: &[&str], out: &tempfile::TempDir| {
@@ -419,7 +526,22 @@ fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
         serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
             .unwrap();
     assert_eq!(j["oracle_report"]["receding_horizon_s"], 1.5);
+    assert_eq!(j["oracle_report"]["prediction"], "velocity");
     assert_eq!(j["oracle"]["limit_violations"], 0);
+    let o = replay(
+        &["--oracle-receding", "1.5", "--oracle-prediction", "truth"],
+        &out,
+    );
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{text}");
+    assert!(
+        text.contains("as often as the receding-horizon planner (1.5 s, told the future)"),
+        "{text}"
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(j["oracle_report"]["prediction"], "truth");
     // refused before anything runs: nothing written
     let fresh = tempfile::tempdir().unwrap();
     for bad in ["0.1", "NaN", "11"] {
@@ -429,6 +551,14 @@ fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
         assert!(e.contains("--oracle-receding"), "{bad}: {e}");
         assert!(!fresh.path().join("summary.json").exists(), "{bad}");
     }
+    let o = replay(&["--oracle-prediction", "truth"], &fresh);
+    assert!(
+        !o.status.success(),
+        "a prediction without a receding planner"
+    );
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--oracle-receding"), "{e}");
+    assert!(!fresh.path().join("summary.json").exists());
     let o = replay(&["--oracle-causal", "--oracle-receding", "2"], &fresh);
     assert!(!o.status.success(), "causal and receding together");
     let e = String::from_utf8_lossy(&o.stderr);

@@ -13,6 +13,30 @@ use crate::sim::subject::{load_placed, long_walk, placed, reaching, run as runni
 /// A synthetic sprint's speed when `--speed` is not given (m/s).
 pub const DEFAULT_SPRINT_SPEED: f64 = 2.5;
 
+/// What the receding-horizon planner predicts (`--oracle-prediction`).
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum PredictionArg {
+    /// On at its mean velocity over the last 0.2 s (an MPC with a constant-velocity model).
+    Velocity,
+    /// On at its acceleration over the last 0.4 s (the difference of the two halves' mean
+    /// velocities) until it reaches max_marker_speed of the follow settings, then at that
+    /// speed.
+    Acceleration,
+    /// Told the subject's true future over the horizon (not causal): what the horizon
+    /// alone costs against the oracle, the prediction aside.
+    Truth,
+}
+
+impl From<PredictionArg> for crate::pipeline::oracle::Prediction {
+    fn from(p: PredictionArg) -> Self {
+        match p {
+            PredictionArg::Velocity => Self::Velocity,
+            PredictionArg::Acceleration => Self::Acceleration,
+            PredictionArg::Truth => Self::Truth,
+        }
+    }
+}
+
 #[derive(ValueEnum, Clone, Copy, Debug)]
 pub enum SyntheticArg {
     Walk,
@@ -185,10 +209,10 @@ pub struct Args {
     /// With --oracle: a planner that sees only the past instead — at every knot (0.2 s, or
     /// --oracle-knot) it
     /// re-plans the next HORIZON_S seconds by the oracle's optimiser, predicting the subject
-    /// to go on at its mean velocity over the last 0.2 s, and keeps the first knot's span. The
-    /// best a model-predictive controller with a constant-velocity prediction could do
-    /// (given the true past: no noise, no latency); its gap to the plain oracle is what
-    /// knowing where the subject goes next is worth. Up to 1.5 s of CPU per second
+    /// to go on at its mean velocity over the last 0.2 s (or as --oracle-prediction says),
+    /// and keeps the first knot's span. The best a model-predictive controller with a
+    /// constant-velocity prediction could do (given the true past: no noise, no latency);
+    /// its gap to the plain oracle is what knowing where the subject goes next is worth. Up to 1.5 s of CPU per second
     /// of recording at a 2 s horizon.
     #[arg(
         long,
@@ -197,6 +221,12 @@ pub struct Args {
         value_name = "HORIZON_S"
     )]
     pub oracle_receding: Option<f64>,
+    /// With --oracle-receding: what the planner predicts the subject does over its horizon
+    /// [default: velocity]. The three split the planner's gap to the oracle into what the
+    /// horizon costs (truth) and what a model of the subject costs on top (velocity,
+    /// acceleration); summary.json's `oracle_report.prediction` says which.
+    #[arg(long, requires = "oracle_receding", value_enum)]
+    pub oracle_prediction: Option<PredictionArg>,
     /// With --oracle: the knot spacing of the planned joint spline (s) [default: 0.2], from
     /// 0.02 to 1; the objective is sampled five times per knot. The knot is the time grain
     /// of every plan: the causal oracle's hold ends at a knot, the receding planner
@@ -356,6 +386,9 @@ pub fn run(a: &Args) -> CliResult {
         let mut o = crate::pipeline::oracle::OracleOptions {
             mocap_seed: a.seed,
             receding_horizon_s: a.oracle_receding,
+            prediction: a
+                .oracle_prediction
+                .map_or(crate::pipeline::oracle::Prediction::Velocity, Into::into),
             stop: Some(crate::ipc::termination_requested),
             knot_s: knot,
             sample_s: knot / crate::pipeline::oracle::SAMPLES_PER_KNOT,
@@ -363,8 +396,12 @@ pub fn run(a: &Args) -> CliResult {
         };
         match a.oracle_receding {
             Some(h) => println!(
-                "receding-horizon planner (sees only the past): re-planned every {knot} s over the next {h} s, the subject predicted at its velocity over the last {} s …",
-                crate::pipeline::oracle::PREDICTION_WINDOW_S
+                "receding-horizon planner{}: re-planned every {knot} s over the next {h} s, {} …",
+                match o.prediction {
+                    crate::pipeline::oracle::Prediction::Truth => "",
+                    _ => " (sees only the past)",
+                },
+                o.prediction.describe()
             ),
             None => println!("planning the oracle (knows the whole recording) …"),
         }

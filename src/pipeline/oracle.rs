@@ -64,6 +64,8 @@ pub struct OracleOptions {
     /// Instead of knowing the whole recording: re-plan at every knot over this horizon (s)
     /// from the past alone ([`plan_receding`]).
     pub receding_horizon_s: Option<f64>,
+    /// What the receding-horizon planner predicts the subject to do over its horizon.
+    pub prediction: Prediction,
     /// Asked after every SCP step (and before every re-plan): `true` abandons the plan,
     /// which then comes back with [`OracleReport::interrupted`] set (Ctrl-C on a long one).
     pub stop: Option<fn() -> bool>,
@@ -74,6 +76,105 @@ pub struct OracleOptions {
 /// inside on the run and the 4 m/s sprint away, less on the 2.5 m/s one (18.0 against
 /// 18.4 %) and on the walk (27.5 against 31.4 %).
 pub const PREDICTION_WINDOW_S: f64 = 0.2;
+
+/// What the receding-horizon planner ([`plan_receding`]) assumes the subject does next.
+/// The three split its gap to the oracle: `Truth` is told the true future over its horizon
+/// (not causal: what the horizon alone costs), `Velocity` and `Acceleration` see only the
+/// past (what a model of the subject costs on top).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Prediction {
+    /// On at its mean velocity over the last [`PREDICTION_WINDOW_S`].
+    Velocity,
+    /// On at its acceleration over the last 2 × [`PREDICTION_WINDOW_S`] (the difference of
+    /// the mean velocities of its two halves), until its speed reaches the estimator's
+    /// `max_marker_speed` (or the speed it has, if faster), then at that speed.
+    Acceleration,
+    /// Where it really goes: the receding planner told the future over its horizon.
+    Truth,
+}
+
+impl Prediction {
+    pub fn describe(self) -> String {
+        match self {
+            Prediction::Velocity => format!(
+                "the subject predicted at its velocity over the last {PREDICTION_WINDOW_S} s"
+            ),
+            Prediction::Acceleration => format!(
+                "the subject predicted at its acceleration over the last {} s",
+                2.0 * PREDICTION_WINDOW_S
+            ),
+            Prediction::Truth => "told the subject's true future over the horizon".into(),
+        }
+    }
+}
+
+/// The subject's state at `t` seen from its past: position, and velocity and acceleration
+/// as `prediction` models them, extrapolated by [`Forecast::at`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Forecast {
+    pub t: f64,
+    pub p: Vector3<f64>,
+    pub v: Vector3<f64>,
+    pub a: Vector3<f64>,
+    /// The speed the acceleration stops at (m/s).
+    pub top_speed: f64,
+}
+
+impl Forecast {
+    /// From the subject's recorded past up to `t` (`None` if it is not seen at `t`). A past
+    /// shorter than the window gives what it can: no velocity at the first sample, no
+    /// acceleration before a whole window.
+    pub fn from_past(
+        traj: &Trajectory,
+        t: f64,
+        prediction: Prediction,
+        top_speed: f64,
+    ) -> Option<Self> {
+        let p = truth_at(traj, t)?;
+        let w = PREDICTION_WINDOW_S;
+        // the mean velocity over the `len` s that end at `to`
+        let mean_v = |to: f64, len: f64| -> Option<Vector3<f64>> {
+            (len > 0.0).then_some(())?;
+            Some((truth_at(traj, to)? - truth_at(traj, to - len)?) / len)
+        };
+        let mut f = Forecast {
+            t,
+            p,
+            v: Vector3::zeros(),
+            a: Vector3::zeros(),
+            top_speed,
+        };
+        f.v = mean_v(t, w.min(t)).unwrap_or_default();
+        if prediction == Prediction::Acceleration && t >= 2.0 * w {
+            if let (Some(v1), Some(v2)) = (mean_v(t - w, w), mean_v(t, w)) {
+                // under constant acceleration a window's mean velocity is the velocity at
+                // its middle
+                f.a = (v2 - v1) / w;
+                f.v = v2 + f.a * (0.5 * w);
+            }
+        }
+        Some(f)
+    }
+
+    /// Where the subject is predicted at `t` (≥ `self.t`): accelerating until its speed
+    /// reaches `top_speed` (or the speed it has, if faster), on at that velocity after. The
+    /// model knows no standing: a subject slowing down is predicted to stop and come back.
+    pub fn at(&self, t: f64) -> Vector3<f64> {
+        let dt = (t - self.t).max(0.0);
+        let a2 = self.a.norm_squared();
+        if a2 == 0.0 {
+            return self.p + self.v * dt;
+        }
+        // the first time the speed |v + a·s| reaches the cap: a quadratic in s
+        let cap = self.top_speed.max(self.v.norm());
+        let (b, c) = (self.v.dot(&self.a), self.v.norm_squared() - cap * cap);
+        let s_cap = (-b + (b * b - a2 * c).max(0.0).sqrt()) / a2;
+        let s = dt.min(s_cap.max(0.0));
+        let p = self.p + self.v * s + self.a * (0.5 * s * s);
+        p + (self.v + self.a * s) * (dt - s)
+    }
+}
 
 /// The most knot spans one plan may have: an hour at the default 0.2 s. The oracle's memory
 /// grows by about 0.35 MB a knot and its time by about the knot count to the power 1.5 (a
@@ -110,6 +211,7 @@ impl Default for OracleOptions {
             mocap_seed: 1,
             hold_until_s: 0.0,
             receding_horizon_s: None,
+            prediction: Prediction::Velocity,
             stop: None,
         }
     }
@@ -140,6 +242,9 @@ pub struct OracleReport {
     /// The horizon re-planned at every knot (s), for the receding-horizon planner.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub receding_horizon_s: Option<f64>,
+    /// What the receding-horizon planner predicted the subject to do.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub prediction: Option<Prediction>,
     /// The plan was abandoned part-way (`OracleOptions::stop`): not the oracle.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub interrupted: bool,
@@ -876,6 +981,7 @@ pub fn plan(
             unsolved_steps: unsolved,
             held_until_s: held(o),
             receding_horizon_s: None,
+            prediction: None,
             interrupted,
         };
         if interrupted {
@@ -905,6 +1011,7 @@ pub fn plan(
                     unsolved_steps: 0,
                     held_until_s: held(o),
                     receding_horizon_s: None,
+                    prediction: None,
                     // a start left before it was feasible ends here too
                     interrupted: asked_to_stop(o),
                 },
@@ -913,13 +1020,12 @@ pub fn plan(
     }
 }
 
-/// A predictive planner that knows only the past: at every knot (every `knot_s`) it
-/// re-plans the next `horizon_s` by the same SCP as [`plan`], predicting the subject to go
-/// on at its mean velocity over the last [`PREDICTION_WINDOW_S`], and keeps the plan's first
-/// span only.
-/// What a model-predictive controller with a constant-velocity prediction could do at best
-/// (it is given the true positions up to now: no sensor noise, no latency). Causal: the
-/// span from t to t + `knot_s` depends on the subject up to t alone. Limits hold by
+/// A predictive planner: at every knot (every `knot_s`) it re-plans the next `horizon_s` by
+/// the same SCP as [`plan`], the subject predicted as `o.prediction` says (by default on at
+/// its mean velocity over the last [`PREDICTION_WINDOW_S`]), and keeps the plan's first
+/// span only. What a model-predictive controller with that prediction could do at best (it
+/// is given the true positions up to now: no sensor noise, no latency). Causal unless told
+/// the truth: the span from t to t + `knot_s` depends on the subject up to t alone. Limits hold by
 /// construction: each span's control point is constrained with the three before it, which
 /// fix the state the span starts from, and each re-plan keeps every limit over its horizon.
 pub fn plan_receding(
@@ -929,7 +1035,6 @@ pub fn plan_receding(
     o: &OracleOptions,
     horizon_s: f64,
 ) -> (Spline, OracleReport) {
-    let window_s = PREDICTION_WINDOW_S;
     let faces = half_spaces(&rig.mocap.nominal);
     let duration = traj.duration_s();
     let h = o.knot_s;
@@ -937,8 +1042,8 @@ pub fn plan_receding(
     let spans = global.c.len() - 3;
     let n_local = (horizon_s / h).ceil().max(1.0) as usize + 3;
     let mut local = vec![rig.start_q; n_local];
-    // the last prediction: (time, position, velocity)
-    let mut prediction: Option<(f64, Vector3<f64>, Vector3<f64>)> = None;
+    // the last forecast (kept through a gap in the recording)
+    let mut forecast: Option<Forecast> = None;
     let (mut iterations, mut unsolved, mut j0_sum, mut j_sum) = (0, 0, 0.0, 0.0);
     let mut progress = Progress::new("receding-horizon planner");
     let mut interrupted = false;
@@ -953,23 +1058,20 @@ pub fn plan_receding(
             "s of the recording planned",
         );
         let t0 = span as f64 * h;
-        if let Some(p) = truth_at(traj, t0) {
-            let back = window_s.min(t0);
-            let v = match truth_at(traj, t0 - back) {
-                Some(q) if back > 0.0 => (p - q) / back,
-                _ => Vector3::zeros(),
-            };
-            prediction = Some((t0, p, v));
+        if let Some(f) = Forecast::from_past(traj, t0, o.prediction, cfg.max_marker_speed) {
+            forecast = Some(f);
         }
         // the local spline starts at this span: its first three control points are fixed
         local[..3].copy_from_slice(&global.c[span..span + 3]);
-        let samples: Vec<(f64, Vector3<f64>)> = match prediction {
-            Some((tp, p, v)) => (0..)
-                .map(|k| k as f64 * o.sample_s)
-                .take_while(|tau| *tau < horizon_s && t0 + tau < duration)
-                .map(|tau| (tau, p + v * (t0 + tau - tp)))
+        let taus = (0..)
+            .map(|k| k as f64 * o.sample_s)
+            .take_while(|tau| *tau < horizon_s && t0 + tau < duration);
+        let samples: Vec<(f64, Vector3<f64>)> = match (o.prediction, forecast) {
+            (Prediction::Truth, _) => taus
+                .filter_map(|tau| Some((tau, truth_at(traj, t0 + tau)?)))
                 .collect(),
-            None => Vec::new(),
+            (_, Some(f)) => taus.map(|tau| (tau, f.at(t0 + tau))).collect(),
+            (_, None) => Vec::new(),
         };
         if !samples.is_empty() {
             let s = Spline {
@@ -998,7 +1100,7 @@ pub fn plan_receding(
     (
         global,
         OracleReport {
-            method: format!("receding horizon: at every knot the SCP of the oracle over the next {horizon_s} s, the subject predicted at its velocity over the last {window_s} s; the first span kept"),
+            method: format!("receding horizon: at every knot the SCP of the oracle over the next {horizon_s} s, {}; the first span kept", o.prediction.describe()),
             knot_s: o.knot_s,
             sample_s: o.sample_s,
             knots: spans + 3,
@@ -1010,6 +1112,7 @@ pub fn plan_receding(
             unsolved_steps: unsolved,
             held_until_s: 0.0,
             receding_horizon_s: Some(horizon_s),
+            prediction: Some(o.prediction),
             interrupted,
         },
     )

@@ -9,6 +9,7 @@ use serde::Serialize;
 use crate::config::rig::Rig;
 use crate::control::{FollowConfig, SolverReport, State};
 use crate::core::kinematics::N_JOINTS;
+use crate::pipeline::oracle::Prediction;
 use crate::sim::closed_loop::{run, LoopOptions, LoopResult};
 use crate::sim::subject::Trajectory;
 
@@ -247,8 +248,17 @@ pub fn render(summary: &Summary, cpu_s: f64) -> String {
             }
             Some(crate::pipeline::oracle::OracleReport {
                 receding_horizon_s: Some(h),
+                prediction,
                 ..
-            }) => format!("the receding-horizon planner ({h} s)"),
+            }) => match prediction {
+                Some(Prediction::Acceleration) => {
+                    format!("the receding-horizon planner ({h} s, predicting the acceleration)")
+                }
+                Some(Prediction::Truth) => {
+                    format!("the receding-horizon planner ({h} s, told the future)")
+                }
+                _ => format!("the receding-horizon planner ({h} s)"),
+            },
             _ => "the oracle".to_string(),
         };
         let _ = writeln!(
