@@ -396,3 +396,81 @@ fn flags_that_would_do_nothing_are_refused() {
     assert_eq!(run(&[], "default"), run(&["--speed", "2.5"], "given"));
     assert_ne!(run(&[], "default"), run(&["--speed", "4"], "faster"));
 }
+
+/// Every flag that takes a number takes a negative one (`--place-at -1,4,1`, `--yaw-deg
+/// -90`, `--speed -1`): the command's own check (or the parser, for a count) then says what
+/// is wrong with it, rather than the parser taking the value for an unknown flag. Walks every
+/// command's flags, so a new flag is covered without a new line here; a negative number
+/// given to a flag that takes none (a count) is refused by the parser, as it should be.
+#[test]
+fn every_value_flag_takes_a_negative_number() {
+    use clap::{CommandFactory, Parser};
+    use std::any::TypeId;
+    fn walk(
+        cmd: &clap::Command,
+        path: &mut Vec<String>,
+        failures: &mut Vec<String>,
+        checked: &mut usize,
+    ) {
+        for arg in cmd.get_arguments() {
+            let Some(long) = arg.get_long() else { continue };
+            let takes_value = matches!(
+                arg.get_action(),
+                clap::ArgAction::Set | clap::ArgAction::Append
+            );
+            let id = arg.get_value_parser().type_id();
+            let numeric = [
+                TypeId::of::<f64>(),
+                TypeId::of::<f32>(),
+                TypeId::of::<i64>(),
+                TypeId::of::<i32>(),
+                TypeId::of::<u64>(),
+                TypeId::of::<u32>(),
+                TypeId::of::<u16>(),
+                TypeId::of::<u8>(),
+                TypeId::of::<usize>(),
+            ]
+            .iter()
+            .any(|t| id == *t);
+            if !takes_value || !numeric {
+                continue;
+            }
+            // a list of one word per flag takes "-1,2,3" too; one that takes several words
+            // cannot (it would swallow the next flag), and takes "-1" as its first
+            let one_word = arg.get_num_args().is_none_or(|r| r.max_values() == 1);
+            let values: &[&str] = if arg.get_value_delimiter().is_some() && one_word {
+                &["-1", "-1,2,3"]
+            } else {
+                &["-1"]
+            };
+            *checked += 1;
+            for v in values {
+                let mut line: Vec<String> = path.clone();
+                line.push(format!("--{long}"));
+                line.push(v.to_string());
+                if let Err(e) = robcap::cli::Cli::try_parse_from(&line) {
+                    if e.kind() == clap::error::ErrorKind::UnknownArgument {
+                        failures.push(format!("{}: {e}", line.join(" ")));
+                    }
+                }
+            }
+        }
+        for sub in cmd.get_subcommands() {
+            path.push(sub.get_name().to_string());
+            walk(sub, path, failures, checked);
+            path.pop();
+        }
+    }
+    let mut failures = Vec::new();
+    let mut checked = 0;
+    let cmd = robcap::cli::Cli::command();
+    walk(
+        &cmd,
+        &mut vec!["robcap".to_string()],
+        &mut failures,
+        &mut checked,
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    // the walk found the numeric flags (a type check that matched none would pass vacuously)
+    assert!(checked > 40, "{checked} numeric flags");
+}

@@ -25,10 +25,10 @@ pub enum Command {
 pub struct LatencyArgs {
     /// The robot cycle rate (250 = KUKA RSI's 4 ms; 1000 for 1 ms). With --driver rsi it
     /// must be the rig file's cycle.
-    #[arg(long, default_value_t = 250.0)]
+    #[arg(long, default_value_t = 250.0, allow_negative_numbers = true)]
     pub rate: f64,
     /// How long to measure (s), from the first answered cycle.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, allow_negative_numbers = true)]
     pub duration: f64,
     /// How the daemon waits for a joint state: `waitset` sleeps until the driver's
     /// notification (ppoll on the iceoryx2 event's descriptor, the daemon's default);
@@ -44,14 +44,19 @@ pub struct LatencyArgs {
     #[arg(long, value_enum, default_value = "sim")]
     pub driver: DriverArg,
     /// Run N CPU-burning threads beside the benchmark, to see what contention does.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub load: usize,
     /// Pin: the daemon to the first CPU, the timing peer to the second (comma-separated).
-    #[arg(long, value_delimiter = ',', value_name = "LIST")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "LIST",
+        allow_hyphen_values = true
+    )]
     pub cpu: Vec<usize>,
     /// SCHED_FIFO at this priority (1–99) for the daemon and the peer (refusals are
     /// reported in the output, not hidden).
-    #[arg(long, value_name = "PRIO")]
+    #[arg(long, value_name = "PRIO", allow_negative_numbers = true)]
     pub fifo: Option<i32>,
     /// Folder of rig.toml, follow.toml and rsi.toml (default: ./config, else the crate's).
     #[arg(long)]

@@ -20,7 +20,7 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
         /// Refuse sample sets whose flange rotations span less than this (degrees).
-        #[arg(long, default_value_t = 15.0)]
+        #[arg(long, default_value_t = 15.0, allow_negative_numbers = true)]
         min_rotation_deg: f64,
     },
 }
@@ -32,6 +32,13 @@ pub fn run(c: &Command) -> CliResult {
         out,
         min_rotation_deg,
     } = c;
+    if !(min_rotation_deg.is_finite() && (0.0..=180.0).contains(min_rotation_deg)) {
+        return Err(CliError::flag(
+            "--min-rotation-deg",
+            min_rotation_deg,
+            "must be in [0, 180] degrees",
+        ));
+    }
     let rig = crate::config::rig::load_rig(config)?;
     let rows = crate::io::handeye::read_samples(samples)?;
     let limits = crate::core::handeye::HandEyeLimits {

@@ -37,16 +37,16 @@ pub struct SimArgs {
     #[arg(long, value_enum, default_value = "big")]
     pub byte_order: OrderArg,
     /// CX1 units: each sends its own packet (page = unit), as in separate packet mode.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8), allow_negative_numbers = true)]
     pub units: u32,
     /// Drop every Nth frame on purpose (0: none).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub drop_every: u64,
     /// Send every Nth frame twice.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub duplicate_every: u64,
     /// Swap every Nth frame with the next.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub reorder_every: u64,
 }
 

@@ -18,7 +18,7 @@ pub struct Args {
     #[arg(long, default_value = "robcap")]
     pub services: String,
     /// How long to wait for the daemon's status to acknowledge the command (ms).
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=60_000), allow_negative_numbers = true)]
     pub wait_ms: u64,
 }
 

@@ -24,7 +24,7 @@ pub struct Args {
     pub services: String,
     /// Tick at this robot cycle instead of the rig file's cycle_ms (1–100 ms): for a driver
     /// on another cycle, and `robcap bench latency --rate`. The driver must use the same.
-    #[arg(long, value_name = "MS")]
+    #[arg(long, value_name = "MS", allow_negative_numbers = true)]
     pub cycle_ms: Option<f64>,
     /// Follow from the start instead of waiting for `robcap command enable`.
     #[arg(long)]
@@ -38,10 +38,10 @@ pub struct Args {
     #[arg(long)]
     pub busy_poll: bool,
     /// Pin the daemon to this CPU.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
     pub cpu: Option<usize>,
     /// Run SCHED_FIFO at this priority (1–99).
-    #[arg(long, value_name = "PRIO")]
+    #[arg(long, value_name = "PRIO", allow_negative_numbers = true)]
     pub fifo: Option<i32>,
     /// Lock all memory (mlockall).
     #[arg(long)]

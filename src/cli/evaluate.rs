@@ -53,7 +53,7 @@ pub struct Args {
     pub calibrate_with: Option<String>,
     /// Number of calibration frames per calibration acquisition (each gives one point per
     /// tracked marker), at most 1 000 000; 0 only with --calibration none.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub nc: Option<usize>,
     /// Which frames of the calibration acquisition to use.
     #[arg(long, value_enum)]

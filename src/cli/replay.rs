@@ -179,7 +179,7 @@ pub struct Args {
         long,
         value_delimiter = ',',
         value_name = "X,Y,Z",
-        allow_negative_numbers = true
+        allow_hyphen_values = true
     )]
     pub place_at: Option<Vec<f64>>,
     /// Turn the recording about the vertical before placing it (deg).
@@ -189,7 +189,7 @@ pub struct Args {
     #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub servo_lag_ms: f64,
     /// Seed of the Mocap simulation (and of a synthetic subject).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub seed: u64,
     /// Also plan the best the arm could do knowing the whole recording (an offline
     /// optimiser within every joint limit and the separation distance) and report it beside
@@ -218,7 +218,8 @@ pub struct Args {
         long,
         requires = "oracle",
         conflicts_with = "oracle_causal",
-        value_name = "HORIZON_S"
+        value_name = "HORIZON_S",
+        allow_negative_numbers = true
     )]
     pub oracle_receding: Option<f64>,
     /// With --oracle-receding: what the planner predicts the subject does over its horizon
@@ -232,7 +233,12 @@ pub struct Args {
     /// of every plan: the causal oracle's hold ends at a knot, the receding planner
     /// re-plans at each. Finer knots tell a 5 mm onset from a 50 mm one, and cost more CPU
     /// (0.05 s: about six times the default's).
-    #[arg(long, requires = "oracle", value_name = "S")]
+    #[arg(
+        long,
+        requires = "oracle",
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
     pub oracle_knot: Option<f64>,
 }
 

@@ -31,14 +31,14 @@ pub struct SimArgs {
     #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub rig: PathBuf,
     /// The RSI cycle (ms): 4 (#IPO_FAST) or 12 (#IPO); default the rig's cycle_ms.
-    #[arg(long, value_name = "MS")]
+    #[arg(long, value_name = "MS", allow_negative_numbers = true)]
     pub cycle_ms: Option<f64>,
     /// Servo lag of the simulated axes (ms).
     #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub servo_lag_ms: f64,
     /// Late or missing replies in a row after which RSI stops the arm (the ETHERNET
     /// object's Timeout).
-    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=10_000), allow_negative_numbers = true)]
     pub timeout: u64,
     /// Where the arm stands at start, A1…A6 in degrees (default: the rig's start pose).
     #[arg(

@@ -49,7 +49,7 @@ pub struct MocapArgs {
     #[arg(long, value_enum, default_value = "z")]
     pub up: UpArg,
     /// Seed of the sensor simulation.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub seed: u64,
     /// Write the truth-based summary here at the end.
     #[arg(long)]

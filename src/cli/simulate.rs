@@ -11,14 +11,19 @@ pub struct DatasetArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Number of acquisitions.
-    #[arg(long, default_value_t = 12)]
+    #[arg(long, default_value_t = 12, allow_negative_numbers = true)]
     pub acquisitions: usize,
     /// Frames per acquisition (synthetic subject), 2 to 1 000 000; a --subject recording
     /// lasts as long as it does.
-    #[arg(long, default_value_t = 1000, conflicts_with = "subject")]
+    #[arg(
+        long,
+        default_value_t = 1000,
+        conflicts_with = "subject",
+        allow_negative_numbers = true
+    )]
     pub frames: usize,
     /// Random seed.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub seed: u64,
     /// Use four markers of a real recording as the subject instead of a synthetic path.
     #[arg(long, value_name = "FILE.c3d")]
@@ -45,13 +50,13 @@ pub struct HandEyeArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Number of robot stops.
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, allow_negative_numbers = true)]
     pub samples: usize,
     /// Standard deviation of the fixed Mocap's marker coordinates (mm).
     #[arg(long, default_value_t = 0.2, allow_negative_numbers = true)]
     pub noise_mm: f64,
     /// Random seed.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub seed: u64,
 }
 

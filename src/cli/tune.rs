@@ -24,11 +24,11 @@ pub struct Args {
     #[arg(long, value_enum, value_delimiter = ',')]
     pub synthetic: Vec<super::replay::SyntheticArg>,
     /// Duration of each synthetic subject (s).
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
     pub duration: f64,
     /// Speeds of the synthetic sprints (m/s): each sprint kind at each of them [default:
     /// 2.5]. Only the sprints have one.
-    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    #[arg(long, value_delimiter = ',', num_args = 1.., allow_negative_numbers = true)]
     pub speed: Vec<f64>,
     /// Recordings kept apart for validation (scored, never tuned on).
     #[arg(long, num_args = 1.., requires = "marker", value_name = "FILE_OR_DIR")]
@@ -40,7 +40,7 @@ pub struct Args {
     #[arg(long, value_enum, value_delimiter = ',')]
     pub validate_synthetic: Vec<super::replay::SyntheticArg>,
     /// Speeds of the validation sprints (m/s; default: --speed).
-    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    #[arg(long, value_delimiter = ',', num_args = 1.., allow_negative_numbers = true)]
     pub validate_speed: Vec<f64>,
     /// The marker to follow in each recording: the first of these labels it has (a label
     /// matches with or without a subject prefix). Needed with --trajectories or --validate.
@@ -48,10 +48,10 @@ pub struct Args {
     pub marker: Vec<String>,
     /// How many candidate configurations to evaluate (each a replay of every training
     /// recording).
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, allow_negative_numbers = true)]
     pub budget: usize,
     /// Seed of the search (the same seed, recordings and settings give the same result).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub seed: u64,
     /// Also plan the oracle on each recording and score time inside the nominal volume as a
     /// fraction of the oracle's (slower: seconds per recording).
@@ -70,7 +70,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "z")]
     pub up: UpArg,
     /// The simulated robot's servo lag (ms).
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
     pub servo_lag_ms: f64,
     /// Output folder: best.toml, report.json, evaluations.csv, objective.png, cases.png.
     #[arg(long)]

@@ -23,16 +23,16 @@ pub struct Args {
     #[arg(long, default_value_t = 0.25, allow_negative_numbers = true)]
     pub voxel: f64,
     /// Samples per batch; batches go on until one adds less than --tolerance.
-    #[arg(long, default_value_t = 4000)]
+    #[arg(long, default_value_t = 4000, allow_negative_numbers = true)]
     pub batch: usize,
     /// Stop after this many samples even if not converged.
-    #[arg(long, default_value_t = 64000)]
+    #[arg(long, default_value_t = 64000, allow_negative_numbers = true)]
     pub max_samples: usize,
     /// Relative growth of a batch below which the volume counts as converged.
     #[arg(long, default_value_t = 0.005, allow_negative_numbers = true)]
     pub tolerance: f64,
     /// Random seed.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub seed: u64,
 }
 
