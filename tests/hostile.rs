@@ -892,6 +892,13 @@ fn m12_m14_l8_flags_are_bounded_and_finite() {
     ] {
         refused(&with(&extra), needle);
     }
+    // the simulated robots say the range they check
+    for sim in ["sim-driver", "sim-rsi"] {
+        refused(
+            &[sim, "--servo-lag-ms", "1e12"],
+            "--servo-lag-ms 1000000000000: must be in [0, 10000] ms",
+        );
+    }
     // the documented form works
     let v = concat!(env!("CARGO_MANIFEST_DIR"), "/data/Vicon.c3d");
     let ok = robcap(&[

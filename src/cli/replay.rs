@@ -271,7 +271,7 @@ pub fn run(a: &Args) -> CliResult {
         return Err(CliError::flag(
             "--servo-lag-ms",
             a.servo_lag_ms,
-            "must be in [0, 10000]",
+            "must be in [0, 10000] ms",
         ));
     }
     if !(a.yaw_deg.is_finite() && a.yaw_deg.abs() <= 360.0) {

@@ -84,7 +84,7 @@ pub fn sim(a: &SimArgs) -> CliResult {
         return Err(CliError::flag(
             "--servo-lag-ms",
             a.servo_lag_ms,
-            "must be ≥ 0",
+            "must be in [0, 10000] ms",
         ));
     }
     let start_deg: [f64; AXES] = match &a.start_joints_deg {

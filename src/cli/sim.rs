@@ -65,7 +65,7 @@ pub fn driver(a: &DriverArgs) -> CliResult {
         return Err(super::CliError::flag(
             "--servo-lag-ms",
             a.servo_lag_ms,
-            "must be ≥ 0",
+            "must be in [0, 10000] ms",
         ));
     }
     if let Some(p) = &a.summary {

@@ -213,7 +213,7 @@ pub fn run(a: &Args) -> CliResult {
         return Err(CliError::flag(
             "--servo-lag-ms",
             a.servo_lag_ms,
-            "must be in [0, 10000]",
+            "must be in [0, 10000] ms",
         ));
     }
     let rig = crate::config::rig::load_rig(&a.config)?;
