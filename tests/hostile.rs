@@ -836,6 +836,31 @@ fn m11_config_numbers_are_checked_when_loaded() {
             "max_markers = 0",
             "max_markers = 0",
         ),
+        // a fixed array with a value too many (read as its first values before)
+        (
+            "rig.toml",
+            "start_joints_deg = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0]",
+            "start_joints_deg = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0, 7.0]",
+            "invalid length 7, expected an array of 6 values",
+        ),
+        (
+            "rig.toml",
+            "rpy_deg = [0.0, 0.0, 90.0]",
+            "rpy_deg = [0.0, 0.0, 90.0, 1.0]",
+            "invalid length 4, expected an array of 3 values",
+        ),
+        (
+            "mocap/cx1.toml",
+            "size_m = [5.0, 3.0, 5.0]",
+            "size_m = [5.0, 3.0, 5.0, 2.0]",
+            "invalid length 4, expected an array of 3 values",
+        ),
+        (
+            "mocap/cx1.toml",
+            "# [distortion]\n# linear = [[1.0005, 0.0, 0.0], [0.0, 0.9998, 0.0], [0.0, 0.0, 1.0008]]\n# translation_mm = [0.0, 0.0, 0.0]",
+            "[distortion]\nlinear = [[1.0005, 0.0, 0.0], [0.0, 0.9998, 0.0, 0.0], [0.0, 0.0, 1.0008]]\ntranslation_mm = [0.0, 0.0, 0.0]",
+            "expected row 2 of 3 rows of 3 values",
+        ),
     ];
     for (file, from, to, needle) in cases {
         let dir = tempfile::tempdir().unwrap();
@@ -1024,6 +1049,82 @@ fn l6_an_absurd_nominal_plate_is_refused() {
         ],
         "[plate] A",
     );
+}
+
+/// A fixed array with a value too many, in each kind of settings file a person writes: the
+/// follow settings, the RSI and CODA bridges' files and a dataset's plate. serde read the
+/// first values and dropped the rest; now it is refused, naming the file and the line.
+#[test]
+fn a_fixed_array_with_a_value_too_many_is_refused_in_every_settings_file() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let edited = |file: &str, from: &str, to: &str| -> PathBuf {
+        let t = std::fs::read_to_string(root.join(file)).unwrap();
+        assert!(t.contains(from), "{from:?} not in {file}");
+        let p = dir.path().join(file);
+        std::fs::write(&p, t.replacen(from, to, 1)).unwrap();
+        p
+    };
+    let follow = edited(
+        "follow.toml",
+        "gain = [1.0, 1.0, 0.8]",
+        "gain = [1.0, 1.0, 0.8, 9.0]",
+    );
+    let t = refused(
+        &[
+            "replay",
+            "--synthetic",
+            "walk",
+            "--duration",
+            "0.5",
+            "--follow",
+            s(&follow),
+            "--out",
+            s(&out),
+        ],
+        "invalid length 4, expected an array of 3 values",
+    );
+    assert!(t.contains("follow.toml") && t.contains("line "), "{t}");
+    let rsi = edited(
+        "rsi.toml",
+        "signs = [1, 1, 1, 1, 1, 1]",
+        "signs = [1, 1, 1, 1, 1, 1, -1]",
+    );
+    let t = refused(
+        &["rsi-driver", "--config", s(&rsi)],
+        "invalid length 7, expected an array of 6 values",
+    );
+    assert!(t.contains("rsi.toml") && t.contains("line "), "{t}");
+    let coda = edited(
+        "coda.toml",
+        "rotation_rpy_deg = [0.0, 0.0, 0.0]",
+        "rotation_rpy_deg = [0.0, 0.0, 0.0, 0.0]",
+    );
+    let t = refused(
+        &["coda-bridge", "--config", s(&coda)],
+        "invalid length 4, expected an array of 3 values",
+    );
+    assert!(t.contains("coda.toml") && t.contains("line "), "{t}");
+    let ds = small_dataset(dir.path());
+    let spec = std::fs::read_to_string(ds.join("dataset.toml")).unwrap();
+    let t = spec.replacen("A = [\n    100.0", "A = [\n    7.0,\n    100.0", 1);
+    assert_ne!(t, spec, "{spec}");
+    std::fs::write(ds.join("dataset.toml"), t).unwrap();
+    let t = refused(
+        &[
+            "evaluate",
+            "--dataset",
+            s(&ds),
+            "--out",
+            s(&out),
+            "--plate",
+            "nominal",
+        ],
+        "invalid length 4, expected an array of 3 values",
+    );
+    assert!(t.contains("dataset.toml"), "{t}");
+    assert!(!out.exists(), "a refused command wrote {}", out.display());
 }
 
 /// Audit H6: ROBCAP_IPC_ROOT moves every process's iceoryx2 root (so a rig can keep it in a

@@ -37,6 +37,7 @@ struct File {
     latency_ms: f64,
     unit: u32,
     receive_buffer_bytes: usize,
+    #[serde(deserialize_with = "crate::core::exact::array")]
     rotation_rpy_deg: [f64; 3],
     marker: Vec<MarkerEntry>,
 }

@@ -29,7 +29,9 @@ struct RawMocap {
 #[serde(tag = "shape", rename_all = "lowercase", deny_unknown_fields)]
 enum RawVolume {
     Box {
+        #[serde(deserialize_with = "crate::core::exact::array")]
         center_m: [f64; 3],
+        #[serde(deserialize_with = "crate::core::exact::array")]
         size_m: [f64; 3],
     },
     Frustum {
@@ -61,7 +63,9 @@ struct RawDropouts {
 #[derive(Debug, Clone, Copy, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawDistortion {
+    #[serde(deserialize_with = "crate::core::exact::matrix")]
     linear: [[f64; 3]; 3],
+    #[serde(deserialize_with = "crate::core::exact::array")]
     translation_mm: [f64; 3],
 }
 

@@ -19,7 +19,9 @@ use crate::core::units::{m_to_mm, mm_to_m};
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RawPose {
+    #[serde(deserialize_with = "crate::core::exact::array")]
     pub translation_mm: [f64; 3],
+    #[serde(deserialize_with = "crate::core::exact::array")]
     pub rpy_deg: [f64; 3],
 }
 
@@ -80,6 +82,7 @@ struct RawRig {
     /// The robot controller's interpolation cycle (ms): RSI's IPO_FAST is 4, IPO 12.
     cycle_ms: f64,
     mocap: String,
+    #[serde(deserialize_with = "crate::core::exact::array")]
     start_joints_deg: [f64; N_JOINTS],
     floor_z_m: f64,
     mount: RawPose,

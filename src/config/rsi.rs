@@ -26,7 +26,9 @@ struct File {
     sen_type: String,
     correction: Correction,
     reply_deadline_ms: f64,
+    #[serde(deserialize_with = "crate::core::exact::array")]
     ak_limit_deg: [f64; 6],
+    #[serde(deserialize_with = "crate::core::exact::array")]
     signs: [i8; 6],
 }
 

@@ -13,6 +13,7 @@ pub struct FollowSettings {
     /// of latency compensation (the robot's delay plus its servo lag).
     pub effect_latency_s: f64,
     /// Proportional gain on the centring error, per camera axis (x, y, depth), 1/s.
+    #[serde(deserialize_with = "crate::core::exact::array")]
     pub gain: [f64; 3],
     /// The commanded approach speed never exceeds √(2·a·|e|), so the bar can brake in time
     /// with this Cartesian deceleration (m/s²): without it a delayed, acceleration-limited
@@ -21,6 +22,7 @@ pub struct FollowSettings {
     /// Feed-forward of the marker's estimated velocity (0 = none, 1 = full).
     pub feed_forward: f64,
     /// Centring errors smaller than this (per camera axis, m) are not chased.
+    #[serde(deserialize_with = "crate::core::exact::array")]
     pub dead_band_m: [f64; 3],
     /// Gain of the orientation task (level bar, depth axis towards the subject), 1/s.
     pub orientation_gain: f64,

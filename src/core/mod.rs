@@ -3,6 +3,7 @@
 //! nothing of the crate outside `core` (a test reads the `use` lines).
 
 pub mod calibration;
+pub mod exact;
 pub mod frames;
 pub mod gaps;
 pub mod geometry;

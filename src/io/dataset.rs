@@ -41,10 +41,13 @@ pub struct RawDataset {
 #[serde(deny_unknown_fields)]
 pub struct RawPlate {
     #[serde(rename = "O")]
+    #[serde(deserialize_with = "crate::core::exact::array")]
     pub o: [f64; 3],
     #[serde(rename = "A")]
+    #[serde(deserialize_with = "crate::core::exact::array")]
     pub a: [f64; 3],
     #[serde(rename = "B")]
+    #[serde(deserialize_with = "crate::core::exact::array")]
     pub b: [f64; 3],
 }
 
