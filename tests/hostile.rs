@@ -1051,6 +1051,80 @@ fn l6_an_absurd_nominal_plate_is_refused() {
     );
 }
 
+/// A coordinate a text file can spell but no capture makes: 1e300 mm is finite, its square
+/// is not, and the replay's centring error of infinity hung its plot. Refused at its line
+/// and marker; one far out but within 1000 km (1e8 mm) runs, and every plot is written.
+#[test]
+fn a_coordinate_beyond_any_capture_is_refused_and_a_far_one_is_plotted() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = |far: &str| -> PathBuf {
+        let mut t = String::from("frame,time,W_x,W_y,W_z\n");
+        for k in 0..100 {
+            let x = if k == 40 { far } else { "10.0" };
+            t += &format!("{},{},{x},4000.0,1200.0\n", k + 1, k as f64 * 0.01);
+        }
+        let p = dir.path().join(format!("far{far}.csv"));
+        std::fs::write(&p, t).unwrap();
+        p
+    };
+    let out = dir.path().join("out");
+    let bad = csv("1e300");
+    let t = refused(
+        &[
+            "replay",
+            "--trajectory",
+            s(&bad),
+            "--marker",
+            "W",
+            "--out",
+            s(&out),
+        ],
+        "line 42: marker W: coordinate 1e300 mm is more than 1000 km from the origin",
+    );
+    assert!(t.contains("far1e300.csv"), "{t}");
+    assert!(!out.exists());
+    let far = csv("1e8");
+    let o = robcap(&[
+        "replay",
+        "--trajectory",
+        s(&far),
+        "--marker",
+        "W",
+        "--out",
+        s(&out),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    for f in [
+        "summary.json",
+        "marker_path.png",
+        "centring_error.png",
+        "joints.png",
+    ] {
+        assert!(out.join(f).exists(), "{f}: {}", text(&o));
+    }
+    // the hand-eye samples too
+    let mut t = String::from(
+        "a1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg,O_x,O_y,O_z,A_x,A_y,A_z,B_x,B_y,B_z\n",
+    );
+    t += "0,-90,90,0,0,0,1e300,0,0,100,0,0,0,100,0\n";
+    let samples = dir.path().join("samples.csv");
+    std::fs::write(&samples, t).unwrap();
+    let rig = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/rig.toml");
+    refused(
+        &[
+            "calibrate",
+            "hand-eye",
+            "--samples",
+            s(&samples),
+            "--config",
+            s(&rig),
+            "--out",
+            s(&dir.path().join("he.toml")),
+        ],
+        "line 2: O_x: 1e300 mm is more than 1000 km from the origin",
+    );
+}
+
 /// A fixed array with a value too many, in each kind of settings file a person writes: the
 /// follow settings, the RSI and CODA bridges' files and a dataset's plate. serde read the
 /// first values and dropped the rest; now it is refused, naming the file and the line.

@@ -540,6 +540,7 @@ fn plot(
     baseline: &Scored,
     best: &Scored,
 ) -> CliResult {
+    use crate::pipeline::plots::axis_range;
     use plotters::prelude::*;
     crate::pipeline::plots::register_font();
     let pts: Vec<(f64, f64)> = found
@@ -583,7 +584,7 @@ fn plot(
             .margin(12)
             .x_label_area_size(35)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..n, lo..hi)
+            .build_cartesian_2d(axis_range(0.0, n), axis_range(lo, hi))
             .map_err(|x| e(&x))?;
         ch.configure_mesh()
             .x_desc("evaluation")
@@ -636,7 +637,7 @@ fn plot(
                 .margin(12)
                 .x_label_area_size(35)
                 .y_label_area_size(55)
-                .build_cartesian_2d(0.0..k as f64, 0.0..ymax)
+                .build_cartesian_2d(axis_range(0.0, k as f64), axis_range(0.0, ymax))
                 .map_err(|x| e(&x))?;
             ch.configure_mesh()
                 .x_desc("recording (report.json order)")

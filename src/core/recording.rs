@@ -7,6 +7,12 @@
 use nalgebra::Vector3;
 use thiserror::Error;
 
+/// The farthest a recorded coordinate may be from its frame's origin (m): 1000 km, beyond any
+/// capture volume, and small enough that every square and distance of one stays finite. A
+/// text file can spell 1e300 mm, a finite number whose square is not: a centring error of
+/// infinity then hung the plot of a replay. Readers of text refuse a coordinate beyond it.
+pub const MAX_COORDINATE_M: f64 = 1e6;
+
 /// One observed marker position.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {

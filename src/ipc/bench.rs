@@ -811,7 +811,10 @@ fn plot(path: &Path, j: &Value) -> IpcResult<()> {
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0f64..x_max, (y_min..y_max).log_scale())
+            .build_cartesian_2d(
+                crate::pipeline::plots::axis_range(0.0, x_max),
+                crate::pipeline::plots::axis_range(y_min, y_max).log_scale(),
+            )
             .map_err(|x| e(&x))?;
         ch.configure_mesh()
             .x_desc("percentile")

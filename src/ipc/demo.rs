@@ -338,7 +338,10 @@ fn plot(out: &Path, rig: &Rig) -> IpcResult<PathBuf> {
             .margin(10)
             .x_label_area_size(35)
             .y_label_area_size(55)
-            .build_cartesian_2d(0.0..t_max, 0.0..y_max)?;
+            .build_cartesian_2d(
+                crate::pipeline::plots::axis_range(0.0, t_max),
+                crate::pipeline::plots::axis_range(0.0, y_max),
+            )?;
         err.configure_mesh()
             .x_desc("time (s)")
             .y_desc("mm")

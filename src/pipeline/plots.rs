@@ -31,6 +31,29 @@ pub fn register_font() {
     });
 }
 
+/// An axis range plotters can draw, from bounds computed from data: finite, ordered, not
+/// empty and within ±1e12. plotters looks for tick positions for ever on an infinite or NaN
+/// range (a replay whose centring error had overflowed to infinity hung writing its plot), so
+/// every chart built from data takes its ranges from here; data beyond are drawn clipped.
+pub fn axis_range(lo: f64, hi: f64) -> std::ops::Range<f64> {
+    const LIMIT: f64 = 1e12;
+    let bound = |v: f64, otherwise: f64| {
+        if v.is_nan() {
+            otherwise
+        } else {
+            v.clamp(-LIMIT, LIMIT)
+        }
+    };
+    let (a, b) = (bound(lo, 0.0), bound(hi, 1.0));
+    let (lo, hi) = (a.min(b), a.max(b));
+    let least = 1e-9 * lo.abs().max(hi.abs()).max(1.0);
+    if hi - lo < least {
+        lo..lo + least
+    } else {
+        lo..hi
+    }
+}
+
 fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = vals
         .filter(|v| v.is_finite())
@@ -82,7 +105,7 @@ fn overlay_inner(path: &Path, o: &Overlay, marker: &str) -> Result<(), String> {
             .margin(10)
             .x_label_area_size(35)
             .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t_max, lo..hi)
+            .build_cartesian_2d(axis_range(0.0, t_max), axis_range(lo, hi))
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
@@ -136,7 +159,7 @@ fn nc_sweep_inner(path: &Path, sweep: &[SweepPoint]) -> Result<(), String> {
         .margin(15)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(-25.0..x_max, 0.0..y_max)
+        .build_cartesian_2d(axis_range(-25.0, x_max), axis_range(0.0, y_max))
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
@@ -158,4 +181,58 @@ fn nc_sweep_inner(path: &Path, sweep: &[SweepPoint]) -> Result<(), String> {
         .legend(|(x, y)| Cross::new((x + 10, y), 5, RED));
     legend(&mut chart)?;
     root.present().map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::axis_range;
+    use plotters::prelude::*;
+    use proptest::prelude::*;
+
+    /// Draws a chart with its mesh (where plotters computes the ticks) on the range.
+    fn draw(x: std::ops::Range<f64>, y: std::ops::Range<f64>) {
+        super::register_font();
+        let mut buf = vec![0u8; 200 * 100 * 3];
+        let root = BitMapBackend::with_buffer(&mut buf, (200, 100)).into_drawing_area();
+        let mut ch = ChartBuilder::on(&root)
+            .x_label_area_size(20)
+            .y_label_area_size(30)
+            .build_cartesian_2d(x, y)
+            .unwrap();
+        ch.configure_mesh().draw().unwrap();
+        root.present().unwrap();
+    }
+
+    fn special() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::NEG_INFINITY),
+            Just(f64::MAX),
+            Just(-1e300),
+            Just(0.0),
+            Just(1e-300),
+            Just(1e12),
+            -1e15..1e15f64,
+            -10.0..10.0f64,
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 200, rng_seed: proptest::test_runner::RngSeed::Fixed(7), ..ProptestConfig::default() })]
+        /// Whatever the data gave, the range is finite, ordered, not empty, within the
+        /// limit, holds the bounds it was given where they were drawable, and plotters
+        /// draws it (it hung on an infinite one).
+        #[test]
+        fn any_bounds_give_a_range_plotters_draws(lo in special(), hi in special()) {
+            let r = axis_range(lo, hi);
+            prop_assert!(r.start.is_finite() && r.end.is_finite());
+            prop_assert!(r.start < r.end, "{r:?}");
+            prop_assert!(r.start >= -1e12 && r.end <= 1e12 * (1.0 + 1e-8), "{r:?}");
+            if lo.is_finite() && hi.is_finite() && lo.abs() <= 1e12 && hi.abs() <= 1e12 && hi - lo > 1e-3 {
+                prop_assert_eq!(r.clone(), lo..hi);
+            }
+            draw(r.clone(), r);
+        }
+    }
 }

@@ -494,7 +494,10 @@ fn plots_inner(
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(0.0..t_max, 0.0..y_max)
+            .build_cartesian_2d(
+                super::plots::axis_range(0.0, t_max),
+                super::plots::axis_range(0.0, y_max),
+            )
             .map_err(e)?;
         chart
             .configure_mesh()
@@ -538,7 +541,10 @@ fn plots_inner(
                 .margin(8)
                 .x_label_area_size(30)
                 .y_label_area_size(50)
-                .build_cartesian_2d(0.0..t_max, lo - pad..hi + pad)
+                .build_cartesian_2d(
+                    super::plots::axis_range(0.0, t_max),
+                    super::plots::axis_range(lo - pad, hi + pad),
+                )
                 .map_err(e)?;
             chart
                 .configure_mesh()

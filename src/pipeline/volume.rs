@@ -429,7 +429,10 @@ fn views_inner(
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(50)
-            .build_cartesian_2d(lo(a)..hi(a), lo(b)..hi(b))
+            .build_cartesian_2d(
+                super::plots::axis_range(lo(a), hi(a)),
+                super::plots::axis_range(lo(b), hi(b)),
+            )
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
