@@ -1160,26 +1160,26 @@ fn a_fixed_array_with_a_value_too_many_is_refused_in_every_settings_file() {
         "invalid length 4, expected an array of 3 values",
     );
     assert!(t.contains("follow.toml") && t.contains("line "), "{t}");
-    let rsi = edited(
-        "rsi.toml",
-        "signs = [1, 1, 1, 1, 1, 1]",
-        "signs = [1, 1, 1, 1, 1, 1, -1]",
-    );
-    let t = refused(
-        &["rsi-driver", "--config", s(&rsi)],
-        "invalid length 7, expected an array of 6 values",
-    );
-    assert!(t.contains("rsi.toml") && t.contains("line "), "{t}");
-    let coda = edited(
-        "coda.toml",
-        "rotation_rpy_deg = [0.0, 0.0, 0.0]",
-        "rotation_rpy_deg = [0.0, 0.0, 0.0, 0.0]",
-    );
-    let t = refused(
-        &["coda-bridge", "--config", s(&coda)],
-        "invalid length 4, expected an array of 3 values",
-    );
-    assert!(t.contains("coda.toml") && t.contains("line "), "{t}");
+    for (command, file, from, to, needle) in [
+        (
+            "rsi-driver",
+            "rsi.toml",
+            "signs = [1, 1, 1, 1, 1, 1]",
+            "signs = [1, 1, 1, 1, 1, 1, -1]",
+            "invalid length 7, expected an array of 6 values",
+        ),
+        (
+            "coda-bridge",
+            "coda.toml",
+            "rotation_rpy_deg = [0.0, 0.0, 0.0]",
+            "rotation_rpy_deg = [0.0, 0.0, 0.0, 0.0]",
+            "invalid length 4, expected an array of 3 values",
+        ),
+    ] {
+        let p = edited(file, from, to);
+        let t = refused(&[command, "--config", s(&p)], needle);
+        assert!(t.contains(file) && t.contains("line "), "{t}");
+    }
     let ds = small_dataset(dir.path());
     let spec = std::fs::read_to_string(ds.join("dataset.toml")).unwrap();
     let t = spec.replacen("A = [\n    100.0", "A = [\n    7.0,\n    100.0", 1);
