@@ -196,12 +196,24 @@ impl EvaluateSettings {
             o.min_presence = p;
         }
         if let Some(s) = r.nc_sweep {
+            // each a calibration length, bounded as `nc` is
+            if let Some(nc) = s.iter().find(|&&nc| nc > 1_000_000) {
+                return Err(bad(
+                    "nc_sweep",
+                    nc,
+                    "at most 1000000 calibration frames each",
+                ));
+            }
             o.sweep = s;
         }
         if let Some(v) = r.min_extent_mm {
             o.limits.min_extent_m = crate::core::units::mm_to_m(positive("min_extent_mm", v)?);
         }
         if let Some(v) = r.min_axis_ratio {
+            // the thinnest axis over the widest: a ratio above 1 would refuse every fit
+            if v > 1.0 {
+                return Err(bad("min_axis_ratio", v, "must be a ratio in (0, 1]"));
+            }
             o.limits.min_axis_ratio = positive("min_axis_ratio", v)?;
         }
         if let Some(v) = r.max_condition {
@@ -260,5 +272,32 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("calibrate_with"), "{e}");
+        for (line, needle) in [
+            (
+                "min_axis_ratio = 7.0",
+                "min_axis_ratio = 7: must be a ratio in (0, 1]",
+            ),
+            (
+                "min_axis_ratio = 0.0",
+                "min_axis_ratio = 0: must be a positive number",
+            ),
+            (
+                "nc_sweep = [0, 50, 1000000000000]",
+                "nc_sweep = 1000000000000: at most 1000000",
+            ),
+        ] {
+            std::fs::write(&p, format!("[evaluate]\n{line}\n")).unwrap();
+            let e = load_evaluate(&p, EvaluateOptions::default())
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(needle), "{line}: {e}");
+        }
+        // the bounds themselves are accepted
+        std::fs::write(
+            &p,
+            "[evaluate]\nmin_axis_ratio = 1.0\nnc_sweep = [1000000]\n",
+        )
+        .unwrap();
+        load_evaluate(&p, EvaluateOptions::default()).unwrap();
     }
 }
