@@ -996,34 +996,21 @@ fn m12_m14_l8_flags_are_bounded_and_finite() {
             vec!["evaluate", "--dataset", d, "--out", d, "--nc", "1000000000"],
             "--nc 1000000000",
         ),
-        (
-            vec![
-                "calibrate",
-                "hand-eye",
-                "--samples",
-                d,
-                "--out",
-                d,
-                "--min-rotation-deg",
-                "-1",
-            ],
-            "--min-rotation-deg -1",
-        ),
-        (
-            vec![
-                "calibrate",
-                "hand-eye",
-                "--samples",
-                d,
-                "--out",
-                d,
-                "--min-rotation-deg",
-                "nan",
-            ],
-            "--min-rotation-deg NaN",
-        ),
     ] {
         refused(&args, needle);
+    }
+    for (v, shown) in [("-1", "-1"), ("nan", "NaN")] {
+        let args = [
+            "calibrate",
+            "hand-eye",
+            "--samples",
+            d,
+            "--out",
+            d,
+            "--min-rotation-deg",
+            v,
+        ];
+        refused(&args, &format!("--min-rotation-deg {shown}"));
     }
     assert!(!ds.exists(), "a refused command wrote {}", ds.display());
 }
