@@ -1293,6 +1293,54 @@ fn l7_a_rerun_removes_the_outputs_it_did_not_write() {
     );
 }
 
+/// Audit L7 in the other commands with outputs that depend on the run: a replay without
+/// `--oracle` after one with it, and a smaller simulated dataset after a larger one, leave no
+/// file of the earlier run beside their own (the oracle's ticks; the dropped acquisitions'
+/// recordings), and touch nothing else.
+#[test]
+fn l7_replay_and_simulate_dataset_remove_what_an_earlier_run_left() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("replay");
+    let replay = |extra: &[&str]| {
+        let head = [
+            "replay",
+            "--synthetic",
+            "walk",
+            "--duration",
+            "1",
+            "--out",
+            s(&out),
+        ];
+        let o = robcap(&[&head[..], extra].concat());
+        assert!(o.status.success(), "{}", text(&o));
+    };
+    replay(&["--oracle"]);
+    assert!(out.join("oracle_ticks.csv").exists());
+    std::fs::write(out.join("notes.txt"), b"the user's").unwrap();
+    replay(&[]);
+    assert!(!out.join("oracle_ticks.csv").exists(), "a stale oracle");
+    assert!(out.join("ticks.csv").exists() && out.join("notes.txt").exists());
+    let ds = dir.path().join("ds");
+    let sim = |n: &str| {
+        let o = robcap(&["simulate-dataset", "--out", s(&ds), "--acquisitions", n]);
+        assert!(o.status.success(), "{}", text(&o));
+    };
+    sim("4");
+    std::fs::write(ds.join("trial_notes.c3d"), b"the user's").unwrap();
+    sim("2");
+    for k in ["mobile", "fixed", "truth"] {
+        assert!(ds.join(format!("trial001_{k}.c3d")).exists(), "{k}");
+        for j in [2, 3] {
+            let p = ds.join(format!("trial{j:03}_{k}.c3d"));
+            assert!(!p.exists(), "{} left", p.display());
+        }
+    }
+    assert!(
+        ds.join("trial_notes.c3d").exists(),
+        "not a name simulate-dataset writes"
+    );
+}
+
 /// Audit L10: a recording too long for C3D says to write CSV.
 #[test]
 fn l10_too_many_frames_for_c3d_suggests_csv() {

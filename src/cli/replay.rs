@@ -469,6 +469,9 @@ pub fn run(a: &Args) -> CliResult {
             .map_err(|e| crate::io::OutputError::new(&path, e))?;
         crate::io::write_output(&path, text.as_bytes())?;
         written += ", oracle_ticks.csv";
+    } else {
+        // an oracle planned by an earlier run into this folder is not this run's
+        crate::io::remove_stale([out_dir.join("oracle_ticks.csv")], &[]);
     }
     let plots = crate::pipeline::replay::plots(&out_dir, &rig, &follow, &still, oracle.as_ref())?;
     println!("{}", crate::pipeline::replay::render(&summary, elapsed));

@@ -143,6 +143,24 @@ pub fn write_output(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
     write_atomically(path, bytes).map_err(|e| OutputError::new(path, e))
 }
 
+/// Removes those of `candidates` (a command's own output names) that are files and that this
+/// run did not write: left by an earlier run into the same folder (an acquisition since
+/// dropped, an oracle not planned this time), they would sit beside outputs that no longer
+/// match them (audit L7). What cannot be removed is logged, not fatal: the outputs are written.
+pub fn remove_stale(candidates: impl IntoIterator<Item = PathBuf>, written: &[PathBuf]) {
+    for p in candidates {
+        if p.is_file() && !written.contains(&p) {
+            match std::fs::remove_file(&p) {
+                Ok(()) => tracing::info!("removed {} (left by an earlier run)", p.display()),
+                Err(e) => tracing::warn!(
+                    "{}: left by an earlier run, cannot remove: {e}",
+                    p.display()
+                ),
+            }
+        }
+    }
+}
+
 /// Errors of reading or writing any recording file.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]

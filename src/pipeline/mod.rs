@@ -121,15 +121,5 @@ fn remove_stale(out: &Path, written: &[PathBuf]) {
                 .filter(|p| p.extension().is_some_and(|x| x == "c3d")),
         );
     }
-    for p in candidates {
-        if p.is_file() && !written.contains(&p) {
-            match std::fs::remove_file(&p) {
-                Ok(()) => tracing::info!("removed {} (left by an earlier run)", p.display()),
-                Err(e) => tracing::warn!(
-                    "{}: left by an earlier run, cannot remove: {e}",
-                    p.display()
-                ),
-            }
-        }
-    }
+    crate::io::remove_stale(candidates, written);
 }

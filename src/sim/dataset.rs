@@ -409,6 +409,7 @@ pub fn write_dataset(dir: &Path, cfg: &SimConfig) -> Result<usize, crate::io::Ou
         }),
         acquisition: Vec::new(),
     };
+    let mut written = Vec::new();
     for a in &acqs {
         let files = [
             ("mobile", &a.mobile),
@@ -418,6 +419,7 @@ pub fn write_dataset(dir: &Path, cfg: &SimConfig) -> Result<usize, crate::io::Ou
         .map(|(kind, rec)| {
             let file = format!("{}_{kind}.c3d", a.name);
             let path = dir.join(&file);
+            written.push(path.clone());
             crate::io::c3d::write_c3d(&path, rec)
                 .map(|_| file)
                 .map_err(crate::io::OutputError::from)
@@ -431,5 +433,22 @@ pub fn write_dataset(dir: &Path, cfg: &SimConfig) -> Result<usize, crate::io::Ou
         });
     }
     write_spec(dir, &raw).map_err(|e| crate::io::OutputError::new(&dir.join("dataset.toml"), e))?;
+    // the recordings of acquisitions an earlier, larger run wrote here
+    let own = |p: &Path| {
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        name.strip_prefix("trial")
+            .and_then(|rest| rest.split_once('_'))
+            .is_some_and(|(n, kind)| {
+                !n.is_empty()
+                    && n.bytes().all(|b| b.is_ascii_digit())
+                    && ["mobile.c3d", "fixed.c3d", "truth.c3d"].contains(&kind)
+            })
+    };
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        let candidates = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| own(p));
+        crate::io::remove_stale(candidates, &written);
+    }
     Ok(acqs.len())
 }
