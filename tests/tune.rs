@@ -283,6 +283,74 @@ fn synthetic_validation_subjects_are_other_subjects_than_the_training_ones() {
     );
 }
 
+/// The same subject twice is refused before anything runs, however it was given: one
+/// recording under two names (a copy, or a folder that holds it) in training, a copy of a
+/// training recording for validation, a speed listed twice. Each would count twice in the
+/// score, or validate nothing.
+#[test]
+fn the_same_subject_twice_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data/Vicon.c3d");
+    let copy = dir.path().join("copy.c3d");
+    std::fs::copy(&src, &copy).unwrap();
+    let folder = dir.path().join("folder");
+    std::fs::create_dir(&folder).unwrap();
+    std::fs::copy(&src, folder.join("Vicon.c3d")).unwrap();
+    let (src, copy, folder) = (
+        src.to_str().unwrap(),
+        copy.to_str().unwrap(),
+        folder.to_str().unwrap(),
+    );
+    let out = dir.path().join("out");
+    for (args, flag, needle) in [
+        (
+            vec!["--trajectories", src, copy],
+            "--trajectories",
+            "it would count twice",
+        ),
+        (
+            vec!["--trajectories", folder, src],
+            "--trajectories",
+            "it would count twice",
+        ),
+        (
+            vec!["--trajectories", src, "--validate", copy],
+            "--validate",
+            "kept apart",
+        ),
+        (
+            vec![
+                "--synthetic",
+                "sprint-away",
+                "--speed",
+                "1,1",
+                "--duration",
+                "2",
+            ],
+            "--synthetic",
+            "it would count twice",
+        ),
+    ] {
+        let head = [
+            "tune",
+            "--marker",
+            "WRIST",
+            "--budget",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        let o = robcap(&[&head[..], &args[..]].concat());
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} accepted");
+        assert!(
+            e.contains(flag) && e.contains("same subject") && e.contains(needle),
+            "{args:?}: {e}"
+        );
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+}
+
 #[test]
 fn a_candidate_that_loses_to_standing_still_pays_for_it() {
     use robcap::control::FollowConfig;

@@ -237,6 +237,7 @@ pub fn run(a: &Args) -> CliResult {
         ));
     }
     let mut train = cases(&rig, &train_files, &a.marker, a.up)?;
+    let train_recordings = train.len();
     if !(a.duration.is_finite() && a.duration > 0.1 && a.duration <= 3600.0) {
         return Err(CliError::flag(
             "--duration",
@@ -281,6 +282,7 @@ pub fn run(a: &Args) -> CliResult {
         "",
     )?);
     let mut val = cases(&rig, &val_files, &a.marker, a.up)?;
+    let val_recordings = val.len();
     let val_seed = validation_seed(a.seed);
     let val_speeds = if a.validate_speed.is_empty() {
         ("--speed", speed)
@@ -295,14 +297,49 @@ pub fn run(a: &Args) -> CliResult {
         val_seed,
         &format!(" (seed {val_seed})"),
     )? {
-        if train.iter().any(|t| t.traj.positions == c.traj.positions) {
+        val.push(c);
+    }
+    // The same subject twice (one file under two names, a speed listed twice) would count
+    // twice in the score, and a validation subject that is a training one validates nothing.
+    let flag = |i: usize, recordings: usize, files: &'static str, synthetic: &'static str| {
+        if i < recordings {
+            files
+        } else {
+            synthetic
+        }
+    };
+    let same = |x: &Case, y: &Case| {
+        x.traj.rate_hz == y.traj.rate_hz && x.traj.positions == y.traj.positions
+    };
+    for (list, recordings, files, synthetic) in [
+        (&train, train_recordings, "--trajectories", "--synthetic"),
+        (&val, val_recordings, "--validate", "--validate-synthetic"),
+    ] {
+        for (j, c) in list.iter().enumerate() {
+            if let Some(earlier) = list[..j].iter().find(|e| same(e, c)) {
+                return Err(CliError::flag(
+                    flag(j, recordings, files, synthetic),
+                    &c.name,
+                    format!(
+                        "is the same subject as {} (the same samples): it would count twice",
+                        earlier.name
+                    ),
+                ));
+            }
+        }
+    }
+    for (j, c) in val.iter().enumerate() {
+        if let Some(t) = train.iter().find(|t| same(t, c)) {
             return Err(CliError::flag(
-                "--validate-synthetic",
-                c.name,
-                "is the same subject as a training one (no randomness at this duration and speed): validation must be kept apart",
+                flag(j, val_recordings, "--validate", "--validate-synthetic"),
+                &c.name,
+                format!(
+                    "is the same subject as the training {} (the same samples{}): validation must be kept apart",
+                    t.name,
+                    if j < val_recordings { "" } else { "; this synthetic subject has no randomness at this duration and speed" }
+                ),
             ));
         }
-        val.push(c);
     }
     println!(
         "tuning on {} recordings, validating on {}",
