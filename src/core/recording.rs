@@ -13,6 +13,22 @@ use thiserror::Error;
 /// infinity then hung the plot of a replay. Readers of text refuse a coordinate beyond it.
 pub const MAX_COORDINATE_M: f64 = 1e6;
 
+/// Why a coordinate of `mm` millimetres read from a text file is not a position (to follow
+/// the cell's text in a message), or `None` if it may be one: finite and within
+/// [`MAX_COORDINATE_M`].
+pub fn not_a_coordinate(mm: f64) -> Option<String> {
+    if !mm.is_finite() {
+        Some("is not finite".into())
+    } else if mm.abs() * crate::core::units::M_PER_MM > MAX_COORDINATE_M {
+        Some(format!(
+            "mm is more than {} km from the origin, not a position",
+            MAX_COORDINATE_M / 1e3
+        ))
+    } else {
+        None
+    }
+}
+
 /// One observed marker position.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {

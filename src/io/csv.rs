@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use thiserror::Error;
 
-use crate::core::recording::{Recording, Sample, MAX_COORDINATE_M};
+use crate::core::recording::{not_a_coordinate, Recording, Sample};
 use crate::core::units::{m_to_mm, mm_to_m};
 
 #[derive(Debug, Error)]
@@ -289,11 +289,8 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
                                 format!("marker {}: {c:?} is not a number", labels[k]),
                             )
                         })?;
-                        if !a.is_finite() {
-                            return Err((lineno, format!("marker {}: coordinate {c} is not finite (leave the cells empty for a missing sample)", labels[k])));
-                        }
-                        if mm_to_m(a.abs()) > MAX_COORDINATE_M {
-                            return Err((lineno, format!("marker {}: coordinate {c} mm is more than 1000 km from the origin, not a position (leave the cells empty for a missing sample)", labels[k])));
+                        if let Some(why) = not_a_coordinate(*a) {
+                            return Err((lineno, format!("marker {}: coordinate {c} {why} (leave the cells empty for a missing sample)", labels[k])));
                         }
                     }
                     Some(Sample {

@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::core::kinematics::{Joints, N_JOINTS};
-use crate::core::recording::MAX_COORDINATE_M;
+use crate::core::recording::not_a_coordinate;
 use crate::core::units::{m_to_mm, mm_to_m};
 
 pub const HEADER: [&str; 15] = [
@@ -61,14 +61,8 @@ pub fn parse_samples(text: &str) -> Result<Vec<RawSample>, (usize, String)> {
             if !slot.is_finite() {
                 return Err((line, format!("{}: {c} is not finite", HEADER[k])));
             }
-            if k >= N_JOINTS && mm_to_m(slot.abs()) > MAX_COORDINATE_M {
-                return Err((
-                    line,
-                    format!(
-                        "{}: {c} mm is more than 1000 km from the origin, not a position",
-                        HEADER[k]
-                    ),
-                ));
+            if let Some(why) = not_a_coordinate(*slot).filter(|_| k >= N_JOINTS) {
+                return Err((line, format!("{}: {c} {why}", HEADER[k])));
             }
         }
         let q: Joints = std::array::from_fn(|j| v[j].to_radians());
