@@ -301,42 +301,51 @@ pub fn run(a: &Args) -> CliResult {
     }
     // The same subject twice (one file under two names, a speed listed twice) would count
     // twice in the score, and a validation subject that is a training one validates nothing.
-    let flag = |i: usize, recordings: usize, files: &'static str, synthetic: &'static str| {
-        if i < recordings {
+    // Training comes first, so a validation subject's earlier twin is either.
+    let flag = |i: usize, n: usize, files: &'static str, synthetic: &'static str| {
+        if i < n {
             files
         } else {
             synthetic
         }
     };
-    let same = |x: &Case, y: &Case| {
-        x.traj.rate_hz == y.traj.rate_hz && x.traj.positions == y.traj.positions
-    };
-    for (list, recordings, files, synthetic) in [
-        (&train, train_recordings, "--trajectories", "--synthetic"),
-        (&val, val_recordings, "--validate", "--validate-synthetic"),
-    ] {
-        for (j, c) in list.iter().enumerate() {
-            if let Some(earlier) = list[..j].iter().find(|e| same(e, c)) {
-                return Err(CliError::flag(
-                    flag(j, recordings, files, synthetic),
-                    &c.name,
-                    format!(
-                        "is the same subject as {} (the same samples): it would count twice",
-                        earlier.name
-                    ),
-                ));
-            }
-        }
-    }
-    for (j, c) in val.iter().enumerate() {
-        if let Some(t) = train.iter().find(|t| same(t, c)) {
+    let labelled: Vec<(&str, bool, &Case)> = (train.iter().enumerate())
+        .map(|(i, c)| {
+            (
+                flag(i, train_recordings, "--trajectories", "--synthetic"),
+                false,
+                c,
+            )
+        })
+        .chain(val.iter().enumerate().map(|(i, c)| {
+            (
+                flag(i, val_recordings, "--validate", "--validate-synthetic"),
+                true,
+                c,
+            )
+        }))
+        .collect();
+    for (j, &(flag, validation, c)) in labelled.iter().enumerate() {
+        let same = |e: &&(&str, bool, &Case)| {
+            e.2.traj.rate_hz == c.traj.rate_hz && e.2.traj.positions == c.traj.positions
+        };
+        if let Some(&(_, earlier_validation, e)) = labelled[..j].iter().find(same) {
+            let why = if validation && !earlier_validation {
+                if flag == "--validate-synthetic" {
+                    // seeded apart, yet the same: a kind with no randomness (the jump)
+                    "validation must be kept apart (this kind has no randomness at this duration and speed)"
+                } else {
+                    "validation must be kept apart"
+                }
+            } else {
+                "it would count twice"
+            };
             return Err(CliError::flag(
-                flag(j, val_recordings, "--validate", "--validate-synthetic"),
+                flag,
                 &c.name,
                 format!(
-                    "is the same subject as the training {} (the same samples{}): validation must be kept apart",
-                    t.name,
-                    if j < val_recordings { "" } else { "; this synthetic subject has no randomness at this duration and speed" }
+                    "is the same subject as {} (the same samples): {why}",
+                    e.name
                 ),
             ));
         }
