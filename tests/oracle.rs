@@ -345,15 +345,22 @@ fn replay_refuses_a_causal_oracle_without_the_oracle() {
     );
 }
 
+/// Two subjects, the same until 1.1 s at the start centre: one stands on, the other
+/// leaves at 1.5 m/s.
+fn stays_and_leaves(rig: &Rig) -> (Trajectory, Trajectory) {
+    let (c, away) = centre_and_away(rig);
+    let stays = traj(100.0, 4.0, |_| c);
+    let leaves = traj(100.0, 4.0, |t| c + away * 1.5 * (t - 1.1).max(0.0));
+    (stays, leaves)
+}
+
 #[test]
 fn the_receding_horizon_planner_sees_only_the_past() {
     // Two subjects, the same until 1.1 s: one stands on, the other leaves at 1.5 m/s. The
     // span from t to t + 0.2 s is planned at t, so every control point committed at t ≤ 1.0 s
     // (spans 0–5: control points 0–8) must be the same bit for bit.
     let rig = rig();
-    let (c, away) = centre_and_away(&rig);
-    let stays = traj(100.0, 4.0, |_| c);
-    let leaves = traj(100.0, 4.0, |t| c + away * 1.5 * (t - 1.1).max(0.0));
+    let (stays, leaves) = stays_and_leaves(&rig);
     let cfg = FollowConfig::default();
     let o = OracleOptions::default();
     let (a, rep) = plan_receding(&rig, &cfg, &stays, &o, 2.0);
@@ -467,9 +474,7 @@ fn forecasts_of_a_subject_at_constant_acceleration() {
 #[test]
 fn the_receding_planner_told_the_future_moves_before_the_subject() {
     let rig = rig();
-    let (c, away) = centre_and_away(&rig);
-    let stays = traj(100.0, 4.0, |_| c);
-    let leaves = traj(100.0, 4.0, |t| c + away * 1.5 * (t - 1.1).max(0.0));
+    let (stays, leaves) = stays_and_leaves(&rig);
     let cfg = FollowConfig::default();
     let o = OracleOptions {
         prediction: Prediction::Truth,

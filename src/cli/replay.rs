@@ -207,13 +207,12 @@ pub struct Args {
     #[arg(long, requires = "oracle")]
     pub oracle_causal: bool,
     /// With --oracle: a planner that sees only the past instead — at every knot (0.2 s, or
-    /// --oracle-knot) it
-    /// re-plans the next HORIZON_S seconds by the oracle's optimiser, predicting the subject
-    /// to go on at its mean velocity over the last 0.2 s (or as --oracle-prediction says),
-    /// and keeps the first knot's span. The best a model-predictive controller with a
-    /// constant-velocity prediction could do (given the true past: no noise, no latency);
-    /// its gap to the plain oracle is what knowing where the subject goes next is worth. Up to 1.5 s of CPU per second
-    /// of recording at a 2 s horizon.
+    /// --oracle-knot) it re-plans the next HORIZON_S seconds by the oracle's optimiser,
+    /// predicting the subject as --oracle-prediction says (by default on at its mean
+    /// velocity over the last 0.2 s), and keeps the first knot's span. The best a
+    /// model-predictive controller with that prediction could do (given the true past: no
+    /// noise, no latency); its gap to the plain oracle is what knowing where the subject
+    /// goes next is worth. Up to 1.5 s of CPU per second of recording at a 2 s horizon.
     #[arg(
         long,
         requires = "oracle",
