@@ -45,6 +45,11 @@ fn oracle(rig: &Rig, t: &Trajectory) -> (Metrics, Spline) {
     (metrics(rig, t, &r), s)
 }
 
+/// A replay's `summary.json`.
+fn summary(out: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
 fn standing_still(rig: &Rig, t: &Trajectory) -> Metrics {
     let r = run(
         rig,
@@ -192,9 +197,7 @@ fn replay_with_the_oracle_writes_its_figures_beside_following_and_standing_still
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(text.contains("as often as the oracle"), "{text}");
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
-            .unwrap();
+    let j = summary(out.path());
     let keys = |v: &serde_json::Value| {
         let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
         k.sort();
@@ -527,9 +530,7 @@ fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
         text.contains("as often as the receding-horizon planner (1.5 s)"),
         "{text}"
     );
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
-            .unwrap();
+    let j = summary(out.path());
     assert_eq!(j["oracle_report"]["receding_horizon_s"], 1.5);
     assert_eq!(j["oracle_report"]["prediction"], "velocity");
     assert_eq!(j["oracle"]["limit_violations"], 0);
@@ -543,9 +544,7 @@ fn replay_reports_the_receding_horizon_planner_and_checks_its_horizon() {
         text.contains("as often as the receding-horizon planner (1.5 s, told the future)"),
         "{text}"
     );
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
-            .unwrap();
+    let j = summary(out.path());
     assert_eq!(j["oracle_report"]["prediction"], "truth");
     // refused before anything runs: nothing written
     let fresh = tempfile::tempdir().unwrap();
@@ -600,9 +599,7 @@ fn replay_plans_the_oracle_on_a_finer_knot_and_checks_it() {
         .and_then(|l| l.split(' ').next())
         .and_then(|t| t.parse().ok())
         .unwrap_or_else(|| panic!("no onset line: {text}"));
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
-            .unwrap();
+    let j = summary(out.path());
     let rep = &j["oracle_report"];
     assert_eq!(rep["knot_s"], 0.05);
     assert_eq!(rep["sample_s"], 0.01);
@@ -738,12 +735,11 @@ fn ctrl_c_during_the_oracle_keeps_the_replay() {
     let status = child.wait().unwrap();
     assert!(status.success(), "{status:?}: {text}");
     assert!(text.contains("oracle interrupted (Ctrl-C)"), "{text}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["oracle_report"]["interrupted"], true, "{summary}");
-    assert!(summary.get("oracle").is_none(), "{summary}");
-    assert!(summary.get("follow_of_oracle").is_none(), "{summary}");
-    assert!(summary["in_nominal_fraction"].as_f64().unwrap() > 0.0);
+    let j = summary(&out);
+    assert_eq!(j["oracle_report"]["interrupted"], true, "{j}");
+    assert!(j.get("oracle").is_none(), "{j}");
+    assert!(j.get("follow_of_oracle").is_none(), "{j}");
+    assert!(j["in_nominal_fraction"].as_f64().unwrap() > 0.0);
     assert!(out.join("ticks.csv").exists() && out.join("joints.png").exists());
     assert!(!out.join("oracle_ticks.csv").exists());
 }
