@@ -458,3 +458,57 @@ fn tune_and_replay_measure_a_subject_against_the_same_oracle() {
         );
     }
 }
+
+/// A folder of recordings loses nothing silently: an entry named as a recording that is not
+/// a readable file (a dangling link, a folder) is refused by name before anything runs,
+/// where it used to be passed over and the score computed without it.
+#[test]
+fn a_recording_in_a_folder_that_cannot_be_read_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("recordings");
+    std::fs::create_dir(&folder).unwrap();
+    synthetic(&folder.join("a.csv"));
+    let out = dir.path().join("o");
+    let run = || {
+        robcap(&[
+            "tune",
+            "--trajectories",
+            folder.to_str().unwrap(),
+            "--marker",
+            "WRIST",
+            "--budget",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    for (name, make) in [
+        (
+            "gone.c3d",
+            Box::new(|p: &Path| std::os::unix::fs::symlink("/nonexistent/gone.c3d", p).unwrap())
+                as Box<dyn Fn(&Path)>,
+        ),
+        (
+            "more.CSV",
+            Box::new(|p: &Path| std::fs::create_dir(p).unwrap()),
+        ),
+    ] {
+        let bad = folder.join(name);
+        make(&bad);
+        let o = run();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{name}: {e}");
+        assert!(
+            e.contains(name) && e.contains("not a file that can be read"),
+            "{e}"
+        );
+        assert!(!out.exists(), "{name}: nothing is written");
+        std::fs::remove_file(&bad)
+            .or_else(|_| std::fs::remove_dir(&bad))
+            .unwrap();
+    }
+    // what remains is one readable recording, and the folder runs
+    let o = run();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("report.json").is_file());
+}

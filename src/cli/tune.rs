@@ -10,7 +10,8 @@ use crate::pipeline::tune::{params, score, search, Case, Scored, Weights};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Recordings to tune on (C3D or CSV files, or folders of them).
+    /// Recordings to tune on (C3D or CSV files, or folders of them: every .c3d and .csv
+    /// entry, not descending into sub-folders; one that cannot be read is an error).
     #[arg(
         long,
         num_args = 1..,
@@ -85,23 +86,35 @@ struct WeightsFile {
 }
 
 /// The recordings a list of files and folders names (folders: their C3D and CSV files,
-/// sorted by name).
+/// sorted by name). Nothing in a folder is passed over silently: an entry that cannot be
+/// listed, or one named as a recording that is not a readable file (a dangling link, a
+/// folder), is an error naming it rather than a recording the score never sees.
 fn recordings(list: &[PathBuf], flag: &'static str) -> Result<Vec<PathBuf>, CliError> {
     let mut out = Vec::new();
     for p in list {
         if p.is_dir() {
-            let mut v: Vec<PathBuf> = std::fs::read_dir(p)
-                .map_err(|e| {
-                    CliError::flag(flag, p.display(), format!("cannot list the folder: {e}"))
-                })?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| {
-                    f.is_file()
-                        && f.extension().is_some_and(|x| {
-                            x.eq_ignore_ascii_case("c3d") || x.eq_ignore_ascii_case("csv")
-                        })
-                })
-                .collect();
+            let unlisted = |e: std::io::Error| {
+                CliError::flag(flag, p.display(), format!("cannot list the folder: {e}"))
+            };
+            let mut v = Vec::new();
+            for entry in std::fs::read_dir(p).map_err(unlisted)? {
+                let f = entry.map_err(unlisted)?.path();
+                let named = f.extension().is_some_and(|x| {
+                    x.eq_ignore_ascii_case("c3d") || x.eq_ignore_ascii_case("csv")
+                });
+                if !named {
+                    continue;
+                }
+                if !f.is_file() {
+                    return Err(CliError::flag(
+                        flag,
+                        f.display(),
+                        "named as a recording in the folder, but not a file that can be read \
+                         (a dangling link, or a folder)",
+                    ));
+                }
+                v.push(f);
+            }
             v.sort();
             if v.is_empty() {
                 return Err(CliError::flag(
