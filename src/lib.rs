@@ -12,6 +12,10 @@
 // iterator chain there reads worse than the loop.
 #![allow(clippy::needless_range_loop)]
 
+// first: its macros are for every module below
+#[macro_use]
+mod console;
+
 pub mod cli;
 pub mod coda;
 pub mod config;

@@ -1,3 +1,5 @@
+use std::io::Write;
+
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
@@ -5,7 +7,8 @@ fn main() -> std::process::ExitCode {
     match robcap::cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("robcap: error: {e}");
+            // a closed stderr must not turn a clean refusal into a panic
+            let _ = writeln!(std::io::stderr(), "robcap: error: {e}");
             std::process::ExitCode::FAILURE
         }
     }

@@ -1604,3 +1604,103 @@ fn tune_weights_are_checked_when_loaded() {
         assert!(!out.exists(), "{to}: wrote {out:?}");
     }
 }
+
+/// A pipe whose reader has already left: every write to it fails with EPIPE (Rust ignores
+/// SIGPIPE, so the write returns the error rather than killing the process).
+fn closed_pipe() -> std::os::fd::OwnedFd {
+    use std::os::fd::FromRawFd;
+    let mut fds = [0 as libc::c_int; 2];
+    assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0);
+    unsafe {
+        libc::close(fds[0]);
+        std::os::fd::OwnedFd::from_raw_fd(fds[1])
+    }
+}
+
+/// H3's class beyond the daemon: a command read through `| head -1`, or started from a
+/// terminal since closed, has no stdout or stderr to write to. It used to panic at its next
+/// line (exit 101): `tune` lost its whole search and wrote nothing, `replay` died after its
+/// files. Now the text is dropped, the work and every output file are kept, and the exit
+/// code is the command's own (0 done, 1 refused).
+#[test]
+fn h3_a_closed_stdout_and_stderr_lose_no_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_robcap"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(args)
+            .stdout(Stdio::from(closed_pipe()))
+            .stderr(Stdio::from(closed_pipe()))
+            .status()
+            .unwrap()
+            .code()
+    };
+    let tune = dir.path().join("tune");
+    let replay = dir.path().join("replay");
+    let csv = dir.path().join("vicon.csv");
+    let cases: [(&[&str], &Path, &[&str]); 3] = [
+        (
+            &[
+                "tune",
+                "--synthetic",
+                "reaching",
+                "--duration",
+                "3",
+                "--budget",
+                "4",
+                "-v",
+            ],
+            &tune,
+            &[
+                "best.toml",
+                "report.json",
+                "evaluations.csv",
+                "objective.png",
+                "cases.png",
+            ],
+        ),
+        (
+            &[
+                "replay",
+                "--synthetic",
+                "walk",
+                "--duration",
+                "3",
+                "--oracle",
+                "-v",
+            ],
+            &replay,
+            &[
+                "summary.json",
+                "ticks.csv",
+                "oracle_ticks.csv",
+                "marker_path.png",
+            ],
+        ),
+        (&["convert", "data/Vicon.c3d", s(&csv)], &csv, &[]),
+    ];
+    for (args, out, files) in cases {
+        let mut a = args.to_vec();
+        if !files.is_empty() {
+            a.extend(["--out", s(out)]);
+        }
+        assert_eq!(run(&a), Some(0), "{a:?}");
+        for f in files {
+            assert!(out.join(f).is_file(), "{a:?}: {f} written");
+        }
+        assert!(out.exists(), "{a:?}");
+    }
+    // a refusal keeps its exit code rather than a panic's
+    assert_eq!(
+        run(&[
+            "replay",
+            "--synthetic",
+            "walk",
+            "--duration",
+            "0",
+            "--out",
+            s(&replay)
+        ]),
+        Some(1)
+    );
+}

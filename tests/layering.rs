@@ -205,3 +205,32 @@ fn the_checker_sees_paths_and_lists() {
     );
     assert!(crate_modules("use super::x;").is_empty());
 }
+
+/// Text for the terminal goes through `console`'s `outln!`/`out!`/`errln!`/`err!`, which drop
+/// a line a closed pipe will not take; `println!` and its kin panic there, and a command read
+/// through `| head` lost its work (tune wrote nothing, replay exited 101).
+#[test]
+fn nothing_prints_with_a_macro_that_panics_on_a_closed_pipe() {
+    let mut files = Vec::new();
+    rust_files(&src(), &mut files);
+    let mut bad = Vec::new();
+    for f in &files {
+        for (n, line) in code_lines(f) {
+            let panicking = ["println!", "print!", "eprintln!", "eprint!", "dbg!"]
+                .iter()
+                .any(|m| {
+                    line.match_indices(m).any(|(i, _)| {
+                        // the whole macro name, not the end of `outln!` or `errln!`
+                        line[..i]
+                            .chars()
+                            .last()
+                            .is_none_or(|c| !(c.is_alphanumeric() || c == '_'))
+                    })
+                });
+            if panicking {
+                bad.push(format!("{}:{n}: {}", f.display(), line.trim()));
+            }
+        }
+    }
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}

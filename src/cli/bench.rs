@@ -170,9 +170,9 @@ pub fn run(c: &Command) -> CliResult {
         out: a.out.clone(),
     };
     let r = crate::ipc::bench::run(&rig, &traj, &o)?;
-    println!("{}", r.table);
+    outln!("{}", r.table);
     for f in &r.files {
-        println!("wrote {}", f.display());
+        outln!("wrote {}", f.display());
     }
     Ok(())
 }

@@ -56,7 +56,7 @@ pub fn run(c: &Command) -> CliResult {
     }
     let text = crate::pipeline::handeye::render(&run, &samples.display().to_string());
     crate::io::write_output(out, text.as_bytes())?;
-    print!("{text}");
-    println!("wrote {}", out.display());
+    out!("{text}");
+    outln!("wrote {}", out.display());
     Ok(())
 }

@@ -33,7 +33,7 @@ pub fn run(a: &Args) -> CliResult {
     let state = crate::control::State::ALL
         .get(ack.state as usize)
         .map_or("unknown", |s| s.name());
-    println!(
+    outln!(
         "the daemon on {} acknowledged {:?} (sequence {}): {}, state {state}",
         a.services,
         a.command,

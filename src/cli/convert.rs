@@ -21,7 +21,7 @@ pub fn run(a: &Args) -> CliResult {
         let (rec, notes) =
             crate::io::c3d::read_c3d(&a.input).map_err(crate::io::RecordingFileError::from)?;
         if notes.analog_per_frame > 0 {
-            println!(
+            outln!(
                 "note: {} analog samples per frame (and any groups beyond POINT) are not converted: robcap reads point data only",
                 notes.analog_per_frame
             );
@@ -31,7 +31,7 @@ pub fn run(a: &Args) -> CliResult {
         crate::io::read_recording(&a.input)?
     };
     crate::io::write_recording(&a.output, &rec)?;
-    println!(
+    outln!(
         "{} → {}: {} frames × {} markers at {} Hz",
         a.input.display(),
         a.output.display(),

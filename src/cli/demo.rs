@@ -23,29 +23,29 @@ pub struct Args {
 
 pub fn live(a: &Args) -> CliResult {
     let robot = if a.wire {
-        println!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — a simulated CX1 over CODA RTnet, the bridge, the daemon, the RSI driver and a simulated KR C4: five processes over the real protocols");
+        outln!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — a simulated CX1 over CODA RTnet, the bridge, the daemon, the RSI driver and a simulated KR C4: five processes over the real protocols");
         crate::ipc::demo::Robot::Wire
     } else if a.rsi {
-        println!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — a simulated KR C4 over RSI (UDP), the RSI driver, the daemon and the Mocap as four processes");
+        outln!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — a simulated KR C4 over RSI (UDP), the RSI driver, the daemon and the Mocap as four processes");
         crate::ipc::demo::Robot::Rsi
     } else {
-        println!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — robot driver, daemon and Mocap as three processes over shared memory");
+        outln!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — robot driver, daemon and Mocap as three processes over shared memory");
         crate::ipc::demo::Robot::SimDriver
     };
     let r = crate::ipc::demo::run(&a.out, robot)?;
     super::launch::report(&r.launch)?;
-    println!("{}", r.render());
+    outln!("{}", r.render());
     Ok(())
 }
 
 pub fn offline(a: &Args) -> CliResult {
     let dataset = a.out.join("dataset");
     let cfg = crate::sim::dataset::SimConfig::around_bundled_recording()?;
-    println!("simulating {} acquisitions of a RobCap rig following the bundled real wrist recording (Vicon.c3d) …", cfg.acquisitions);
+    outln!("simulating {} acquisitions of a RobCap rig following the bundled real wrist recording (Vicon.c3d) …", cfg.acquisitions);
     crate::sim::dataset::write_dataset(&dataset, &cfg)?;
-    println!("\n== the paper's pipeline ==");
+    outln!("\n== the paper's pipeline ==");
     super::evaluate::evaluate_and_print(&dataset, &a.out.join("paper"), &EvaluateOptions::paper())?;
-    println!("\n== robcap's recommended pipeline ==");
+    outln!("\n== robcap's recommended pipeline ==");
     super::evaluate::evaluate_and_print(
         &dataset,
         &a.out.join("recommended"),

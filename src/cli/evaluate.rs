@@ -161,10 +161,10 @@ pub fn run(a: &Args) -> CliResult {
 
 /// Evaluates a dataset folder and prints Table I (also used by `demo-evaluate`).
 pub(super) fn evaluate_and_print(dataset: &Path, out: &Path, opts: &EvaluateOptions) -> CliResult {
-    println!("pipeline: {}", opts.describe());
+    outln!("pipeline: {}", opts.describe());
     let res = crate::pipeline::run_evaluate(dataset, out, opts)?;
-    println!("{}", res.table);
-    println!("outputs in {}: {} files (report.json, table1.md, transformed/*.c3d, fig3_overlay.svg, fig4_nc_sweep.svg)", out.display(), res.files.len());
+    outln!("{}", res.table);
+    outln!("outputs in {}: {} files (report.json, table1.md, transformed/*.c3d, fig3_overlay.svg, fig4_nc_sweep.svg)", out.display(), res.files.len());
     if res.evaluation.report.acquisitions.used == 0 {
         return Err(CliError::NothingUsable);
     }

@@ -16,7 +16,7 @@ pub struct Args {
 pub fn run(a: &Args) -> CliResult {
     let rec = crate::ipc::session::to_recording(&a.log)?;
     crate::io::write_recording(&a.out, &rec)?;
-    println!(
+    outln!(
         "{} → {}: {} frames × {} markers in the global frame F at {} Hz",
         a.log.display(),
         a.out.display(),

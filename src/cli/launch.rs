@@ -34,7 +34,7 @@ pub fn run(a: &Args) -> CliResult {
 /// Prints every process's exit; fails if the one that ended the launch failed.
 pub(super) fn report(o: &LaunchOutcome) -> CliResult {
     for (name, end) in &o.codes {
-        println!("{name}: {end}");
+        outln!("{name}: {end}");
     }
     // every process must end cleanly: one that failed while being stopped, or was killed,
     // fails the launch too (audit M13)

@@ -249,7 +249,7 @@ pub fn run(a: &Args) -> CliResult {
         };
         let rig = crate::config::rig::load_rig(&rig_path)?;
         let r = crate::ipc::session::replay(log, &rig)?;
-        println!("{}: {} ticks replayed through the controller, every set-point identical bit for bit ({} marker frames)", log.display(), r.ticks, r.marker_frames);
+        outln!("{}: {} ticks replayed through the controller, every set-point identical bit for bit ({} marker frames)", log.display(), r.ticks, r.marker_frames);
         return Ok(());
     }
     let rig = crate::config::rig::load_rig(
@@ -373,7 +373,7 @@ pub fn run(a: &Args) -> CliResult {
         }
     }
     let target = traj.first_present().unwrap_or_default();
-    println!("replaying {source}: {} frames at {} Hz ({:.1} s), first sample placed at ({:.2}, {:.2}, {:.2}) m", traj.positions.len(), traj.rate_hz, traj.duration_s(), target.x, target.y, target.z);
+    outln!("replaying {source}: {} frames at {} Hz ({:.1} s), first sample placed at ({:.2}, {:.2}, {:.2}) m", traj.positions.len(), traj.rate_hz, traj.duration_s(), target.x, target.y, target.z);
     let opts = LoopOptions {
         servo_lag_s: a.servo_lag_ms * 1e-3,
         mocap_seed: a.seed,
@@ -400,7 +400,7 @@ pub fn run(a: &Args) -> CliResult {
             ..Default::default()
         };
         match a.oracle_receding {
-            Some(h) => println!(
+            Some(h) => outln!(
                 "receding-horizon planner{}: re-planned every {knot} s over the next {h} s, {} …",
                 match o.prediction {
                     crate::pipeline::oracle::Prediction::Truth => "",
@@ -408,7 +408,7 @@ pub fn run(a: &Args) -> CliResult {
                 },
                 o.prediction.describe()
             ),
-            None => println!("planning the oracle (knows the whole recording) …"),
+            None => outln!("planning the oracle (knows the whole recording) …"),
         }
         if a.oracle_causal {
             let threshold = cfg
@@ -419,14 +419,14 @@ pub fn run(a: &Args) -> CliResult {
             match crate::pipeline::oracle::motion_onset(&traj, threshold) {
                 Some(t) => {
                     o.hold_until_s = t;
-                    println!(
+                    outln!(
                         "causal: the subject first moves {:.0} mm from where it was first seen at {t:.3} s; the bar is held until then",
                         threshold * 1e3
                     );
                 }
                 None => {
                     o.hold_until_s = traj.duration_s();
-                    println!(
+                    outln!(
                         "causal: the subject never moves {:.0} mm from where it was first seen; the bar is held throughout",
                         threshold * 1e3
                     );
@@ -435,12 +435,12 @@ pub fn run(a: &Args) -> CliResult {
         }
         oracle = crate::pipeline::replay::add_oracle(&mut summary, &rig, &cfg, &traj, &follow, &o);
         if oracle.is_none() {
-            println!(
+            outln!(
                 "oracle interrupted (Ctrl-C) after {:.1} s: writing following's and standing still's results without it (summary.json's oracle_report says interrupted)",
                 t.elapsed().as_secs_f64()
             );
         } else if let Some(r) = &summary.oracle_report {
-            println!(
+            outln!(
                 "oracle planned in {:.1} s: {} SCP steps from {} ({} knots, {} samples), objective {:.4} → {:.4}",
                 t.elapsed().as_secs_f64(),
                 r.iterations,
@@ -473,8 +473,8 @@ pub fn run(a: &Args) -> CliResult {
         crate::io::remove_stale([out_dir.join("oracle_ticks.csv")], &[]);
     }
     let plots = crate::pipeline::replay::plots(&out_dir, &rig, &follow, &still, oracle.as_ref())?;
-    println!("{}", crate::pipeline::replay::render(&summary, elapsed));
-    println!(
+    outln!("{}", crate::pipeline::replay::render(&summary, elapsed));
+    outln!(
         "wrote {}/summary.json, {written}, {}",
         out_dir.display(),
         plots

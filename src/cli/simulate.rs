@@ -93,7 +93,7 @@ pub fn dataset(a: &DatasetArgs) -> CliResult {
         ..SimConfig::default()
     };
     let n = crate::sim::dataset::write_dataset(&a.out, &cfg)?;
-    println!("wrote {n} acquisitions to {}", a.out.display());
+    outln!("wrote {n} acquisitions to {}", a.out.display());
     Ok(())
 }
 
@@ -151,6 +151,6 @@ pub fn hand_eye(a: &HandEyeArgs) -> CliResult {
     crate::io::write_output(&a.out, text.as_bytes())?;
     let m = crate::config::rig::RawPose::from_isometry(&sim.t_e_m);
     let b = crate::config::rig::RawPose::from_isometry(&sim.t_f_b);
-    println!("wrote {} samples to {}; the true mount is {:?} mm / {:?} deg, the true base {:?} mm / {:?} deg", a.samples, a.out.display(), m.translation_mm, m.rpy_deg, b.translation_mm, b.rpy_deg);
+    outln!("wrote {} samples to {}; the true mount is {:?} mm / {:?} deg, the true base {:?} mm / {:?} deg", a.samples, a.out.display(), m.translation_mm, m.rpy_deg, b.translation_mm, b.rpy_deg);
     Ok(())
 }

@@ -363,7 +363,7 @@ pub fn run(a: &Args) -> CliResult {
             ));
         }
     }
-    println!(
+    outln!(
         "tuning on {} recordings, validating on {}",
         train.len(),
         val.len()
@@ -404,9 +404,10 @@ pub fn run(a: &Args) -> CliResult {
                 &Default::default(),
             );
             let secs = t.elapsed().as_secs_f64();
-            println!(
+            outln!(
                 "oracle for {}: {:.3} inside the nominal volume ({secs:.1} s)",
-                c.name, m.in_nominal_fraction
+                c.name,
+                m.in_nominal_fraction
             );
             c.oracle_in_nominal = Some(m.in_nominal_fraction);
             oracle.insert(c.name.clone(), serde_json::json!({"in_nominal_fraction": m.in_nominal_fraction, "centring_error_mm": m.centring_error_mm}));
@@ -414,7 +415,7 @@ pub fn run(a: &Args) -> CliResult {
     }
     let baseline_train = score(&rig, &base_cfg, &train, &weights, lag);
     let baseline_val = (!val.is_empty()).then(|| score(&rig, &base_cfg, &val, &weights, lag));
-    println!(
+    outln!(
         "baseline score {:.4} (lower is better)",
         baseline_train.score
     );
@@ -440,7 +441,7 @@ pub fn run(a: &Args) -> CliResult {
                 let bar: String = (0..30)
                     .map(|i| if (i as f64) < done * 30.0 { '#' } else { '.' })
                     .collect();
-                eprint!(
+                err!(
                     "\r[{bar}] {n}/{budget} evaluations, best {best:.4}, {:.0} s left   ",
                     left
                 );
@@ -459,10 +460,10 @@ pub fn run(a: &Args) -> CliResult {
         crate::ipc::termination_requested,
     );
     if tty {
-        eprintln!();
+        errln!();
     }
     if found.interrupted {
-        println!(
+        outln!(
             "interrupted: writing the best of {} evaluations",
             found.evaluations.len()
         );
@@ -492,7 +493,7 @@ pub fn run(a: &Args) -> CliResult {
         &found,
         oracle,
     )?;
-    println!(
+    outln!(
         "best score {:.4} on training (baseline {:.4}){}",
         chosen_train.score,
         baseline_train.score,
@@ -503,7 +504,7 @@ pub fn run(a: &Args) -> CliResult {
         }
     );
     for (c, b) in chosen_train.cases.iter().zip(&baseline_train.cases) {
-        println!(
+        outln!(
             "  {:<40} inside {:.3} (baseline {:.3}, standing still {:.3}{}), centring {:.0} mm (baseline {:.0})",
             c.name,
             c.in_nominal_fraction,
@@ -514,7 +515,7 @@ pub fn run(a: &Args) -> CliResult {
             b.centring_error_mean_mm
         );
     }
-    println!("wrote {}/best.toml (use it with --follow), report.json, evaluations.csv, objective.png, cases.png", a.out.display());
+    outln!("wrote {}/best.toml (use it with --follow), report.json, evaluations.csv, objective.png, cases.png", a.out.display());
     Ok(())
 }
 

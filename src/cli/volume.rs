@@ -82,11 +82,14 @@ pub fn run(a: &Args) -> CliResult {
         heading_deg: a.heading_deg,
         ..VolumeOptions::default()
     };
-    println!("rig {}: {} with {} (nominal {:.0} m³, operational {:.0} m³); bar level within ±{}°, voxel {} m", rig.path.display(), rig.chain.name, rig.mocap.name, rig.mocap.nominal.volume_m3(), rig.mocap.operational.volume_m3(), opts.level_deg, opts.voxel_m);
+    outln!("rig {}: {} with {} (nominal {:.0} m³, operational {:.0} m³); bar level within ±{}°, voxel {} m", rig.path.display(), rig.chain.name, rig.mocap.name, rig.mocap.nominal.volume_m3(), rig.mocap.operational.volume_m3(), opts.level_deg, opts.voxel_m);
     let res = analyse(&rig, &opts, |c| {
-        eprintln!(
+        errln!(
             "  {:>6} samples ({:>5} kept): nominal {:>7.1} m³, operational {:>7.1} m³",
-            c.samples, c.accepted, c.nominal_m3, c.operational_m3
+            c.samples,
+            c.accepted,
+            c.nominal_m3,
+            c.operational_m3
         )
     });
     let json = serde_json::to_string_pretty(&res.report)
@@ -94,8 +97,8 @@ pub fn run(a: &Args) -> CliResult {
     let path = a.out.join("volume.json");
     crate::io::write_output(&path, json.as_bytes())?;
     let views = write_views(&res, &rig, &a.out)?;
-    println!("{}", render(&res.report));
-    println!(
+    outln!("{}", render(&res.report));
+    outln!(
         "wrote {} and {}",
         path.display(),
         views

@@ -226,7 +226,7 @@ impl Progress {
             let bar: String = (0..30)
                 .map(|i| if (i as f64) < done * 30.0 { '#' } else { '.' })
                 .collect();
-            eprint!(
+            err!(
                 "\r[{bar}] {t:5.0}/{:.0} s, {} left  samples {}  p99 {p99:7.1} µs  misses {}   ",
                 self.total_s,
                 fmt_s(self.total_s - t),
@@ -249,7 +249,7 @@ impl Progress {
     }
     fn end(&self) {
         if self.tty {
-            eprintln!();
+            errln!();
         }
     }
 }
