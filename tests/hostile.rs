@@ -1704,3 +1704,59 @@ fn h3_a_closed_stdout_and_stderr_lose_no_work() {
         Some(1)
     );
 }
+
+/// An output folder where nothing can be made is refused before any work: `replay --oracle`
+/// used to plan its oracle (seconds to a minute) and only then fail to write summary.json.
+/// Under a file, and under /proc (where even root cannot make a file); nothing is created.
+#[test]
+fn an_output_folder_that_cannot_be_written_is_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = small_dataset(dir.path());
+    let a_file = dir.path().join("a_file");
+    std::fs::write(&a_file, "x").unwrap();
+    let under_file = a_file.join("out");
+    let before = tree(dir.path());
+    for out in [under_file.as_path(), Path::new("/proc/robcap-no-such/out")] {
+        let o = s(out);
+        for args in [
+            vec![
+                "replay",
+                "--synthetic",
+                "walk",
+                "--duration",
+                "20",
+                "--oracle",
+                "--out",
+                o,
+            ],
+            vec![
+                "tune",
+                "--synthetic",
+                "reaching",
+                "--duration",
+                "3",
+                "--budget",
+                "4",
+                "--out",
+                o,
+            ],
+            vec!["evaluate", "--dataset", s(&ds), "--out", o],
+            vec!["simulate-dataset", "--acquisitions", "2", "--out", o],
+            vec!["demo-evaluate", "--out", o],
+            vec!["volume", "--voxel", "0.5", "--out", o],
+        ] {
+            let r = robcap(&args);
+            let t = text(&r);
+            assert_eq!(r.status.code(), Some(1), "{args:?}: {t}");
+            assert!(
+                t.contains("--out") && t.contains("cannot be"),
+                "{args:?}: {t}"
+            );
+            assert!(
+                r.stdout.is_empty(),
+                "{args:?}: no work before the refusal: {t}"
+            );
+        }
+    }
+    assert_eq!(tree(dir.path()), before, "nothing is created");
+}

@@ -22,6 +22,7 @@ pub struct Args {
 }
 
 pub fn live(a: &Args) -> CliResult {
+    super::check_out_dir("--out", &a.out)?;
     let robot = if a.wire {
         outln!("demo: the simulated rig follows the wrist of the bundled real recording (Vicon.c3d, 5.8 s) — a simulated CX1 over CODA RTnet, the bridge, the daemon, the RSI driver and a simulated KR C4: five processes over the real protocols");
         crate::ipc::demo::Robot::Wire
@@ -39,6 +40,7 @@ pub fn live(a: &Args) -> CliResult {
 }
 
 pub fn offline(a: &Args) -> CliResult {
+    super::check_out_dir("--out", &a.out)?;
     let dataset = a.out.join("dataset");
     let cfg = crate::sim::dataset::SimConfig::around_bundled_recording()?;
     outln!("simulating {} acquisitions of a RobCap rig following the bundled real wrist recording (Vicon.c3d) …", cfg.acquisitions);

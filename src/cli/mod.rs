@@ -213,7 +213,10 @@ impl CliError {
 
 pub type CliResult = Result<(), CliError>;
 
-/// An output folder must be a folder (or not exist yet): said before any work is done.
+/// An output folder must be a folder (or not exist yet) where files can be made: said before
+/// any work is done, not when an oracle of a minute has been planned. The folder, or the
+/// nearest one above it that exists, takes a probe file that is removed at once; nothing is
+/// created.
 pub(crate) fn check_out_dir(flag: &'static str, dir: &std::path::Path) -> CliResult {
     if dir.exists() && !dir.is_dir() {
         return Err(CliError::flag(
@@ -222,7 +225,32 @@ pub(crate) fn check_out_dir(flag: &'static str, dir: &std::path::Path) -> CliRes
             "is a file, not a folder for the outputs",
         ));
     }
-    Ok(())
+    let mut existing = dir;
+    while !existing.exists() {
+        match existing.parent() {
+            Some(p) if !p.as_os_str().is_empty() => existing = p,
+            _ => {
+                existing = std::path::Path::new(".");
+                break;
+            }
+        }
+    }
+    if !existing.is_dir() {
+        return Err(CliError::flag(
+            flag,
+            dir.display(),
+            format!("cannot be made: {} is a file", existing.display()),
+        ));
+    }
+    crate::io::TempFile::new(&existing.join("write-check"))
+        .map(drop)
+        .map_err(|e| {
+            CliError::flag(
+                flag,
+                dir.display(),
+                format!("cannot be written ({}: {e})", existing.display()),
+            )
+        })
 }
 
 /// An output file must be creatable: checked at the start (by creating and removing a

@@ -61,6 +61,7 @@ pub struct HandEyeArgs {
 }
 
 pub fn dataset(a: &DatasetArgs) -> CliResult {
+    super::check_out_dir("--out", &a.out)?;
     if !(1..=10_000).contains(&a.acquisitions) {
         return Err(CliError::flag(
             "--acquisitions",
