@@ -1760,3 +1760,114 @@ fn an_output_folder_that_cannot_be_written_is_refused_before_any_work() {
     }
     assert_eq!(tree(dir.path()), before, "nothing is created");
 }
+
+/// M12's class for inputs: a file with no end to read to. A recording, a settings file, a
+/// dataset, a session log or hand-eye samples that is a device (`/dev/zero` under a
+/// recording's name) grew the reader's memory without bound (12 GB in 20 s) and a named pipe
+/// blocked it; every reader now takes only a regular file and says what the path is.
+#[test]
+fn m12_an_input_with_no_end_is_refused_by_its_kind() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for name in ["zero.c3d", "zero.csv"] {
+        std::os::unix::fs::symlink("/dev/zero", d.join(name)).unwrap();
+    }
+    let fifo = d.join("pipe.csv");
+    let c = std::ffi::CString::new(s(&fifo)).unwrap();
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let ds = d.join("ds");
+    std::fs::create_dir(&ds).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", ds.join("dataset.toml")).unwrap();
+    let out = d.join("out");
+    let (zc3d, zcsv) = (d.join("zero.c3d"), d.join("zero.csv"));
+    let (exported, handeye) = (d.join("e.csv"), d.join("h.toml"));
+    let cases: [(Vec<&str>, &str); 8] = [
+        (
+            vec![
+                "replay",
+                "--trajectory",
+                s(&zc3d),
+                "--marker",
+                "W",
+                "--out",
+                s(&out),
+            ],
+            "a device",
+        ),
+        (
+            vec![
+                "replay",
+                "--trajectory",
+                s(&zcsv),
+                "--marker",
+                "W",
+                "--out",
+                s(&out),
+            ],
+            "a device",
+        ),
+        (
+            vec![
+                "replay",
+                "--trajectory",
+                s(&fifo),
+                "--marker",
+                "W",
+                "--out",
+                s(&out),
+            ],
+            "a named pipe",
+        ),
+        (
+            vec![
+                "replay",
+                "--synthetic",
+                "walk",
+                "--follow",
+                s(&fifo),
+                "--out",
+                s(&out),
+            ],
+            "a named pipe",
+        ),
+        (
+            vec![
+                "replay",
+                "--synthetic",
+                "walk",
+                "--config",
+                "/dev/zero",
+                "--out",
+                s(&out),
+            ],
+            "a device",
+        ),
+        (
+            vec!["evaluate", "--dataset", s(&ds), "--out", s(&out)],
+            "a device",
+        ),
+        (
+            vec!["export", "/dev/zero", "--out", s(&exported)],
+            "a device",
+        ),
+        (
+            vec![
+                "calibrate",
+                "hand-eye",
+                "--samples",
+                s(&zcsv),
+                "--out",
+                s(&handeye),
+            ],
+            "a device",
+        ),
+    ];
+    for (args, kind) in cases {
+        let t = refused(&args, kind);
+        assert!(
+            t.contains("not a file with an end to read to"),
+            "{args:?}: {t}"
+        );
+    }
+    assert!(!out.exists());
+}

@@ -100,7 +100,7 @@ pub fn load_toml<T: DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
 }
 
 fn read_text(path: &Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+    crate::io::read_input_text(path).map_err(|source| ConfigError::Io {
         path: path.to_path_buf(),
         source,
     })

@@ -100,7 +100,7 @@ pub struct ReadNotes {
 
 /// Reads a C3D file's point data into a recording in metres.
 pub fn read_c3d(path: &Path) -> Result<(Recording, ReadNotes), C3dError> {
-    let bytes = std::fs::read(path).map_err(|source| C3dError::Io {
+    let bytes = super::read_input(path).map_err(|source| C3dError::Io {
         path: path.to_path_buf(),
         source,
     })?;

@@ -178,7 +178,7 @@ pub fn write_csv(path: &Path, rec: &Recording) -> Result<(), CsvError> {
 }
 
 pub fn read_csv(path: &Path) -> Result<Recording, CsvError> {
-    let text = std::fs::read_to_string(path).map_err(|source| CsvError::Io {
+    let text = super::read_input_text(path).map_err(|source| CsvError::Io {
         path: path.to_path_buf(),
         source,
     })?;

@@ -120,7 +120,7 @@ pub enum DatasetError {
 /// Reads and validates `DIR/dataset.toml`.
 pub fn load_spec(dir: &Path) -> Result<DatasetSpec, DatasetError> {
     let path = dir.join(DATASET_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|source| DatasetError::Io {
+    let text = super::read_input_text(&path).map_err(|source| DatasetError::Io {
         path: path.clone(),
         source,
     })?;

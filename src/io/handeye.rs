@@ -73,7 +73,7 @@ pub fn parse_samples(text: &str) -> Result<Vec<RawSample>, (usize, String)> {
 }
 
 pub fn read_samples(path: &Path) -> Result<Vec<RawSample>, SamplesError> {
-    let text = std::fs::read_to_string(path).map_err(|source| SamplesError::Io {
+    let text = super::read_input_text(path).map_err(|source| SamplesError::Io {
         path: path.to_path_buf(),
         source,
     })?;

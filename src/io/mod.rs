@@ -14,6 +14,45 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::core::recording::Recording;
 
+/// The bytes of an input file. Only a regular file is read (links followed): a device such
+/// as `/dev/zero`, a named pipe or a socket has no end to read to, and reading one as a
+/// recording grew without bound (12 GB in 20 s) or blocked for ever. Its kind is said.
+pub fn read_input(path: &Path) -> std::io::Result<Vec<u8>> {
+    regular_file(path)?;
+    std::fs::read(path)
+}
+
+/// [`read_input`] as UTF-8 text.
+pub fn read_input_text(path: &Path) -> std::io::Result<String> {
+    regular_file(path)?;
+    std::fs::read_to_string(path)
+}
+
+/// An error unless `path` is a regular file (links followed); opening nothing, so a named
+/// pipe cannot block.
+pub fn regular_file(path: &Path) -> std::io::Result<()> {
+    use std::os::unix::fs::FileTypeExt;
+    let t = std::fs::metadata(path)?.file_type();
+    if t.is_file() {
+        return Ok(());
+    }
+    let kind = if t.is_dir() {
+        "a folder"
+    } else if t.is_fifo() {
+        "a named pipe"
+    } else if t.is_socket() {
+        "a socket"
+    } else if t.is_char_device() || t.is_block_device() {
+        "a device"
+    } else {
+        "not a regular file"
+    };
+    Err(std::io::Error::new(
+        std::io::ErrorKind::InvalidInput,
+        format!("{kind}, not a file with an end to read to"),
+    ))
+}
+
 /// The bundled real recording (`data/Vicon.c3d`, Apache-2.0, see `data/README.md`): the
 /// subject of `robcap demo` and `robcap demo-evaluate`.
 pub const BUNDLED_RECORDING: &[u8] = include_bytes!("../../data/Vicon.c3d");
