@@ -1871,3 +1871,47 @@ fn m12_an_input_with_no_end_is_refused_by_its_kind() {
     }
     assert!(!out.exists());
 }
+
+/// A `--summary` that names a folder is refused at the start: its temporary sibling could be
+/// made, so the check passed, and the summary was lost at exit, after the whole session.
+#[test]
+fn a_summary_that_names_a_folder_is_refused_at_the_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = s(dir.path());
+    for cmd in [
+        vec!["daemon", "--services", "robcap-summary-dir", "--summary", d],
+        vec![
+            "sim-driver",
+            "--services",
+            "robcap-summary-dir",
+            "--summary",
+            d,
+        ],
+        vec![
+            "sim-mocap",
+            "--services",
+            "robcap-summary-dir",
+            "--trajectory",
+            "data/Vicon.c3d",
+            "--marker",
+            "WRIST",
+            "--summary",
+            d,
+        ],
+        vec![
+            "sim-mocap",
+            "--services",
+            "robcap-summary-dir",
+            "--trajectory",
+            "data/Vicon.c3d",
+            "--marker",
+            "WRIST",
+            "--truth-csv",
+            d,
+        ],
+        vec!["rsi-driver", "--summary", d],
+        vec!["coda-bridge", "--summary", d],
+    ] {
+        refused(&cmd, "is a folder, not a file to write");
+    }
+}

@@ -256,6 +256,15 @@ pub(crate) fn check_out_dir(flag: &'static str, dir: &std::path::Path) -> CliRes
 /// An output file must be creatable: checked at the start (by creating and removing a
 /// temporary sibling), not when the work is done.
 pub(crate) fn check_out_file(flag: &'static str, path: &std::path::Path) -> CliResult {
+    // a temporary sibling is made where a folder stands too; the rename onto the folder would
+    // fail only at exit, after a session
+    if path.is_dir() {
+        return Err(CliError::flag(
+            flag,
+            path.display(),
+            "is a folder, not a file to write",
+        ));
+    }
     crate::io::TempFile::new(path)
         .map(drop)
         .map_err(|e| CliError::flag(flag, path.display(), format!("cannot be written: {e}")))
