@@ -1915,3 +1915,39 @@ fn a_summary_that_names_a_folder_is_refused_at_the_start() {
         refused(&cmd, "is a folder, not a file to write");
     }
 }
+
+/// H6's root, when it cannot mean one folder for every process: a relative path (each
+/// process resolves it from where it starts), a file, or bytes that are not UTF-8 (it was
+/// ignored, and the process fell back to the shared /tmp/iceoryx2) are refused naming the
+/// variable; an empty value is unset.
+#[test]
+fn h6_a_root_that_is_not_one_folder_for_every_process_is_refused() {
+    use std::os::unix::ffi::OsStrExt;
+    let run = |root: &std::ffi::OsStr| {
+        let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
+            .args([
+                "command",
+                "enable",
+                "--services",
+                "robcap-h6-root",
+                "--wait-ms",
+                "50",
+            ])
+            .env("ROBCAP_IPC_ROOT", root)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1));
+        text(&o)
+    };
+    for (root, why) in [
+        (&b"relative/iox"[..], "not an absolute folder"),
+        (b"/etc/passwd", "is a file, not a folder"),
+        (b"/tmp/\xff", "not UTF-8"),
+    ] {
+        let t = run(std::ffi::OsStr::from_bytes(root));
+        assert!(t.contains("ROBCAP_IPC_ROOT") && t.contains(why), "{t}");
+    }
+    // unset: no daemon on these services, said as such
+    assert!(run(std::ffi::OsStr::new("")).contains("no daemon runs on these services"));
+}

@@ -142,7 +142,22 @@ pub fn ipc_config() -> IpcResult<&'static Config> {
     CONFIG
         .get_or_init(|| {
             let mut c = Config::default();
-            if let Ok(root) = std::env::var(ROOT_ENV) {
+            // empty is unset (`ROBCAP_IPC_ROOT= robcap …`); anything else must be a folder every
+            // process names the same way, wherever it starts: a root that is ignored or that
+            // resolves differently puts a peer on other services than the daemon's (or, for
+            // H6, back in the shared /tmp)
+            if let Some(root) = std::env::var_os(ROOT_ENV).filter(|r| !r.is_empty()) {
+                let root = root
+                    .into_string()
+                    .map_err(|r| format!("{ROOT_ENV}={r:?}: not UTF-8"))?;
+                if !root.starts_with('/') {
+                    return Err(format!(
+                        "{ROOT_ENV}={root}: not an absolute folder (each process would resolve it from where it starts)"
+                    ));
+                }
+                if std::path::Path::new(&root).exists() && !std::path::Path::new(&root).is_dir() {
+                    return Err(format!("{ROOT_ENV}={root}: is a file, not a folder"));
+                }
                 let root = if root.ends_with('/') {
                     root
                 } else {
