@@ -1951,3 +1951,30 @@ fn h6_a_root_that_is_not_one_folder_for_every_process_is_refused() {
     // unset: no daemon on these services, said as such
     assert!(run(std::ffi::OsStr::new("")).contains("no daemon runs on these services"));
 }
+
+/// L3's class: a RUST_LOG that is set but is not a filter was replaced by the default level
+/// without a word; the run goes on at the default, and says why.
+#[test]
+fn l3_a_rust_log_that_is_not_a_filter_is_said() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_robcap"))
+        .args([
+            "replay",
+            "--synthetic",
+            "walk",
+            "--duration",
+            "1",
+            "--out",
+            s(dir.path()),
+        ])
+        .env("RUST_LOG", "[[[")
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("RUST_LOG=\"[[[\" is not a log filter") && e.contains("logging at info"),
+        "{e}"
+    );
+}

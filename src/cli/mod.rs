@@ -299,8 +299,16 @@ fn init_logging(verbose: u8, format: LogFormat) {
         1 => "debug",
         _ => "trace",
     };
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    // a RUST_LOG that is set but not a filter is said, not silently replaced by the default
+    let (filter, refused) = match tracing_subscriber::EnvFilter::try_from_default_env() {
+        Ok(f) => (f, None),
+        Err(e) => (
+            tracing_subscriber::EnvFilter::new(level),
+            std::env::var_os("RUST_LOG")
+                .filter(|v| !v.is_empty())
+                .map(|v| (v, e)),
+        ),
+    };
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(|| LossyStderr)
@@ -312,6 +320,9 @@ fn init_logging(verbose: u8, format: LogFormat) {
         LogFormat::Human => builder.try_init(),
         LogFormat::Json => builder.json().try_init(),
     };
+    if let Some((value, e)) = refused {
+        tracing::warn!("RUST_LOG={value:?} is not a log filter ({e}); logging at {level}");
+    }
 }
 
 /// Runs a parsed command line.
