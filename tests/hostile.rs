@@ -1978,3 +1978,30 @@ fn l3_a_rust_log_that_is_not_a_filter_is_said() {
         "{e}"
     );
 }
+
+/// A `--services` prefix iceoryx2 takes but no peer would type the same way (empty, with a
+/// space a shell or launch file splits, with a slash, too long) is refused by every command
+/// that opens services, before any service is made.
+#[test]
+fn a_services_prefix_outside_the_documented_characters_is_refused() {
+    let long = "p".repeat(101);
+    for prefix in ["", "a b", "x/y", "ü", long.as_str()] {
+        for cmd in [
+            &["daemon"][..],
+            &["command", "enable"],
+            &["sim-driver"],
+            &["rsi-driver"],
+            &["coda-bridge"],
+        ] {
+            let mut args = cmd.to_vec();
+            args.extend(["--services", prefix]);
+            let o = robcap(&args);
+            let t = text(&o);
+            assert_eq!(o.status.code(), Some(2), "{args:?}: {t}");
+            assert!(
+                t.contains("a prefix is 1 to 100 letters, digits"),
+                "{args:?}: {t}"
+            );
+        }
+    }
+}

@@ -12,7 +12,7 @@ pub struct BridgeArgs {
     #[arg(long, default_value_os_t = crate::config::default_file("coda.toml"))]
     pub config: PathBuf,
     /// Service-name prefix (processes that talk share it).
-    #[arg(long, default_value = "robcap")]
+    #[arg(long, default_value = "robcap", value_parser = super::services_prefix)]
     pub services: String,
     /// Write, at exit, datagrams, frames, drops by reason, the decoded rate, inter-arrival
     /// jitter, the bridge's own receipt → publication time and the clock estimate (JSON).

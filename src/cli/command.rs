@@ -15,7 +15,7 @@ pub struct Args {
     #[arg(value_enum)]
     pub command: CommandArg,
     /// Service-name prefix of the daemon.
-    #[arg(long, default_value = "robcap")]
+    #[arg(long, default_value = "robcap", value_parser = super::services_prefix)]
     pub services: String,
     /// How long to wait for the daemon's status to acknowledge the command (ms).
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=60_000), allow_negative_numbers = true)]

@@ -20,7 +20,7 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     pub follow: Option<PathBuf>,
     /// Service-name prefix: processes that talk share it (services are PREFIX/v2/…).
-    #[arg(long, default_value = "robcap")]
+    #[arg(long, default_value = "robcap", value_parser = super::services_prefix)]
     pub services: String,
     /// Tick at this robot cycle instead of the rig file's cycle_ms (1–100 ms): for a driver
     /// on another cycle, and `robcap bench latency --rate`. The driver must use the same.

@@ -213,6 +213,19 @@ impl CliError {
 
 pub type CliResult = Result<(), CliError>;
 
+/// A `--services` prefix: 1 to 100 of `A–Z a–z 0–9 _ . -`. iceoryx2 also takes spaces,
+/// slashes and an empty prefix, which make service names a shell or a launch file splits or
+/// that no peer is likely to type the same way.
+pub(crate) fn services_prefix(s: &str) -> Result<String, String> {
+    let ok = |c: char| c.is_ascii_alphanumeric() || "_.-".contains(c);
+    if s.is_empty() || s.len() > 100 || !s.chars().all(ok) {
+        return Err(format!(
+            "{s:?}: a prefix is 1 to 100 letters, digits, '_', '.' or '-' (services are PREFIX/v2/…)"
+        ));
+    }
+    Ok(s.to_string())
+}
+
 /// An output folder must be a folder (or not exist yet) where files can be made: said before
 /// any work is done, not when an oracle of a minute has been planned. The folder, or the
 /// nearest one above it that exists, takes a probe file that is removed at once; nothing is

@@ -14,7 +14,7 @@ pub struct DriverArgs {
     #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub rig: PathBuf,
     /// Service-name prefix (processes that talk share it).
-    #[arg(long, default_value = "robcap")]
+    #[arg(long, default_value = "robcap", value_parser = super::services_prefix)]
     pub services: String,
     /// Write, at exit, the packets, holds, late replies, refused datagrams and the reply
     /// time p50/p99/p99.9/max (JSON).

@@ -11,7 +11,7 @@ pub struct DriverArgs {
     #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub config: PathBuf,
     /// Service-name prefix (processes that talk share it).
-    #[arg(long, default_value = "robcap")]
+    #[arg(long, default_value = "robcap", value_parser = super::services_prefix)]
     pub services: String,
     /// Servo lag (ms).
     #[arg(long, default_value_t = 30.0, allow_negative_numbers = true)]
@@ -37,7 +37,7 @@ pub struct MocapArgs {
     #[arg(long, default_value_os_t = crate::config::default_file("rig.toml"))]
     pub config: PathBuf,
     /// Service-name prefix (processes that talk share it).
-    #[arg(long, default_value = "robcap")]
+    #[arg(long, default_value = "robcap", value_parser = super::services_prefix)]
     pub services: String,
     /// The subject's recording (C3D or CSV).
     #[arg(long)]
