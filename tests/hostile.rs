@@ -1781,43 +1781,27 @@ fn m12_an_input_with_no_end_is_refused_by_its_kind() {
     let out = d.join("out");
     let (zc3d, zcsv) = (d.join("zero.c3d"), d.join("zero.csv"));
     let (exported, handeye) = (d.join("e.csv"), d.join("h.toml"));
-    let cases: [(Vec<&str>, &str); 8] = [
-        (
-            vec![
+    let recordings = [
+        (&zc3d, "a device"),
+        (&zcsv, "a device"),
+        (&fifo, "a named pipe"),
+    ];
+    let mut cases: Vec<(Vec<&str>, &str)> = recordings
+        .iter()
+        .map(|(p, kind)| {
+            let args = vec![
                 "replay",
                 "--trajectory",
-                s(&zc3d),
+                s(p),
                 "--marker",
                 "W",
                 "--out",
                 s(&out),
-            ],
-            "a device",
-        ),
-        (
-            vec![
-                "replay",
-                "--trajectory",
-                s(&zcsv),
-                "--marker",
-                "W",
-                "--out",
-                s(&out),
-            ],
-            "a device",
-        ),
-        (
-            vec![
-                "replay",
-                "--trajectory",
-                s(&fifo),
-                "--marker",
-                "W",
-                "--out",
-                s(&out),
-            ],
-            "a named pipe",
-        ),
+            ];
+            (args, *kind)
+        })
+        .collect();
+    cases.extend([
         (
             vec![
                 "replay",
@@ -1861,7 +1845,7 @@ fn m12_an_input_with_no_end_is_refused_by_its_kind() {
             ],
             "a device",
         ),
-    ];
+    ]);
     for (args, kind) in cases {
         let t = refused(&args, kind);
         assert!(
@@ -1878,40 +1862,23 @@ fn m12_an_input_with_no_end_is_refused_by_its_kind() {
 fn a_summary_that_names_a_folder_is_refused_at_the_start() {
     let dir = tempfile::tempdir().unwrap();
     let d = s(dir.path());
-    for cmd in [
-        vec!["daemon", "--services", "robcap-summary-dir", "--summary", d],
-        vec![
-            "sim-driver",
-            "--services",
-            "robcap-summary-dir",
-            "--summary",
-            d,
-        ],
-        vec![
-            "sim-mocap",
-            "--services",
-            "robcap-summary-dir",
-            "--trajectory",
-            "data/Vicon.c3d",
-            "--marker",
-            "WRIST",
-            "--summary",
-            d,
-        ],
-        vec![
-            "sim-mocap",
-            "--services",
-            "robcap-summary-dir",
-            "--trajectory",
-            "data/Vicon.c3d",
-            "--marker",
-            "WRIST",
-            "--truth-csv",
-            d,
-        ],
-        vec!["rsi-driver", "--summary", d],
-        vec!["coda-bridge", "--summary", d],
+    let mocap = [
+        "sim-mocap",
+        "--trajectory",
+        "data/Vicon.c3d",
+        "--marker",
+        "WRIST",
+    ];
+    for (cmd, flag) in [
+        (&["daemon"][..], "--summary"),
+        (&["sim-driver"], "--summary"),
+        (&mocap, "--summary"),
+        (&mocap, "--truth-csv"),
+        (&["rsi-driver"], "--summary"),
+        (&["coda-bridge"], "--summary"),
     ] {
+        let mut cmd = cmd.to_vec();
+        cmd.extend(["--services", "robcap-summary-dir", flag, d]);
         refused(&cmd, "is a folder, not a file to write");
     }
 }
