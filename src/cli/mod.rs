@@ -283,22 +283,6 @@ pub(crate) fn check_out_file(flag: &'static str, path: &std::path::Path) -> CliR
         .map_err(|e| CliError::flag(flag, path.display(), format!("cannot be written: {e}")))
 }
 
-/// stderr that never fails: a log line that cannot be written (a closed pipe, a dead
-/// launcher) is dropped, so logging can never panic or stop the daemon from bringing the arm
-/// to rest (audit H3).
-struct LossyStderr;
-
-impl std::io::Write for LossyStderr {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let _ = std::io::stderr().write_all(buf);
-        Ok(buf.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        let _ = std::io::stderr().flush();
-        Ok(())
-    }
-}
-
 fn init_logging(verbose: u8, format: LogFormat) {
     // iceoryx2 logs through tracing; its start-up notes ("no config file was loaded") only
     // with -v.
@@ -324,7 +308,7 @@ fn init_logging(verbose: u8, format: LogFormat) {
     };
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(|| LossyStderr)
+        .with_writer(|| crate::console::LossyStderr)
         .with_ansi(
             format == LogFormat::Human && std::io::IsTerminal::is_terminal(&std::io::stderr()),
         )
