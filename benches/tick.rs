@@ -46,6 +46,7 @@ fn percentiles() {
                 markers: &m,
                 robot: Some(robot),
                 enable: true,
+                held: None,
             });
             ns.push(start.elapsed().as_nanos() as f64);
             l.advance(&r);

@@ -228,6 +228,7 @@ impl Bench {
             markers: &samples,
             robot: Some(robot),
             enable,
+            held: None,
         });
         self.qd = r.setpoint.qd;
         self.q = r.setpoint.q;

@@ -246,6 +246,7 @@ mod logs {
             markers: [(0.0, [0.0; 3]); MAX_MARKERS],
             setpoint: SetPoint::default(),
             state: 0,
+            held: None,
         })
     }
 

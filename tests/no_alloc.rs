@@ -116,6 +116,7 @@ fn a_control_tick_allocates_nothing() {
                 qd: *qd,
             }),
             enable: k < 1800,
+            held: None,
         });
         *q = r.setpoint.q;
         *qd = r.setpoint.qd;

@@ -91,6 +91,7 @@ impl Loop {
                 markers: &m,
                 robot: Some(robot),
                 enable: true,
+                held: None,
             },
             probe,
         );

@@ -31,7 +31,7 @@ SERVO_LAG_S = 0.03
 class JointState(ctypes.Structure):
     _fields_ = [
         ("schema", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("applied_setpoint", ctypes.c_uint32),
         ("sequence", ctypes.c_uint64),
         ("stamp_ns", ctypes.c_uint64),
         ("positions_rad", ctypes.c_double * JOINTS),
@@ -131,6 +131,7 @@ def main() -> None:
     target = list(q)
     alpha = 1.0 - math.exp(-CYCLE_S / SERVO_LAG_S)
     received, sequence, last_state = 0, 0, None
+    applied = 0  # the sequence of the set-point the servo moves to, told back in each state
     once = none = more = 0
     end = time.monotonic() + seconds
     cycle_start = monotonic_ns()
@@ -140,7 +141,7 @@ def main() -> None:
         joint_pub.send_copy(
             JointState(
                 schema=SCHEMA_VERSION,
-                reserved=0,
+                applied_setpoint=applied & 0xFFFFFFFF,
                 sequence=sequence,
                 stamp_ns=stamp,
                 positions_rad=(ctypes.c_double * JOINTS)(*q),
@@ -158,6 +159,7 @@ def main() -> None:
                 if sp.schema == SCHEMA_VERSION:
                     received += 1
                     target = list(sp.positions_rad)  # follow it in every state
+                    applied = sp.sequence
                     last_state = sp.state
                     answers += sp.joint_stamp_ns == stamp
                 continue

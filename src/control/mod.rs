@@ -56,6 +56,10 @@ pub struct TickInputs<'a> {
     pub robot: Option<RobotState>,
     /// The operator's enable.
     pub enable: bool,
+    /// Set when the driver says it did not pass this controller's latest set-points on to
+    /// the robot (it held, the set-point late or refused): the last set-point it did pass on,
+    /// where it holds the arm. For this tick only.
+    pub held: Option<SetPoint>,
 }
 
 /// The set-point to the robot driver.
@@ -155,6 +159,27 @@ fn anchored(sp: SetPoint, robot: Option<RobotState>, action: Action, was: State)
         },
         _ => sp,
     }
+}
+
+/// The set-point a tick plans from when the driver held the arm at the set-point `held`
+/// instead of passing the plan's latest ones on. A plan in motion goes on from the part of
+/// itself that reached the arm: planned on from its latest set-point it would run ahead of
+/// the held arm by the cycles held, and its next set-point would move the arm further than
+/// a cycle at the speed limit allows (a driver then holds again, and the gap only grows).
+/// Planned on from `held`, the set-points published stay one jerk-limited plan, late by the
+/// cycles held. At rest nothing was lost.
+fn held_at(sp: SetPoint, held: Option<SetPoint>) -> SetPoint {
+    match held {
+        Some(h) if !resting(&sp) && finite(&h) => h,
+        _ => sp,
+    }
+}
+
+fn finite(sp: &SetPoint) -> bool {
+    sp.q.iter()
+        .chain(&sp.qd)
+        .chain(&sp.qdd)
+        .all(|v| v.is_finite())
 }
 
 /// The controller and every buffer it needs, allocated once.
@@ -390,7 +415,7 @@ impl Controller {
         if !now.is_finite() {
             self.supervise(Event::Stop(StopReason::NonFiniteInput));
         }
-        let Some(sp) = self.setpoint else {
+        let Some(sp) = self.setpoint.map(|sp| held_at(sp, inp.held)) else {
             // Never saw the robot: nothing to command.
             return self.report(
                 None,

@@ -38,7 +38,10 @@ pub struct MarkerFrame {
 #[type_name("robcap::JointState::v2")]
 pub struct JointState {
     pub schema: u32,
-    pub reserved: u32,
+    /// The low 32 bits of the `sequence` of the last set-point the driver passed on to the
+    /// robot before this state; 0 when none yet or not known. While it lags the daemon's
+    /// latest set-point the driver has been holding the arm at that older one (docs/ipc.md).
+    pub applied_setpoint: u32,
     pub sequence: u64,
     pub stamp_ns: u64,
     pub positions_rad: [f64; JOINTS],
@@ -262,11 +265,22 @@ impl MarkerFrame {
     }
 }
 
+/// The low 32 bits of a set-point's sequence, as `JointState::applied_setpoint` carries it.
+pub fn applied_code(setpoint_sequence: u64) -> u32 {
+    setpoint_sequence as u32
+}
+
 impl JointState {
+    /// The state with `applied_setpoint` set: the last set-point passed on to the robot.
+    pub fn applied(mut self, setpoint_sequence: u64) -> Self {
+        self.applied_setpoint = applied_code(setpoint_sequence);
+        self
+    }
+
     pub fn new(sequence: u64, stamp_ns: u64, q: [f64; JOINTS], qd: [f64; JOINTS]) -> Self {
         Self {
             schema: SCHEMA_VERSION,
-            reserved: 0,
+            applied_setpoint: 0,
             sequence,
             stamp_ns,
             positions_rad: q,

@@ -67,6 +67,9 @@ pub enum SessionError {
 }
 const TAG_TICK: u8 = 1;
 const TAG_MARKERS: u8 = 2;
+/// A tick in which the driver said it held the arm: the tick's fields, then the set-point
+/// it held at.
+const TAG_TICK_HELD: u8 = 3;
 
 /// One tick: exactly what `Controller::step` received, and what it returned. The default
 /// is the blank tick (no input, the zero set-point).
@@ -79,6 +82,8 @@ pub struct TickLog {
     pub markers: [(f64, [f64; 3]); MAX_MARKERS],
     pub setpoint: SetPoint,
     pub state: u32,
+    /// `TickInputs::held`: where the driver held the arm instead of the latest set-points.
+    pub held: Option<SetPoint>,
 }
 
 /// One marker frame in the global frame F.
@@ -132,7 +137,11 @@ fn put_f64s(out: &mut Vec<u8>, v: &[f64]) {
 fn encode(r: &Record, out: &mut Vec<u8>) {
     match r {
         Record::Tick(t) => {
-            out.push(TAG_TICK);
+            out.push(if t.held.is_some() {
+                TAG_TICK_HELD
+            } else {
+                TAG_TICK
+            });
             put_f64s(out, &[t.now_s]);
             out.push(t.enable as u8);
             out.push(t.robot.is_some() as u8);
@@ -152,6 +161,11 @@ fn encode(r: &Record, out: &mut Vec<u8>) {
             put_f64s(out, &t.setpoint.qd);
             put_f64s(out, &t.setpoint.qdd);
             out.extend_from_slice(&t.state.to_le_bytes());
+            if let Some(h) = &t.held {
+                put_f64s(out, &h.q);
+                put_f64s(out, &h.qd);
+                put_f64s(out, &h.qdd);
+            }
         }
         Record::Markers(m) => {
             out.push(TAG_MARKERS);
@@ -196,7 +210,7 @@ impl Cursor<'_> {
 
 fn decode(c: &mut Cursor) -> Option<Record> {
     match c.u8()? {
-        TAG_TICK => {
+        tag @ (TAG_TICK | TAG_TICK_HELD) => {
             let now_s = c.f64()?;
             let enable = c.u8()? == 1;
             let has_robot = c.u8()? == 1;
@@ -214,6 +228,14 @@ fn decode(c: &mut Cursor) -> Option<Record> {
                 qdd: c.joints()?,
             };
             let state = c.u32()?;
+            let held = match tag {
+                TAG_TICK_HELD => Some(SetPoint {
+                    q: c.joints()?,
+                    qd: c.joints()?,
+                    qdd: c.joints()?,
+                }),
+                _ => None,
+            };
             Some(Record::Tick(TickLog {
                 now_s,
                 enable,
@@ -222,6 +244,7 @@ fn decode(c: &mut Cursor) -> Option<Record> {
                 markers,
                 setpoint,
                 state,
+                held,
             }))
         }
         TAG_MARKERS => {
@@ -439,6 +462,10 @@ pub fn read(path: &Path) -> Result<SessionFile, SessionError> {
 fn record_size(tag: u8) -> Option<usize> {
     let blank = match tag {
         TAG_TICK => Record::Tick(TickLog::default()),
+        TAG_TICK_HELD => Record::Tick(TickLog {
+            held: Some(SetPoint::default()),
+            ..TickLog::default()
+        }),
         TAG_MARKERS => Record::Markers(MarkersLog {
             exposure_s: 0.0,
             count: 0,
@@ -522,10 +549,7 @@ pub fn read_each(
     let (header, mut r, body_start, total) = open_log(path)?;
     let (mut at, mut n) = (body_start, 0usize);
     let mut buf = Vec::with_capacity(1024);
-    let sizes = (
-        record_size(TAG_TICK).unwrap_or(0),
-        record_size(TAG_MARKERS).unwrap_or(0),
-    );
+    let sizes: [Option<usize>; 4] = std::array::from_fn(|tag| record_size(tag as u8));
     loop {
         let mut tag = [0u8; 1];
         match r.read(&mut tag) {
@@ -542,11 +566,7 @@ pub fn read_each(
                 ),
             ))
         };
-        let size = match tag[0] {
-            TAG_TICK => Some(sizes.0),
-            TAG_MARKERS => Some(sizes.1),
-            _ => None,
-        };
+        let size = sizes.get(tag[0] as usize).copied().flatten();
         let Some(size) = size else {
             return Ok((header, cut("of an unknown kind")));
         };
@@ -621,6 +641,7 @@ pub fn replay(path: &Path, rig: &crate::config::rig::Rig) -> Result<Replayed, Se
                     markers: &samples,
                     robot: t.robot,
                     enable: t.enable,
+                    held: t.held,
                 });
                 if rep.setpoint != t.setpoint {
                     return Err(SessionError::Mismatch {

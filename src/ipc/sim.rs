@@ -93,7 +93,8 @@ pub fn run_driver(
     while running {
         seq += 1;
         let stamp = monotonic_ns();
-        let _ = joint_pub.send_copy(JointState::new(seq, stamp, q, qd));
+        // `last_sp` is the set-point the servo is moving to: told back as applied
+        let _ = joint_pub.send_copy(JointState::new(seq, stamp, q, qd).applied(last_sp));
         let _ = joint_ready.notify();
         let next = cycle_start + cycle_ns;
         let mut answers = 0u64;

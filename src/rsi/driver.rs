@@ -85,6 +85,9 @@ pub struct RsiDriver {
     start_deg: Option<[f64; AXES]>,
     /// The absolute commanded axis angles last sent (deg, the controller's convention).
     commanded_deg: [f64; AXES],
+    /// The `sequence` of the daemon's set-point `commanded_deg` came from (0: none yet),
+    /// told back in every joint state so the daemon plans on from what the arm was sent.
+    commanded_sequence: u64,
     last_ipoc: Option<u64>,
     last_q: Option<([f64; AXES], u64)>,
     pending: Option<Pending>,
@@ -112,6 +115,7 @@ impl RsiDriver {
             reply: Vec::with_capacity(512),
             start_deg: None,
             commanded_deg: [0.0; AXES],
+            commanded_sequence: 0,
             last_ipoc: None,
             last_q: None,
             pending: None,
@@ -201,7 +205,7 @@ impl RsiDriver {
             stamp_ns: now_ns,
         });
         self.sequence += 1;
-        Some(JointState::new(self.sequence, now_ns, q, qd))
+        Some(JointState::new(self.sequence, now_ns, q, qd).applied(self.commanded_sequence))
     }
 
     /// The stamp of the joint state awaiting its set-point, if a packet awaits a reply.
@@ -254,6 +258,7 @@ impl RsiDriver {
         match decision {
             Ok(cmd) => {
                 self.commanded_deg = cmd;
+                self.commanded_sequence = sp.map_or(0, |s| s.sequence);
                 if self.holding.take().is_some() {
                     self.tell(Event::Resumed {
                         held_cycles: self.held_cycles,
@@ -404,13 +409,21 @@ mod tests {
         let js = d.packet(&rob(start, 104), CTL, 9 * MS).unwrap();
         let mut q = js.positions_rad;
         q[0] += 0.002; // 0.115°, inside one cycle at 1 rad/s
-        let a = ak(d.reply(Some(&answer(js.stamp_ns, q))).unwrap());
+        assert_eq!(js.applied_setpoint, 0, "nothing passed on yet");
+        let mut sp = answer(js.stamp_ns, q);
+        sp.sequence = 41;
+        let a = ak(d.reply(Some(&sp)).unwrap());
         assert!((a[0] - 0.002f64.to_degrees()).abs() < 1e-6, "{a:?}");
         // the daemon dies: holds repeat the last AK — never zero, which would jump to start
+        // — and every state tells the daemon which set-point the arm still follows
         for k in 0..3 {
-            d.packet(&rob(start, 108 + 4 * k), CTL, (13 + 4 * k) * MS)
+            let js = d
+                .packet(&rob(start, 108 + 4 * k), CTL, (13 + 4 * k) * MS)
                 .unwrap();
-            assert_eq!(ak(d.reply(None).unwrap()), a);
+            assert_eq!(js.applied_setpoint, 41);
+            let mut late = answer(js.stamp_ns - 1, q);
+            late.sequence = 42 + k;
+            assert_eq!(ak(d.reply(Some(&late)).unwrap()), a);
         }
         assert!(matches!(
             d.events().last(),

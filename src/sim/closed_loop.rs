@@ -134,6 +134,7 @@ pub fn run(rig: &Rig, cfg: &FollowConfig, traj: &Trajectory, opts: &LoopOptions)
                     qd: qd_act,
                 }),
                 enable: true,
+                held: None,
             });
             (Some(r), r.setpoint)
         } else {

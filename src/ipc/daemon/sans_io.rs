@@ -13,7 +13,8 @@ use nalgebra::{Point3, Vector3};
 
 use crate::config::rig::Rig;
 use crate::control::{
-    Controller, FollowConfig, MarkerSample, Probe, RobotState, State, StopReason, TickInputs,
+    Controller, FollowConfig, MarkerSample, Probe, RobotState, SetPoint, State, StopReason,
+    TickInputs,
 };
 use crate::core::mocap::Volume;
 use crate::core::stats::percentiles;
@@ -163,6 +164,12 @@ pub struct Daemon {
     // outputs of the last tick
     sequence: u64,
     setpoint: Option<SetPointMsg>,
+    /// The latest set-points with their sequences, at `sequence % SENT`: where a driver that
+    /// held the arm holds it.
+    sent: [(u64, SetPoint); SENT],
+    /// From the newest joint state, for the next tick: the driver held the arm there.
+    held: Option<SetPoint>,
+    held_ticks: u64,
     globals: [GlobalMarkers; MAX_MARKERS],
     n_globals: usize,
     tick_log: TickLog,
@@ -193,6 +200,11 @@ pub struct Daemon {
     err_mm: Vec<f64>,
     answer_us: Vec<f64>,
 }
+
+/// Set-points kept to find where a holding driver holds the arm: 64 cycles, 256 ms at 4 ms.
+/// After a longer hold the arm has settled where it was sent, and the measured position is
+/// taken for it.
+const SENT: usize = 64;
 
 fn state_code(s: State) -> u32 {
     StateCode::from(s).0
@@ -262,6 +274,9 @@ impl Daemon {
             first_tick_ns: None,
             sequence: 0,
             setpoint: None,
+            sent: [(0, SetPoint::default()); SENT],
+            held: None,
+            held_ticks: 0,
             globals: [empty_globals; MAX_MARKERS],
             n_globals: 0,
             tick_log: TickLog::default(),
@@ -381,6 +396,7 @@ impl Daemon {
             q: m.positions_rad,
             qd: m.velocities_rad_s,
         });
+        self.held = self.held_by(m);
         if self.clock != Clock::Robot {
             return;
         }
@@ -401,6 +417,27 @@ impl Daemon {
             self.miss(1);
         }
         self.pending_joint = true;
+    }
+
+    /// Where the driver holds the arm, if `m` says the last set-point it passed on is not
+    /// the latest one published (docs/ipc.md, `applied_setpoint`). A code that is 0, or
+    /// not of a set-point published (a driver of an earlier daemon), says nothing.
+    fn held_by(&self, m: &JointState) -> Option<SetPoint> {
+        let latest = self.setpoint?.sequence;
+        let code = m.applied_setpoint;
+        if code == 0 || code == applied_code(latest) {
+            return None;
+        }
+        let seq = latest.checked_sub(applied_code(latest).wrapping_sub(code) as u64)?;
+        match self.sent[(seq % SENT as u64) as usize] {
+            (s, sp) if s == seq => Some(sp),
+            // held longer than the set-points kept: settled where it was sent
+            _ => Some(SetPoint {
+                q: m.positions_rad,
+                qd: m.velocities_rad_s,
+                qdd: [0.0; JOINTS],
+            }),
+        }
     }
 
     /// A marker frame from the Mocap, received at `now_ns`: taken whole or not at all.
@@ -551,12 +588,15 @@ impl Daemon {
             }
         }
         let enable = self.enable && !self.shutting_down;
+        let held = self.held.take();
+        self.held_ticks += held.is_some() as u64;
         let r = self.ctl.step_probed(
             &TickInputs {
                 now,
                 markers: &batch[..n],
                 robot: self.robot,
                 enable,
+                held,
             },
             probe,
         );
@@ -600,6 +640,7 @@ impl Daemon {
         }
         self.tick_log.setpoint = r.setpoint;
         self.tick_log.state = state_code(r.state);
+        self.tick_log.held = held;
 
         let robot_age_ns = match self.last_joint_stamp {
             0 => 0,
@@ -659,6 +700,9 @@ impl Daemon {
             accelerations_rad_s2: r.setpoint.qdd,
             joint_stamp_ns: self.tick_answers,
         });
+        if let Some(sp) = &self.setpoint {
+            self.sent[(sp.sequence % SENT as u64) as usize] = (sp.sequence, r.setpoint);
+        }
         self.setpoint
     }
 
@@ -767,6 +811,7 @@ impl Daemon {
             end_to_end_latency_ms: percentiles(&mut self.age_ms),
             joint_state_to_setpoint_us: percentiles(&mut self.answer_us),
             missed_cycles: self.missed,
+            driver_held_ticks: self.held_ticks,
             markers_received: self.markers_rx,
             markers_rejected: self.rejected,
             marker_frames_dropped: self.frames_dropped,
@@ -1007,6 +1052,80 @@ mod tests {
             .filter(|n| matches!(n, Notice::Command { .. }))
             .count();
         assert_eq!(commands, 2, "the enable and the disable");
+    }
+
+    /// A driver that held the arm for a few cycles (its replies late) says so by the set-point
+    /// it last passed on; the daemon plans on from there, so its next set-point moves the
+    /// arm no more than a cycle at the speed limit. Told nothing (0), the plan runs on from
+    /// itself and the next set-point is further than the driver may pass on. The session
+    /// log keeps what the driver said: replayed, it gives the same set-points bit for bit.
+    #[test]
+    fn a_driver_that_held_is_planned_on_from_where_it_holds() {
+        let steps = |told: bool| {
+            let (mut d, rig) = daemon(Clock::Robot, true);
+            let mut q = rig.start_q;
+            let mut log = Vec::new();
+            let (mut t, mut passed) = (T0, None);
+            for _ in 0..300 {
+                let (sps, after) = drive(&mut d, &rig, t, 1, &mut q, Some([2.0, 0.0, 0.5]));
+                (t, passed) = (after, sps.last().copied().or(passed));
+                log.push(*d.tick_log());
+            }
+            let passed = passed.unwrap();
+            assert_eq!(passed.state, 1, "following");
+            // the first state says `passed` was passed on; the next eight, that the set-points
+            // answering the states before them were not: the arm stays where `passed` sent it
+            let mut seq = 10_000;
+            let mut next = None;
+            for _ in 0..9 {
+                seq += 1;
+                let m = js(seq, t, passed.positions_rad);
+                let m = if told { m.applied(passed.sequence) } else { m };
+                d.joint_state(&m, t);
+                next = d.tick(t);
+                log.push(*d.tick_log());
+                d.finish(t + 50_000);
+                t += 4 * MS;
+            }
+            let next = next.unwrap();
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("held.log");
+            let header = crate::ipc::session::Header {
+                schema: SCHEMA_VERSION,
+                follow: FollowConfig::default(),
+                cycle_s: rig.cycle_s,
+                rig: rig.path.clone(),
+                rate_hz: rig.mocap.rate_hz,
+            };
+            let w = crate::ipc::session::SessionLog::create(&path, &header, 1024, false).unwrap();
+            for r in &log {
+                w.record(crate::ipc::session::Record::Tick(*r));
+            }
+            assert!(w.finish().error.is_none());
+            let replayed = crate::ipc::session::replay(&path, &rig).unwrap();
+            assert_eq!(replayed.ticks, log.len());
+            let read = crate::ipc::session::read(&path).unwrap().records;
+            let logged_held = read
+                .iter()
+                .filter(|r| matches!(r, crate::ipc::session::Record::Tick(t) if t.held.is_some()))
+                .count();
+            let worst = (0..JOINTS)
+                .map(|i| {
+                    let step = rig.chain.joints[i].limits.vel_rad_s * rig.cycle_s;
+                    (next.positions_rad[i] - passed.positions_rad[i]).abs() / step
+                })
+                .fold(0.0, f64::max);
+            (worst, d.summary().driver_held_ticks, logged_held)
+        };
+        let (told, held_ticks, logged) = steps(true);
+        assert!(told <= 1.0, "{told} of a cycle at the speed limit");
+        assert_eq!((held_ticks, logged), (8, 8));
+        let (untold, held_ticks, logged) = steps(false);
+        assert!(
+            untold > 1.0,
+            "{untold}: the case must be one that jumps untold"
+        );
+        assert_eq!((held_ticks, logged), (0, 0));
     }
 
     #[test]
