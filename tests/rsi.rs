@@ -41,6 +41,10 @@ impl std::ops::DerefMut for Cell {
 
 impl Cell {
     fn new(test: &str, port_offset: u16) -> Self {
+        Self::with_deadline(test, port_offset, 1.0)
+    }
+    /// A cell whose driver answers by `deadline_ms` after each packet at the latest.
+    fn with_deadline(test: &str, port_offset: u16, deadline_ms: f64) -> Self {
         let p = Procs::new(
             &SERIAL,
             format!("robcap-rsitest-{}-{test}", std::process::id()),
@@ -49,9 +53,12 @@ impl Cell {
         let port = 40000 + (std::process::id() % 1000) as u16 * 10 + port_offset;
         let text = std::fs::read_to_string(root().join("config/rsi.toml")).unwrap();
         let rsi = p.dir.path().join("rsi.toml");
+        let shipped = "reply_deadline_ms = 1.0";
+        assert!(text.contains(shipped));
         std::fs::write(
             &rsi,
-            text.replace("127.0.0.1:49152", &format!("127.0.0.1:{port}")),
+            text.replace("127.0.0.1:49152", &format!("127.0.0.1:{port}"))
+                .replace(shipped, &format!("reply_deadline_ms = {deadline_ms}")),
         )
         .unwrap();
         Self { p, port, rsi }
@@ -85,8 +92,14 @@ impl Cell {
         self.spawn("kr-c4", &args);
     }
     fn daemon(&mut self, enable: bool) {
+        self.daemon_polling(enable, true);
+    }
+    fn daemon_polling(&mut self, enable: bool, busy_poll: bool) {
         let p = self.prefix.clone();
-        let mut args = vec!["daemon", "--services", &p, "--busy-poll"];
+        let mut args = vec!["daemon", "--services", &p];
+        if busy_poll {
+            args.push("--busy-poll");
+        }
         if enable {
             args.push("--enable");
         }
@@ -185,6 +198,37 @@ fn the_demo_over_rsi_follows_without_jumps() {
     smooth(&demo.json("sim_rsi_summary.json"));
     common::followed_for(&demo.json("daemon_summary.json"), 4.0);
     let r = demo.json("rsi_driver_summary.json");
+    assert_eq!(r["holds_jump"], 0, "{r}");
+}
+
+/// Replies made late on purpose: the driver's deadline at its shortest (0.1 ms) and a daemon
+/// that sleeps between ticks instead of spinning, so that a share of the set-points come
+/// too late and the driver holds the arm on those cycles. Each joint state tells the daemon
+/// which set-point the arm still follows, and the daemon plans on from it: no set-point
+/// after a hold moves the arm further than a cycle at the speed limit (a jump, which the
+/// driver would hold too), and the daemon never stops on tracking error.
+#[test]
+fn late_replies_are_held_without_jumps_or_a_tracking_stop() {
+    let mut cell = Cell::with_deadline("late", 4, 0.1);
+    cell.driver();
+    cell.controller(&[]);
+    cell.daemon_polling(true, false);
+    cell.mocap();
+    status(&cell, "following", |s| s.state == 1);
+    let start = driver_status(&cell, "a reply while following", |_| true);
+    let d = driver_status(&cell, "600 cycles of following", |d| {
+        d.sequence > start.sequence + 600
+    });
+    let s = status(&cell, "the daemon's state", |_| true);
+    assert_eq!((s.state, s.stop_reason), (1, 0), "still following: {s:?}");
+    assert!(
+        d.holds > start.holds + 20,
+        "the case must hold on late set-points while following: {} of {} cycles",
+        d.holds - start.holds,
+        d.sequence - start.sequence
+    );
+    end(&mut cell);
+    let r = cell.summary("driver.json");
     assert_eq!(r["holds_jump"], 0, "{r}");
 }
 
