@@ -232,6 +232,55 @@ fn late_replies_are_held_without_jumps_or_a_tracking_stop() {
     assert_eq!(r["holds_jump"], 0, "{r}");
 }
 
+/// The driver killed while following and started again, the KRL program still running: the
+/// session's start angles, the reference of every absolute AK, died with the first driver.
+/// The new one answers nothing and says why (exit 1); RSI holds the correction in effect
+/// and its timeout stops the arm. (Before, it took the arm's axes as the start angles, and
+/// its first hold, AK = 0, sent the arm back to where the session began: 105 cycles' travel
+/// at the speed limit in one cycle.)
+#[test]
+fn a_driver_restarted_inside_a_running_session_answers_nothing_and_says_why() {
+    let mut cell = Cell::new("rejoin", 5);
+    cell.driver();
+    cell.controller(&["--timeout", "1000"]);
+    cell.daemon(true);
+    cell.mocap();
+    status(&cell, "following", |s| s.state == 1);
+    driver_status(&cell, "50 replies with the daemon's set-point", {
+        let mut n = 0;
+        move |d| {
+            n += (d.hold == 0) as u32;
+            n > 50
+        }
+    });
+    cell.signal("driver", libc::SIGKILL);
+    cell.wait("driver", Duration::from_secs(5));
+    cell.driver();
+    assert_eq!(
+        cell.wait("driver", Duration::from_secs(20)),
+        Some(1),
+        "{}",
+        cell.logs()
+    );
+    let log = std::fs::read_to_string(cell.path("driver.log")).unwrap();
+    assert!(
+        log.contains("was answered before this driver started"),
+        "{log}"
+    );
+    assert_eq!(cell.wait("kr-c4", Duration::from_secs(20)), Some(1));
+    let c = cell.summary("kr-c4.json");
+    assert_eq!(c["stopped"], "timeout", "{c}");
+    for k in [
+        "largest_ak_step_of_limit",
+        "largest_ak_step_after_late_of_limit",
+    ] {
+        assert!(c[k].as_f64().unwrap() <= 1.0 + 1e-6, "{k}: {c}");
+    }
+    cell.signal("mocap", libc::SIGINT);
+    cell.signal("daemon", libc::SIGINT);
+    cell.wait("daemon", Duration::from_secs(30));
+}
+
 /// The daemon killed mid-run: the driver holds (no jump, the controller never stops);
 /// restarted without --enable it sends the standing arm, and follows again only after the
 /// operator's enable, from where the arm stands.

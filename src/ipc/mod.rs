@@ -74,6 +74,9 @@ pub enum IpcError {
     /// The (simulated) controller stopped RSI: too many replies in a row missed their cycle.
     #[error("RSI stopped the arm: {late_in_a_row} replies in a row missed their cycle (the timeout), as a KR C4 does")]
     RsiStopped { late_in_a_row: u64 },
+    /// The RSI driver started inside a running absolute-mode session (docs/rsi.md).
+    #[error("the RSI session was answered before this driver started (its first packet counts {delay} late packets): a driver restarted while the KRL program runs does not know the session's start angles, and in the absolute correction mode any AK it sent would move the arm relative to them (AK = 0: back to where the session began). Nothing was answered: RSI holds the correction in effect until its timeout stops the arm. Stop the KRL program, start the driver, then the program")]
+    RsiJoinedRunning { delay: u64 },
     /// Waiting for an event (WaitSet, listener) failed.
     #[error("{what}: {detail}")]
     Wait { what: String, detail: String },

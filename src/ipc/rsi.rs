@@ -213,7 +213,13 @@ pub fn run_driver(
             } else {
                 &buf[..n]
             };
-            if let Some(js) = core.packet(datagram, from.ip(), arrived) {
+            let js = core.packet(datagram, from.ip(), arrived);
+            if let Some(delay) = core.joined_running_session() {
+                drop(tx);
+                let _ = logger.join();
+                return Err(IpcError::RsiJoinedRunning { delay });
+            }
+            if let Some(js) = js {
                 let mut answer: Option<SetPointMsg> = None;
                 if let Some(p) = &ports {
                     let _ = p.joint.send_copy(js);

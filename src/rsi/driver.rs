@@ -95,6 +95,9 @@ pub struct RsiDriver {
     sequence: u64,
     holding: Option<Hold>,
     held_cycles: u64,
+    /// Set when the first packet said the RSI session had been answered before (its Delay
+    /// count): nothing is answered (see `packet`).
+    joined: Option<u64>,
     counts: Counts,
     refused_told: u8,
     events: [Option<Event>; 4],
@@ -123,6 +126,7 @@ impl RsiDriver {
             sequence: 0,
             holding: None,
             held_cycles: 0,
+            joined: None,
             counts: Counts::default(),
             refused_told: 0,
             events: [None, None, None, None],
@@ -179,6 +183,21 @@ impl RsiDriver {
             self.counts.controller_delay = d;
             self.counts.controller_delay_max = self.counts.controller_delay_max.max(d);
         }
+        if self.joined.is_some() {
+            return None;
+        }
+        if self.start_deg.is_none() && self.cfg.correction == Correction::Absolute {
+            // Late packets already counted: another driver answered this RSI session before
+            // (one killed and restarted while the KRL program runs). Its start angles, the
+            // reference of every absolute AK, are unknown here: AK = 0 would send the arm
+            // back to where the session began, as fast as the servo goes. Nothing is
+            // answered; with HOLDON RSI holds the correction in effect until its timeout
+            // stops the arm.
+            if let Some(delay) = rob.delay.filter(|d| *d > 0) {
+                self.joined = Some(delay);
+                return None;
+            }
+        }
         if self.start_deg.is_none() {
             // the arm starts wherever it stands
             self.start_deg = Some(rob.aipos_deg);
@@ -206,6 +225,13 @@ impl RsiDriver {
         });
         self.sequence += 1;
         Some(JointState::new(self.sequence, now_ns, q, qd).applied(self.commanded_sequence))
+    }
+
+    /// The controller's late-packet count (`Delay`) of the first packet, if it said that this
+    /// absolute-mode RSI session was answered before this driver started: none of its
+    /// packets is answered.
+    pub fn joined_running_session(&self) -> Option<u64> {
+        self.joined
     }
 
     /// The stamp of the joint state awaiting its set-point, if a packet awaits a reply.
@@ -429,6 +455,32 @@ mod tests {
             d.events().last(),
             Some(Event::Holding(Hold::NoSetPoint))
         ));
+    }
+
+    /// A first packet that counts late packets: this RSI session was answered before. In
+    /// the absolute mode the start angles are unknown, so nothing is answered, ever; in the
+    /// relative mode a hold (zero) keeps the arm where it is, so it is taken.
+    #[test]
+    fn an_absolute_session_answered_before_this_driver_is_not_answered() {
+        let q = [5.0, -80.0, 70.0, 1.0, 2.0, 3.0];
+        let late = |delay: u64, ipoc: u64| {
+            let mut out = Vec::new();
+            write_rob(&mut out, &q, &q, delay, ipoc);
+            out
+        };
+        let mut d = driver(Correction::Absolute);
+        assert!(d.packet(&late(7, 100), CTL, MS).is_none());
+        assert_eq!(d.joined_running_session(), Some(7));
+        assert!(d.packet(&late(8, 104), CTL, 5 * MS).is_none());
+        assert!(d.reply(None).is_none(), "nothing to answer");
+        assert_eq!((d.start_deg(), d.counts().replies), (None, 0));
+        // a fresh session (no late packet yet), or the relative mode: taken
+        let mut d = driver(Correction::Absolute);
+        assert!(d.packet(&late(0, 100), CTL, MS).is_some());
+        assert_eq!(d.joined_running_session(), None);
+        let mut d = driver(Correction::Relative);
+        assert!(d.packet(&late(7, 100), CTL, MS).is_some());
+        assert_eq!(d.joined_running_session(), None);
     }
 
     #[test]
