@@ -122,8 +122,12 @@ impl Cell {
     }
     /// The whole loop — driver, controller, daemon enabled, Mocap — until it follows.
     fn following(&mut self) {
+        self.following_with(&[]);
+    }
+    /// [`Cell::following`], the simulated KR C4 given `controller` arguments.
+    fn following_with(&mut self, controller: &[&str]) {
         self.driver();
-        self.controller(&[]);
+        self.controller(controller);
         self.daemon(true);
         self.mocap();
         status(self, "following", |s| s.state == 1);
@@ -159,6 +163,19 @@ fn status(cell: &Cell, what: &str, cond: impl FnMut(&Status) -> bool) -> Status 
 fn driver_status(cell: &Cell, what: &str, cond: impl FnMut(&DriverStatus) -> bool) -> DriverStatus {
     let s = ServiceNames::new(&cell.prefix).driver_status;
     cell.wait_for(&s, 2, Duration::from_secs(20), what, cond)
+}
+
+/// Waits for `n` more replies carrying the daemon's set-point.
+fn replies_with_setpoints(cell: &Cell, n: u32) {
+    let mut seen = 0;
+    driver_status(
+        cell,
+        &format!("{n} replies with the daemon's set-point"),
+        move |d| {
+            seen += (d.hold == 0) as u32;
+            seen > n
+        },
+    );
 }
 
 /// Stops the Mocap and the daemon (which brings the arm to rest), then RSI and the driver,
@@ -242,18 +259,9 @@ fn late_replies_are_held_without_jumps_or_a_tracking_stop() {
 #[test]
 fn a_driver_restarted_inside_a_running_session_answers_nothing_and_says_why() {
     let mut cell = Cell::new("rejoin", 5);
-    cell.driver();
-    cell.controller(&["--timeout", "1000"]);
-    cell.daemon(true);
-    cell.mocap();
-    status(&cell, "following", |s| s.state == 1);
-    driver_status(&cell, "50 replies with the daemon's set-point", {
-        let mut n = 0;
-        move |d| {
-            n += (d.hold == 0) as u32;
-            n > 50
-        }
-    });
+    // a timeout long enough for the restart
+    cell.following_with(&["--timeout", "1000"]);
+    replies_with_setpoints(&cell, 50);
     cell.signal("driver", libc::SIGKILL);
     cell.wait("driver", Duration::from_secs(5));
     cell.driver();
@@ -289,13 +297,7 @@ fn a_driver_restarted_inside_a_running_session_answers_nothing_and_says_why() {
 fn a_killed_then_restarted_daemon_holds_then_resumes_after_enable() {
     let mut cell = Cell::new("restart", 1);
     cell.following();
-    driver_status(&cell, "50 replies with the daemon's set-point", {
-        let mut n = 0;
-        move |d| {
-            n += (d.hold == 0) as u32;
-            n > 50
-        }
-    });
+    replies_with_setpoints(&cell, 50);
     cell.signal("daemon", libc::SIGKILL);
     cell.wait("daemon", Duration::from_secs(5));
     let held = driver_status(&cell, "a hold without set-point", |d| d.hold == 1);
