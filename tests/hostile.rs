@@ -1762,6 +1762,68 @@ fn an_output_folder_that_cannot_be_written_is_refused_before_any_work() {
     assert_eq!(tree(dir.path()), before, "nothing is created");
 }
 
+/// A folder where a command writes a file of its name (`ticks.csv/`, planted or left by a
+/// mistake): the outputs are written last, through a rename, so the command did all its
+/// work and then failed on that one output. Each command now refuses such an `--out` at
+/// the start, naming the folder, with nothing run or written.
+#[test]
+fn a_folder_named_as_an_output_is_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = small_dataset(dir.path());
+    for (n, (planted, args)) in [
+        (
+            "ticks.csv",
+            vec!["replay", "--synthetic", "walk", "--duration", "5"],
+        ),
+        (
+            "best.toml",
+            vec![
+                "tune",
+                "--synthetic",
+                "reaching",
+                "--duration",
+                "3",
+                "--budget",
+                "4",
+            ],
+        ),
+        ("table1.md", vec!["evaluate", "--dataset", s(&ds)]),
+        (
+            "dataset.toml",
+            vec!["simulate-dataset", "--acquisitions", "2"],
+        ),
+        (
+            "paper/transformed/trial000_mobile.c3d",
+            vec!["demo-evaluate"],
+        ),
+        ("volume.json", vec!["volume", "--voxel", "0.5"]),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let out = dir.path().join(format!("out{n}"));
+        let folder = out.join(planted);
+        std::fs::create_dir_all(&folder).unwrap();
+        let mut args = args;
+        args.extend(["--out", s(&out)]);
+        let r = robcap(&args);
+        let t = text(&r);
+        assert_eq!(r.status.code(), Some(1), "{args:?}: {t}");
+        assert!(
+            t.contains("holds a folder named as an output file") && t.contains(s(&folder)),
+            "{args:?}: {t}"
+        );
+        assert!(
+            r.stdout.is_empty(),
+            "{args:?}: no work before the refusal: {t}"
+        );
+        assert!(
+            tree(&out).is_empty() && folder.is_dir(),
+            "{args:?}: nothing written"
+        );
+    }
+}
+
 /// M12's class for inputs: a file with no end to read to. A recording, a settings file, a
 /// dataset, a session log or hand-eye samples that is a device (`/dev/zero` under a
 /// recording's name) grew the reader's memory without bound (12 GB in 20 s) and a named pipe

@@ -263,7 +263,43 @@ pub(crate) fn check_out_dir(flag: &'static str, dir: &std::path::Path) -> CliRes
                 dir.display(),
                 format!("cannot be written ({}: {e})", existing.display()),
             )
-        })
+        })?;
+    match folder_named_as_output(dir) {
+        Some(f) => Err(CliError::flag(
+            flag,
+            dir.display(),
+            format!(
+                "holds a folder named as an output file, {}: an output of that name could only fail to be written, at the end of the work; move or remove it",
+                f.display()
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// The kinds of file the commands write into an output folder (and its sub-folders).
+const OUTPUT_KINDS: [&str; 9] = [
+    "csv", "json", "png", "svg", "md", "toml", "c3d", "txt", "log",
+];
+
+/// A folder (or a link to one) in `dir`, down to the depth the commands write at
+/// (`demo-evaluate`'s `paper/transformed/*.c3d`), whose name has the extension of a file they
+/// write: written last, through a rename, an output of that name would fail only after the
+/// work.
+fn folder_named_as_output(dir: &std::path::Path) -> Option<std::path::PathBuf> {
+    fn find(d: &std::path::Path, depth: u32) -> Option<std::path::PathBuf> {
+        let folders = std::fs::read_dir(d).ok()?.flatten().map(|e| e.path());
+        for f in folders.filter(|p| p.is_dir()) {
+            if crate::io::extension(&f).is_some_and(|e| OUTPUT_KINDS.contains(&e.as_str())) {
+                return Some(f);
+            }
+            if let Some(g) = (depth > 1).then(|| find(&f, depth - 1)).flatten() {
+                return Some(g);
+            }
+        }
+        None
+    }
+    find(dir, 3)
 }
 
 /// An output file must be creatable: checked at the start (by creating and removing a

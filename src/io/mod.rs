@@ -230,7 +230,7 @@ pub fn write_recording(path: &Path, rec: &Recording) -> Result<(), RecordingFile
     }
 }
 
-fn extension(path: &Path) -> Option<String> {
+pub(crate) fn extension(path: &Path) -> Option<String> {
     path.extension()
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase())
