@@ -1824,6 +1824,47 @@ fn a_folder_named_as_an_output_is_refused_before_any_work() {
     }
 }
 
+/// The output checks have no side effects: a command refused after them (here for a
+/// settings file that does not exist) leaves no folder behind, not even the ones its
+/// `--summary` or `--out` would have needed.
+#[test]
+fn a_refused_command_leaves_no_output_folder_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.toml");
+    let summary = dir.path().join("a/b/summary.json");
+    let out = dir.path().join("c/d");
+    for args in [
+        vec![
+            "daemon",
+            "--services",
+            "robcap-nofolder",
+            "--summary",
+            s(&summary),
+            "--follow",
+            s(&missing),
+        ],
+        vec![
+            "replay",
+            "--synthetic",
+            "walk",
+            "--out",
+            s(&out),
+            "--follow",
+            s(&missing),
+        ],
+    ] {
+        let r = robcap(&args);
+        assert_eq!(r.status.code(), Some(1), "{args:?}: {}", text(&r));
+        assert!(text(&r).contains("missing.toml"), "{args:?}: {}", text(&r));
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .collect();
+        assert!(left.is_empty(), "{args:?} left {left:?}");
+    }
+}
+
 /// M12's class for inputs: a file with no end to read to. A recording, a settings file, a
 /// dataset, a session log or hand-eye samples that is a device (`/dev/zero` under a
 /// recording's name) grew the reader's memory without bound (12 GB in 20 s) and a named pipe

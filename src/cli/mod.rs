@@ -238,6 +238,24 @@ pub(crate) fn check_out_dir(flag: &'static str, dir: &std::path::Path) -> CliRes
             "is a file, not a folder for the outputs",
         ));
     }
+    check_can_make(flag, dir, dir)?;
+    match folder_named_as_output(dir) {
+        Some(f) => Err(CliError::flag(
+            flag,
+            dir.display(),
+            format!(
+                "holds a folder named as an output file, {}: an output of that name could only fail to be written, at the end of the work; move or remove it",
+                f.display()
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// `dir` (shown as `shown`) can be made and written: probed with a file, removed at once, in
+/// `dir` or the nearest folder above it that exists. Nothing is left behind, not even the
+/// folders the outputs will need.
+fn check_can_make(flag: &'static str, shown: &std::path::Path, dir: &std::path::Path) -> CliResult {
     let mut existing = dir;
     while !existing.exists() {
         match existing.parent() {
@@ -251,7 +269,7 @@ pub(crate) fn check_out_dir(flag: &'static str, dir: &std::path::Path) -> CliRes
     if !existing.is_dir() {
         return Err(CliError::flag(
             flag,
-            dir.display(),
+            shown.display(),
             format!("cannot be made: {} is a file", existing.display()),
         ));
     }
@@ -260,21 +278,10 @@ pub(crate) fn check_out_dir(flag: &'static str, dir: &std::path::Path) -> CliRes
         .map_err(|e| {
             CliError::flag(
                 flag,
-                dir.display(),
+                shown.display(),
                 format!("cannot be written ({}: {e})", existing.display()),
             )
-        })?;
-    match folder_named_as_output(dir) {
-        Some(f) => Err(CliError::flag(
-            flag,
-            dir.display(),
-            format!(
-                "holds a folder named as an output file, {}: an output of that name could only fail to be written, at the end of the work; move or remove it",
-                f.display()
-            ),
-        )),
-        None => Ok(()),
-    }
+        })
 }
 
 /// The kinds of file the commands write into an output folder (and its sub-folders).
@@ -302,11 +309,11 @@ fn folder_named_as_output(dir: &std::path::Path) -> Option<std::path::PathBuf> {
     find(dir, 3)
 }
 
-/// An output file must be creatable: checked at the start (by creating and removing a
-/// temporary sibling), not when the work is done.
+/// An output file must be creatable: checked at the start (its folder, or the nearest one
+/// above it that exists, probed as for `--out`), not when the work is done.
 pub(crate) fn check_out_file(flag: &'static str, path: &std::path::Path) -> CliResult {
-    // a temporary sibling is made where a folder stands too; the rename onto the folder would
-    // fail only at exit, after a session
+    // written through a temporary sibling and a rename, which onto a folder would fail only
+    // at exit, after a session
     if path.is_dir() {
         return Err(CliError::flag(
             flag,
@@ -314,9 +321,11 @@ pub(crate) fn check_out_file(flag: &'static str, path: &std::path::Path) -> CliR
             "is a folder, not a file to write",
         ));
     }
-    crate::io::TempFile::new(path)
-        .map(drop)
-        .map_err(|e| CliError::flag(flag, path.display(), format!("cannot be written: {e}")))
+    let parent = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(std::path::Path::new("."));
+    check_can_make(flag, path, parent)
 }
 
 fn init_logging(verbose: u8, format: LogFormat) {
