@@ -1706,6 +1706,46 @@ fn h3_a_closed_stdout_and_stderr_lose_no_work() {
     );
 }
 
+/// Commands that write into `--out` (given `--out` after these arguments), each with one of
+/// the files it writes there; `replay --oracle` plans for seconds before it writes anything.
+fn commands_with_out(dataset: &str) -> Vec<(&'static str, Vec<&str>)> {
+    vec![
+        (
+            "ticks.csv",
+            vec![
+                "replay",
+                "--synthetic",
+                "walk",
+                "--duration",
+                "20",
+                "--oracle",
+            ],
+        ),
+        (
+            "best.toml",
+            vec![
+                "tune",
+                "--synthetic",
+                "reaching",
+                "--duration",
+                "3",
+                "--budget",
+                "4",
+            ],
+        ),
+        ("table1.md", vec!["evaluate", "--dataset", dataset]),
+        (
+            "dataset.toml",
+            vec!["simulate-dataset", "--acquisitions", "2"],
+        ),
+        (
+            "paper/transformed/trial000_mobile.c3d",
+            vec!["demo-evaluate"],
+        ),
+        ("volume.json", vec!["volume", "--voxel", "0.5"]),
+    ]
+}
+
 /// An output folder where nothing can be made is refused before any work: `replay --oracle`
 /// used to plan its oracle (seconds to a minute) and only then fail to write summary.json.
 /// Under a file, and under /proc (where even root cannot make a file); nothing is created.
@@ -1719,33 +1759,8 @@ fn an_output_folder_that_cannot_be_written_is_refused_before_any_work() {
     let before = tree(dir.path());
     for out in [under_file.as_path(), Path::new("/proc/robcap-no-such/out")] {
         let o = s(out);
-        for args in [
-            vec![
-                "replay",
-                "--synthetic",
-                "walk",
-                "--duration",
-                "20",
-                "--oracle",
-                "--out",
-                o,
-            ],
-            vec![
-                "tune",
-                "--synthetic",
-                "reaching",
-                "--duration",
-                "3",
-                "--budget",
-                "4",
-                "--out",
-                o,
-            ],
-            vec!["evaluate", "--dataset", s(&ds), "--out", o],
-            vec!["simulate-dataset", "--acquisitions", "2", "--out", o],
-            vec!["demo-evaluate", "--out", o],
-            vec!["volume", "--voxel", "0.5", "--out", o],
-        ] {
+        for (_, mut args) in commands_with_out(s(&ds)) {
+            args.extend(["--out", o]);
             let r = robcap(&args);
             let t = text(&r);
             assert_eq!(r.status.code(), Some(1), "{args:?}: {t}");
@@ -1770,37 +1785,7 @@ fn an_output_folder_that_cannot_be_written_is_refused_before_any_work() {
 fn a_folder_named_as_an_output_is_refused_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
     let ds = small_dataset(dir.path());
-    for (n, (planted, args)) in [
-        (
-            "ticks.csv",
-            vec!["replay", "--synthetic", "walk", "--duration", "5"],
-        ),
-        (
-            "best.toml",
-            vec![
-                "tune",
-                "--synthetic",
-                "reaching",
-                "--duration",
-                "3",
-                "--budget",
-                "4",
-            ],
-        ),
-        ("table1.md", vec!["evaluate", "--dataset", s(&ds)]),
-        (
-            "dataset.toml",
-            vec!["simulate-dataset", "--acquisitions", "2"],
-        ),
-        (
-            "paper/transformed/trial000_mobile.c3d",
-            vec!["demo-evaluate"],
-        ),
-        ("volume.json", vec!["volume", "--voxel", "0.5"]),
-    ]
-    .into_iter()
-    .enumerate()
-    {
+    for (n, (planted, args)) in commands_with_out(s(&ds)).into_iter().enumerate() {
         let out = dir.path().join(format!("out{n}"));
         let folder = out.join(planted);
         std::fs::create_dir_all(&folder).unwrap();
