@@ -169,6 +169,8 @@ pub struct Daemon {
     sent: [(u64, SetPoint); SENT],
     /// From the newest joint state, for the next tick: the driver held the arm there.
     held: Option<SetPoint>,
+    /// The newest joint state's `applied_setpoint`.
+    applied_before: u32,
     held_ticks: u64,
     globals: [GlobalMarkers; MAX_MARKERS],
     n_globals: usize,
@@ -202,8 +204,8 @@ pub struct Daemon {
 }
 
 /// Set-points kept to find where a holding driver holds the arm: 64 cycles, 256 ms at 4 ms.
-/// After a longer hold the arm has settled where it was sent, and the measured position is
-/// taken for it.
+/// After a longer hold the plan runs on from itself, and the tracking-error stop acts if the
+/// arm is too far from it.
 const SENT: usize = 64;
 
 fn state_code(s: State) -> u32 {
@@ -276,6 +278,7 @@ impl Daemon {
             setpoint: None,
             sent: [(0, SetPoint::default()); SENT],
             held: None,
+            applied_before: 0,
             held_ticks: 0,
             globals: [empty_globals; MAX_MARKERS],
             n_globals: 0,
@@ -397,6 +400,7 @@ impl Daemon {
             qd: m.velocities_rad_s,
         });
         self.held = self.held_by(m);
+        self.applied_before = m.applied_setpoint;
         if self.clock != Clock::Robot {
             return;
         }
@@ -420,23 +424,21 @@ impl Daemon {
     }
 
     /// Where the driver holds the arm, if `m` says the last set-point it passed on is not
-    /// the latest one published (docs/ipc.md, `applied_setpoint`). A code that is 0, or
-    /// not of a set-point published (a driver of an earlier daemon), says nothing.
+    /// the latest one published (docs/ipc.md, `applied_setpoint`). A hold names the same
+    /// set-point as the state before it (the one passed on then, or held at since), so a
+    /// code that is 0, moves in any other way (a driver filling the field with something
+    /// else) or is no longer kept says nothing: planned on from an older set-point than the
+    /// arm was sent, the next one would move it back.
     fn held_by(&self, m: &JointState) -> Option<SetPoint> {
         let latest = self.setpoint?.sequence;
         let code = m.applied_setpoint;
-        if code == 0 || code == applied_code(latest) {
+        if code == 0 || code == applied_code(latest) || code != self.applied_before {
             return None;
         }
         let seq = latest.checked_sub(applied_code(latest).wrapping_sub(code) as u64)?;
         match self.sent[(seq % SENT as u64) as usize] {
             (s, sp) if s == seq => Some(sp),
-            // held longer than the set-points kept: settled where it was sent
-            _ => Some(SetPoint {
-                q: m.positions_rad,
-                qd: m.velocities_rad_s,
-                qdd: [0.0; JOINTS],
-            }),
+            _ => None,
         }
     }
 
@@ -1126,6 +1128,41 @@ mod tests {
             "{untold}: the case must be one that jumps untold"
         );
         assert_eq!((held_ticks, logged), (0, 0));
+    }
+
+    /// A driver that passes every set-point on but fills `applied_setpoint` with something
+    /// else (here a code three set-points behind, moving on each cycle, or one fixed value)
+    /// never makes the daemon plan from an older set-point than the arm was sent: no tick is
+    /// taken as held, and the set-points stay one plan.
+    #[test]
+    fn a_code_that_does_not_name_a_hold_is_not_taken() {
+        for trailing in [true, false] {
+            let (mut d, rig) = daemon(Clock::Robot, true);
+            let mut q = rig.start_q;
+            let (sps, mut t) = drive(&mut d, &rig, T0, 100, &mut q, Some([2.0, 0.0, 0.5]));
+            let mut last = *sps.last().unwrap();
+            for k in 0..200u64 {
+                let code = if trailing { last.sequence - 3 } else { 7 };
+                d.joint_state(&js(20_000 + k, t, q).applied(code), t);
+                if (t / MS) % 10 < 4 {
+                    d.marker_frame(&frame(&rig, t - 2 * MS, [2.0, 0.0, 0.5]), t);
+                }
+                let sp = d.tick(t).unwrap();
+                for i in 0..JOINTS {
+                    let step = rig.chain.joints[i].limits.vel_rad_s * rig.cycle_s;
+                    assert!(
+                        (sp.positions_rad[i] - last.positions_rad[i]).abs() <= step * (1.0 + 1e-9),
+                        "tick {k}, joint {i}"
+                    );
+                }
+                q = sp.positions_rad;
+                last = sp;
+                d.finish(t + 50_000);
+                t += 4 * MS;
+            }
+            assert_eq!(last.state, 1, "following");
+            assert_eq!(d.summary().driver_held_ticks, 0, "trailing {trailing}");
+        }
     }
 
     #[test]
