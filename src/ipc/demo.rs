@@ -169,7 +169,7 @@ impl DemoReport {
         );
         s += &format!("end-to-end latency                p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (exposure → set-point published; 10 ms of it is the simulated Mocap's)\n", f(&d["end_to_end_latency_ms"]["p50"]), f(&d["end_to_end_latency_ms"]["p99"]), f(&d["end_to_end_latency_ms"]["max"]));
         s += &format!(
-            "tick computation                  p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} cycles missed; {} planned from a set-point the driver held\n",
+            "tick computation                  p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} cycles missed; {} after a hold by the driver\n",
             f(&d["tick_compute_us"]["p50"]),
             f(&d["tick_compute_us"]["p99"]),
             f(&d["tick_compute_us"]["max"]),

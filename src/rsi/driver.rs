@@ -277,14 +277,14 @@ impl RsiDriver {
         let p = self.pending.take()?;
         let start = self.start_deg?;
         let decision = match sp.filter(|s| s.joint_stamp_ns == p.stamp_ns) {
-            Some(s) => self.check(s, &start),
+            Some(s) => self.check(s, &start).map(|cmd| (cmd, s.sequence)),
             None => Err(Hold::NoSetPoint),
         };
         let previous = self.commanded_deg;
         match decision {
-            Ok(cmd) => {
+            Ok((cmd, sequence)) => {
                 self.commanded_deg = cmd;
-                self.commanded_sequence = sp.map_or(0, |s| s.sequence);
+                self.commanded_sequence = sequence;
                 if self.holding.take().is_some() {
                     self.tell(Event::Resumed {
                         held_cycles: self.held_cycles,

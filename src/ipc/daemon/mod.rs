@@ -114,8 +114,9 @@ pub struct DaemonSummary {
     /// Robot cycles not answered (superseded joint states; timer cycles skipped to
     /// re-synchronise).
     pub missed_cycles: u64,
-    /// Ticks planned on from where the driver held the arm, the latest set-points not passed
-    /// on (late, or refused): `applied_setpoint` in docs/ipc.md.
+    /// Ticks whose joint state said the driver held the arm at an earlier set-point, the
+    /// latest not passed on (late, or refused): planned on from it while a plan was in
+    /// motion (`applied_setpoint` in docs/ipc.md).
     pub driver_held_ticks: u64,
     pub markers_received: u64,
     pub markers_rejected: u64,

@@ -164,13 +164,13 @@ pub struct Daemon {
     // outputs of the last tick
     sequence: u64,
     setpoint: Option<SetPointMsg>,
-    /// The latest set-points with their sequences, at `sequence % SENT`: where a driver that
-    /// held the arm holds it.
-    sent: [(u64, SetPoint); SENT],
+    /// The set-point the driver last said it passed on (the latest one then), with its
+    /// `applied_setpoint` code: where it holds the arm while it goes on naming it.
+    applied: Option<(u32, SetPoint)>,
+    /// Joint states in a row that named a hold.
+    held_run: u32,
     /// From the newest joint state, for the next tick: the driver held the arm there.
     held: Option<SetPoint>,
-    /// The newest joint state's `applied_setpoint`.
-    applied_before: u32,
     held_ticks: u64,
     globals: [GlobalMarkers; MAX_MARKERS],
     n_globals: usize,
@@ -203,10 +203,9 @@ pub struct Daemon {
     answer_us: Vec<f64>,
 }
 
-/// Set-points kept to find where a holding driver holds the arm: 64 cycles, 256 ms at 4 ms.
-/// After a longer hold the plan runs on from itself, and the tracking-error stop acts if the
-/// arm is too far from it.
-const SENT: usize = 64;
+/// The longest hold planned from: 64 cycles, 256 ms at 4 ms. After a longer one the plan runs
+/// on from itself, and the tracking-error stop acts if the arm is too far from it.
+const HOLD_LIMIT: u32 = 64;
 
 fn state_code(s: State) -> u32 {
     StateCode::from(s).0
@@ -276,9 +275,9 @@ impl Daemon {
             first_tick_ns: None,
             sequence: 0,
             setpoint: None,
-            sent: [(0, SetPoint::default()); SENT],
+            applied: None,
+            held_run: 0,
             held: None,
-            applied_before: 0,
             held_ticks: 0,
             globals: [empty_globals; MAX_MARKERS],
             n_globals: 0,
@@ -399,8 +398,7 @@ impl Daemon {
             q: m.positions_rad,
             qd: m.velocities_rad_s,
         });
-        self.held = self.held_by(m);
-        self.applied_before = m.applied_setpoint;
+        self.held = self.held_by(m.applied_setpoint);
         if self.clock != Clock::Robot {
             return;
         }
@@ -423,22 +421,32 @@ impl Daemon {
         self.pending_joint = true;
     }
 
-    /// Where the driver holds the arm, if `m` says the last set-point it passed on is not
-    /// the latest one published (docs/ipc.md, `applied_setpoint`). A hold names the same
-    /// set-point as the state before it (the one passed on then, or held at since), so a
-    /// code that is 0, moves in any other way (a driver filling the field with something
-    /// else) or is no longer kept says nothing: planned on from an older set-point than the
-    /// arm was sent, the next one would move it back.
-    fn held_by(&self, m: &JointState) -> Option<SetPoint> {
-        let latest = self.setpoint?.sequence;
-        let code = m.applied_setpoint;
-        if code == 0 || code == applied_code(latest) || code != self.applied_before {
+    /// Where the driver holds the arm, if a joint state's `code` (docs/ipc.md,
+    /// `applied_setpoint`) says the last set-point it passed on is not the latest one
+    /// published. A hold names the set-point an earlier state named as the latest, and goes
+    /// on naming it; a code that is 0, moves in any other way (a driver filling the field
+    /// with something else) or holds longer than `HOLD_LIMIT` says nothing: planned on from an
+    /// older set-point than the arm was sent, the next one would move it back.
+    fn held_by(&mut self, code: u32) -> Option<SetPoint> {
+        let latest = self.setpoint?;
+        if code != 0 && code == applied_code(latest.sequence) {
+            let sp = SetPoint {
+                q: latest.positions_rad,
+                qd: latest.velocities_rad_s,
+                qdd: latest.accelerations_rad_s2,
+            };
+            (self.applied, self.held_run) = (Some((code, sp)), 0);
             return None;
         }
-        let seq = latest.checked_sub(applied_code(latest).wrapping_sub(code) as u64)?;
-        match self.sent[(seq % SENT as u64) as usize] {
-            (s, sp) if s == seq => Some(sp),
-            _ => None,
+        match self.applied {
+            Some((named, sp)) if named == code && self.held_run < HOLD_LIMIT => {
+                self.held_run += 1;
+                Some(sp)
+            }
+            _ => {
+                self.applied = None;
+                None
+            }
         }
     }
 
@@ -702,9 +710,6 @@ impl Daemon {
             accelerations_rad_s2: r.setpoint.qdd,
             joint_stamp_ns: self.tick_answers,
         });
-        if let Some(sp) = &self.setpoint {
-            self.sent[(sp.sequence % SENT as u64) as usize] = (sp.sequence, r.setpoint);
-        }
         self.setpoint
     }
 
@@ -1163,6 +1168,24 @@ mod tests {
             assert_eq!(last.state, 1, "following");
             assert_eq!(d.summary().driver_held_ticks, 0, "trailing {trailing}");
         }
+    }
+
+    /// A hold longer than `HOLD_LIMIT` cycles is no longer planned from: the plan runs on,
+    /// and the tracking-error stop judges the arm.
+    #[test]
+    fn a_hold_is_planned_from_for_at_most_the_limit() {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        let mut q = rig.start_q;
+        let (sps, mut t) = drive(&mut d, &rig, T0, 300, &mut q, Some([2.0, 0.0, 0.5]));
+        let passed = *sps.last().unwrap();
+        for k in 0..(HOLD_LIMIT as u64 + 20) {
+            d.joint_state(&js(20_000 + k, t, q).applied(passed.sequence), t);
+            d.tick(t);
+            d.finish(t + 50_000);
+            t += 4 * MS;
+        }
+        // the first state named the latest set-point: a hold from the second on
+        assert_eq!(d.summary().driver_held_ticks, HOLD_LIMIT as u64);
     }
 
     #[test]
