@@ -226,6 +226,7 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
     let n = labels.len();
     let mut samples = Vec::new();
     let mut times = Vec::new();
+    let mut time_lines = Vec::new();
     let mut first_frame = None;
     let mut first_data_line = None;
     for row in lines {
@@ -239,10 +240,13 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
             ));
         }
         let frame: u32 = cells[0].parse().map_err(|_| {
-            (
-                lineno,
-                format!("frame {:?} is not a whole number", cells[0]),
-            )
+            let digits = !cells[0].is_empty() && cells[0].bytes().all(|b| b.is_ascii_digit());
+            let what = if digits {
+                format!("frame {} is beyond 4294967295", cells[0])
+            } else {
+                format!("frame {:?} is not a whole number", cells[0])
+            };
+            (lineno, what)
         })?;
         let expected = first_frame.map(|f0: u32| f0.checked_add(times.len() as u32));
         let expected = match expected {
@@ -276,6 +280,7 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
             }
         }
         times.push(t);
+        time_lines.push(lineno);
         for (k, xyz) in cells[2..].chunks(3).enumerate() {
             let empty = xyz.iter().filter(|c| c.is_empty()).count();
             let sample = match empty {
@@ -326,8 +331,25 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
             if !(rate.is_finite() && (1e-3..=1e6).contains(&rate)) {
                 return Err((
                     data_line,
-                    format!("a rate of {rate} Hz is not a recording's"),
+                    format!("a rate of {rate:.3e} Hz is not a recording's"),
                 ));
+            }
+            // The frames are read as evenly spaced at that rate, so a time off its slot
+            // would be moved there silently (a pause, a frame left out instead of left
+            // empty): refuse it. Half a frame keeps every slot unambiguous and takes times
+            // rounded to a millisecond up to 500 Hz.
+            for (i, (t, line)) in times.iter().zip(&time_lines).enumerate() {
+                let off = (t - t0 - i as f64 * dt) / dt;
+                if off.abs() >= 0.5 {
+                    return Err((
+                        *line,
+                        format!(
+                            "time {t} is {off:+.2} frames off the file's even {rate:.6} Hz \
+                             (from its first and last times): frames must be evenly spaced; \
+                             leave a missing frame's cells empty rather than leave it out"
+                        ),
+                    ));
+                }
             }
             rate
         }
@@ -378,6 +400,28 @@ mod tests {
         assert_eq!(back.labels, rec.labels);
         assert_eq!(back.position(0, 0), rec.position(0, 0));
         assert_eq!(back.position(1, 0), None);
+    }
+
+    #[test]
+    fn a_time_off_the_even_grid_is_refused_with_its_line() {
+        // increasing, a 100 Hz mean from the ends, but the second frame 0.9 of a frame late
+        let t = "frame,time,A_x,A_y,A_z\n1,0,1,2,3\n2,0.019,1,2,3\n3,0.02,1,2,3\n";
+        let (line, what) = parse_csv(t).unwrap_err();
+        assert_eq!(line, 3, "{what}");
+        assert!(what.contains("+0.90 frames"), "{what}");
+        // a pause: frames 1–3 at 100 Hz, then frame 4 a second later
+        let t = "frame,time,A_x,A_y,A_z\n1,0,1,2,3\n2,0.01,1,2,3\n3,0.02,1,2,3\n4,1.0,1,2,3\n";
+        assert!(parse_csv(t).is_err());
+        // times rounded to the millisecond at 300 Hz are on the grid
+        let mut t = String::from("frame,time,A_x,A_y,A_z\n");
+        for f in 0..300 {
+            t += &format!("{},{:.3},1,2,3\n", f + 1, f as f64 / 300.0);
+        }
+        let r = parse_csv(&t).unwrap();
+        assert!((r.rate_hz - 300.0).abs() < 0.2, "{}", r.rate_hz);
+        // a frame number too large for the format says so
+        let t = "frame,time,A_x,A_y,A_z\n99999999999,0,1,2,3\n";
+        assert!(parse_csv(t).unwrap_err().1.contains("beyond 4294967295"));
     }
 
     #[test]
