@@ -192,14 +192,17 @@ fn end(cell: &mut Cell) {
     smooth(&cell.finish());
 }
 
-/// The controller saw no AK step beyond one cycle at the speed limit between cycles answered
-/// in time, no joint limit reached, and never stopped. (Late replies are this machine's
-/// timing, not behaviour: reported, measured by `demo --rsi`, never asserted.)
+/// The controller saw no AK step beyond one cycle at the speed limit, between cycles
+/// answered in time or across late ones, no joint limit reached, and never stopped. (How
+/// many replies come late is this machine's timing, not behaviour: reported, measured by
+/// `demo --rsi`, never asserted; what the driver sends after one is its behaviour.)
 fn smooth(c: &serde_json::Value) {
-    assert!(
-        c["largest_ak_step_of_limit"].as_f64().unwrap() <= 1.0 + 1e-6,
-        "{c}"
-    );
+    for k in [
+        "largest_ak_step_of_limit",
+        "largest_ak_step_after_late_of_limit",
+    ] {
+        assert!(c[k].as_f64().unwrap() <= 1.0 + 1e-6, "{k}: {c}");
+    }
     assert_eq!(c["position_limit_cycles"], 0, "{c}");
     assert!(c["stopped"].is_null(), "{c}");
 }
@@ -334,6 +337,33 @@ fn a_paused_daemon_is_held_through_and_resumes_smoothly() {
     driver_status(&cell, "the daemon's set-points again", |d| d.hold == 0);
     status(&cell, "following after the pause", |s| s.state == 1);
     end(&mut cell);
+}
+
+/// A 0.3 s freeze of the driver process while following (75 cycles of RSI's 250 here):
+/// the controller's packets queue up, and the daemon's plan runs on without joint states.
+/// Woken, the driver answers the newest packet only (the others' replies would come after
+/// their cycle and be dropped), and no AK moves an axis further than one cycle at its speed
+/// limit from the last AK the controller took. (Before, it answered the queue one by one as
+/// if each reply were taken: in one run of seven here the first AK the controller took after
+/// the freeze carried 3.1 cycles' travel.)
+#[test]
+fn a_paused_driver_answers_the_newest_packet_and_never_jumps() {
+    let mut cell = Cell::new("drvpause", 6);
+    // a timeout well beyond the freeze: this test is about the AK, not RSI's patience
+    cell.following_with(&["--timeout", "250"]);
+    replies_with_setpoints(&cell, 50);
+    cell.signal("driver", libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(300)); // the freeze under test
+    cell.signal("driver", libc::SIGCONT);
+    let after = driver_status(&cell, "replies after the freeze", |d| {
+        d.controller_delay > 0
+    });
+    driver_status(&cell, "100 more replies", |d| {
+        d.sequence > after.sequence + 100
+    });
+    end(&mut cell);
+    let d = cell.summary("driver.json");
+    assert!(d["unanswered"].as_u64().unwrap() > 0, "{d}");
 }
 
 /// The driver killed: the controller gets no replies and stops after its timeout, like a

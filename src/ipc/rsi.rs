@@ -203,17 +203,25 @@ pub fn run_driver(
     let mut said_waiting = false;
     loop {
         if readable(socket.as_raw_fd(), 100_000_000) {
-            let Ok((n, from)) = socket.recv_from(&mut buf) else {
+            let Ok((n, mut from)) = socket.recv_from(&mut buf) else {
                 continue;
             };
-            let arrived = monotonic_ns();
+            let mut arrived = monotonic_ns();
+            let mut js = core.packet(datagram(&buf, n), from.ip(), arrived);
+            // A newer datagram already waiting means this packet's reply would come after
+            // the controller's next cycle (the driver was paused or late), and be dropped:
+            // read on, and answer the newest packet only (the core counts the others as
+            // unanswered, and no longer takes their replies' fate for granted).
+            while core.joined_running_session().is_none() && readable(socket.as_raw_fd(), 0) {
+                let Ok((n, newer_from)) = socket.recv_from(&mut buf) else {
+                    break;
+                };
+                let at = monotonic_ns();
+                if let Some(newer) = core.packet(datagram(&buf, n), newer_from.ip(), at) {
+                    (js, arrived, from) = (Some(newer), at, newer_from);
+                }
+            }
             last_packet = arrived;
-            let datagram = if n > MAX_DATAGRAM {
-                &buf[..]
-            } else {
-                &buf[..n]
-            };
-            let js = core.packet(datagram, from.ip(), arrived);
             if let Some(delay) = core.joined_running_session() {
                 drop(tx);
                 let _ = logger.join();
@@ -344,6 +352,16 @@ pub fn run_driver(
         super::write_json(&path, &s)?;
     }
     Ok(s)
+}
+
+/// The datagram `recv_from` put in `buf`: one longer than `MAX_DATAGRAM` is passed whole
+/// (`MAX_DATAGRAM + 1` bytes), for the parser to refuse as oversized.
+fn datagram(buf: &[u8], n: usize) -> &[u8] {
+    if n > MAX_DATAGRAM {
+        buf
+    } else {
+        &buf[..n]
+    }
 }
 
 /// How `robcap sim-rsi` runs.

@@ -33,8 +33,9 @@ pub struct ControllerSummary {
     /// and as a fraction of one cycle at that axis's speed limit (above 1: a jump).
     pub largest_ak_step_deg: f64,
     pub largest_ak_step_of_limit: f64,
-    /// The same across a late reply (the reply lost, the arm held a cycle: the next AK may
-    /// legitimately carry two cycles of motion — a late reply's cost, not a driver's jump).
+    /// The same across late replies (lost, the arm held): from the last AK taken to the next
+    /// one. A driver that took a lost reply as sent would put two or more cycles of travel
+    /// in it; robcap's holds instead (docs/rsi.md).
     pub largest_ak_step_after_late_of_limit: f64,
     /// Cycles in which a commanded axis lay beyond its position limit (clamped).
     pub position_limit_cycles: u64,

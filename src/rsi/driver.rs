@@ -18,8 +18,9 @@ pub enum Hold {
     /// No set-point answering this packet arrived by the deadline (no daemon yet, a dead,
     /// paused or restarted daemon, a late tick).
     NoSetPoint,
-    /// The set-point moved further from the last commanded position than one cycle at the
-    /// joint's speed limit allows.
+    /// The set-point moved further than one cycle at the joint's speed limit allows from
+    /// the last commanded position, or (absolute mode) from any position the arm may still
+    /// hold because a reply since the last one the controller surely took may have been lost.
     Jump { axis: usize },
     /// The set-point lies outside the AXISCORR window from the start angles.
     Window { axis: usize },
@@ -65,6 +66,9 @@ pub struct Counts {
     /// The controller's own count of late packets (`<Delay D=…>`), the latest and the most.
     pub controller_delay: u64,
     pub controller_delay_max: u64,
+    /// Controller packets never answered because a newer one was already waiting (the
+    /// driver was late, e.g. paused): answering them would be late for the controller.
+    pub unanswered: u64,
 }
 
 /// The packet being answered.
@@ -88,6 +92,15 @@ pub struct RsiDriver {
     /// The `sequence` of the daemon's set-point `commanded_deg` came from (0: none yet),
     /// told back in every joint state so the daemon plans on from what the arm was sent.
     commanded_sequence: u64,
+    /// Absolute mode: per axis, the lowest and highest angle the arm may be commanded to
+    /// now — the last commanded one, and any sent since the last reply the controller surely
+    /// took (one sent late, one whose next packet counted a late one, one before packets
+    /// left unanswered). A reply it did not take is dropped and RSI keeps the AK before it,
+    /// so a set-point is only safe within one cycle at the speed limit of all of them.
+    possible_lo: [f64; AXES],
+    possible_hi: [f64; AXES],
+    /// Whether the last reply went out within its cycle (`sent`).
+    replied_in_time: bool,
     last_ipoc: Option<u64>,
     last_q: Option<([f64; AXES], u64)>,
     pending: Option<Pending>,
@@ -119,6 +132,9 @@ impl RsiDriver {
             start_deg: None,
             commanded_deg: [0.0; AXES],
             commanded_sequence: 0,
+            possible_lo: [0.0; AXES],
+            possible_hi: [0.0; AXES],
+            replied_in_time: false,
             last_ipoc: None,
             last_q: None,
             pending: None,
@@ -179,6 +195,17 @@ impl RsiDriver {
         }
         self.last_ipoc = Some(rob.ipoc);
         self.counts.packets += 1;
+        // Did the controller take the last reply? Not if it went out late, if this packet
+        // counts a late one more, or if a packet since was left unanswered. Otherwise the
+        // arm's command is the last commanded position again, and nothing else.
+        let delay_grew = matches!((rob.delay, self.counts.packets > 1), (Some(d), true) if d > self.counts.controller_delay);
+        if self.pending.take().is_some() {
+            self.counts.unanswered += 1;
+        } else if self.replied_in_time && !delay_grew {
+            self.possible_lo = self.commanded_deg;
+            self.possible_hi = self.commanded_deg;
+        }
+        self.replied_in_time = false;
         if let Some(d) = rob.delay {
             self.counts.controller_delay = d;
             self.counts.controller_delay_max = self.counts.controller_delay_max.max(d);
@@ -202,6 +229,8 @@ impl RsiDriver {
             // the arm starts wherever it stands
             self.start_deg = Some(rob.aipos_deg);
             self.commanded_deg = rob.aipos_deg;
+            self.possible_lo = rob.aipos_deg;
+            self.possible_hi = rob.aipos_deg;
             self.tell(Event::Started {
                 start_deg: rob.aipos_deg,
                 ipoc: rob.ipoc,
@@ -259,7 +288,16 @@ impl RsiDriver {
             if !deg.is_finite() {
                 return Err(Hold::NonFinite);
             }
-            if (deg - self.commanded_deg[i]).abs() > self.step_deg[i] * (1.0 + 1e-6) + 1e-9 {
+            let step = self.step_deg[i] * (1.0 + 1e-6) + 1e-9;
+            let far = match self.cfg.correction {
+                // the arm may hold any commanded angle not yet surely taken
+                Correction::Absolute => {
+                    deg - self.possible_lo[i] > step || self.possible_hi[i] - deg > step
+                }
+                // each AK is the step itself: one lost is motion lost, never a jump
+                Correction::Relative => (deg - self.commanded_deg[i]).abs() > step,
+            };
+            if far {
                 return Err(Hold::Jump { axis: i });
             }
             if (deg - start[i]).abs() > self.cfg.ak_limit_deg[i] {
@@ -285,6 +323,10 @@ impl RsiDriver {
             Ok((cmd, sequence)) => {
                 self.commanded_deg = cmd;
                 self.commanded_sequence = sequence;
+                for i in 0..AXES {
+                    self.possible_lo[i] = self.possible_lo[i].min(cmd[i]);
+                    self.possible_hi[i] = self.possible_hi[i].max(cmd[i]);
+                }
                 if self.holding.take().is_some() {
                     self.tell(Event::Resumed {
                         held_cycles: self.held_cycles,
@@ -319,12 +361,15 @@ impl RsiDriver {
         Some(&self.reply)
     }
 
-    /// The reply just built went out at `sent_ns`: its time from the packet's arrival.
+    /// The reply just built went out at `sent_ns`: its time from the packet's arrival. Call
+    /// it after every reply: a reply not known to have gone out in time is not taken as
+    /// the arm's command (see `possible_lo`).
     pub fn sent(&mut self, sent_ns: u64) {
         let took = sent_ns.saturating_sub(self.last_reply_stamp);
         if took > self.cycle_ns {
             self.counts.late_replies += 1;
         }
+        self.replied_in_time = took <= self.cycle_ns;
         if self.reply_us.len() < self.reply_us.capacity() {
             self.reply_us.push(took as f64 * 1e-3);
         }
@@ -510,12 +555,71 @@ mod tests {
             let js = d.packet(&rob(start, 3 + k), CTL, t).unwrap();
             cmd[0] += 0.0039;
             last = ak(d.reply(Some(&answer(js.stamp_ns, cmd))).unwrap());
+            d.sent(t + MS / 10);
         }
         // held at the window's edge; the set-points walking on beyond it are then more
         // than a cycle from the commanded position too, and stay held
         assert!(last[0] <= 90.0 && last[0] > 89.0, "{last:?}");
         assert_eq!(d.counts().holds_window, 1);
         assert!(d.counts().holds_jump > 1);
+    }
+
+    /// A reply the controller may have dropped (sent late, or followed by a packet that
+    /// counts a late one more) may have left the arm at the AK before it: the next set-point
+    /// must be within one cycle at the speed limit of both, else it is held. Packets left
+    /// unanswered for a newer one add nothing to doubt. (Before, a dropped reply was taken
+    /// as sent, and the controller's next AK carried two or more cycles of travel.)
+    #[test]
+    fn a_reply_the_controller_may_have_dropped_is_not_taken_as_sent() {
+        let start = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0];
+        let rob_delay = |ipoc: u64, delay: u64| {
+            let mut out = Vec::new();
+            write_rob(&mut out, &start, &start, delay, ipoc);
+            out
+        };
+        // 0.003 rad per cycle on A1: 3/4 of a cycle at its 1 rad/s, so two are a jump
+        let a1 = |k: f64| start[0] + (0.003 * k).to_degrees();
+        // one cycle: the packet at `t` ms with `delay`, the set-point `k` steps out, the
+        // reply sent `took` ms later; the AK on A1 sent
+        let cycle = |d: &mut RsiDriver, ipoc: u64, delay: u64, k: f64, took: f64| {
+            let t = ipoc * 4 * MS;
+            let js = d.packet(&rob_delay(ipoc, delay), CTL, t).unwrap();
+            let mut q = js.positions_rad;
+            q[0] += 0.003 * k;
+            let a = ak(d.reply(Some(&answer(js.stamp_ns, q))).unwrap())[0];
+            d.sent(t + (took * MS as f64) as u64);
+            a
+        };
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-5; // AK has six decimals
+        for late_by in ["its own clock", "the controller's Delay"] {
+            let mut d = driver(Correction::Absolute);
+            assert!(close(cycle(&mut d, 1, 0, 0.0, 0.1), 0.0));
+            assert!(close(cycle(&mut d, 2, 0, 1.0, 0.1), a1(1.0)));
+            let (took, delay) = if late_by == "its own clock" {
+                (5.0, 0)
+            } else {
+                (0.1, 1)
+            };
+            // step 2 goes out; the controller may drop it (late, or its next Delay says so)
+            assert!(close(cycle(&mut d, 3, 0, 2.0, took), a1(2.0)));
+            // step 3 is one cycle from step 2 but two from step 1, where the arm may be
+            let a = cycle(&mut d, 4, delay, 3.0, 0.1);
+            assert!(close(a, a1(2.0)), "{late_by}: held at step 2, sent {a}");
+            assert_eq!(d.holding(), Some(Hold::Jump { axis: 0 }), "{late_by}");
+            // that hold went out in time and was taken: the arm is at step 2 again
+            assert!(
+                close(cycle(&mut d, 5, delay, 3.0, 0.1), a1(3.0)),
+                "{late_by}"
+            );
+            assert_eq!(d.counts().holds, 1, "{late_by}");
+        }
+        // a packet left unanswered for a newer one: RSI kept the AK it took, nothing else
+        let mut d = driver(Correction::Absolute);
+        cycle(&mut d, 1, 0, 0.0, 0.1);
+        assert!(close(cycle(&mut d, 2, 0, 1.0, 0.1), a1(1.0)));
+        d.packet(&rob_delay(3, 0), CTL, 12 * MS).unwrap();
+        assert!(close(cycle(&mut d, 4, 1, 2.0, 0.1), a1(2.0)));
+        assert_eq!((d.counts().unanswered, d.counts().holds), (1, 0));
     }
 
     #[test]
