@@ -216,9 +216,10 @@ impl DemoReport {
                     f(&d["malformed"]) + f(&d["foreign"]) + f(&d["ipoc_backwards"])
                 );
                 s += &format!(
-                    "largest AK step                   {:.3}° = {:.2} of one cycle at the speed limit; {} cycles at a joint limit\n",
+                    "largest AK step                   {:.3}° = {:.2} of one cycle at the speed limit ({:.2} across late replies); {} cycles at a joint limit\n",
                     f(&c["largest_ak_step_deg"]),
                     f(&c["largest_ak_step_of_limit"]),
+                    f(&c["largest_ak_step_after_late_of_limit"]),
                     c["position_limit_cycles"]
                 );
             }
