@@ -1,7 +1,7 @@
 //! The chain over CODA RTnet as real processes: `sim-coda` (a simulated CX1 over UDP) →
 //! `coda-bridge` → the daemon (→ `sim-driver`, or RSI in `demo --wire`). True exposures,
-//! no frame lost but on purpose, a stream that stops and resumes (its tick restarting),
-//! hostile datagrams, another byte order and several units.
+//! no frame lost but on purpose, a stream that stops and resumes (its tick restarting), the
+//! bridge paused, hostile datagrams, another byte order and several units.
 
 use std::net::UdpSocket;
 use std::path::PathBuf;
@@ -164,6 +164,58 @@ fn exposures_are_true_and_no_frame_is_lost() {
         frames,
         "{b}"
     );
+}
+
+/// The bridge paused 0.3 s mid-stream: thirty datagrams queue and are read back to back.
+/// Every frame seen still carries the exposure it was taken at, and the bridge's clock is
+/// not started afresh. (Before, ten queued frames far above the clock's envelope reset it,
+/// and the rest of the queue was stamped up to 0.2 s late, as if just exposed.)
+#[test]
+fn a_paused_bridge_stamps_what_queued_with_its_true_exposures() {
+    let mut c = Chain::new("pause", 5);
+    c.start();
+    wait_status(&c, "the daemon up", |_| true);
+    let n = node("robcap-codatest-pause").unwrap();
+    let names = ServiceNames::new(&c.prefix);
+    let markers = subscriber::<MarkerFrame>(&n, &names.markers, 2, Role::Peer).unwrap();
+    c.cx1(&[]);
+    let mut seen = Vec::new();
+    let mut paused_after = None;
+    loop {
+        while let Ok(Some(f)) = markers.receive() {
+            seen.push((f.sequence, f.exposure_ns));
+        }
+        if paused_after.is_none() && seen.last().is_some_and(|(s, _)| *s >= 200) {
+            paused_after = seen.last().map(|(s, _)| *s);
+            c.signal("bridge", libc::SIGSTOP);
+            std::thread::sleep(Duration::from_millis(300)); // the pause under test
+            c.signal("bridge", libc::SIGCONT);
+        }
+        if let Ok(Some(code)) = c.child("cx1").try_wait() {
+            assert_eq!(code.code(), Some(0), "{}", c.logs());
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let truth = c.json("cx1.json");
+    let b = c.finish();
+    assert_eq!(b["clock_resets"], 0, "{b}");
+    let t0 = truth["first_exposure_ns"].as_u64().unwrap();
+    let before = paused_after.unwrap();
+    // the queue: frames sent while the bridge slept (the subscriber keeps the last 16 of a
+    // burst)
+    let queued = seen
+        .iter()
+        .filter(|(s, _)| *s > before && *s <= before + 30)
+        .count();
+    assert!(queued >= 5, "{queued} queued frames seen");
+    for (seq, exposure) in &seen {
+        let want = t0 + (seq - 1) * 10_000_000;
+        if want > t0 + 1_000_000_000 {
+            let err = exposure.abs_diff(want);
+            assert!(err < 1_000_000, "frame {seq}: exposure off by {err} ns");
+        }
+    }
 }
 
 /// The CX1 stops (killed) and a new one starts, its tick from the beginning again: the

@@ -23,6 +23,7 @@ pub struct TickClock {
     offset_ns: Option<f64>,
     first: Option<(f64, u64)>,
     last_exposure: u64,
+    last_arrival: Option<u64>,
     far: u32,
     /// Times the mapping started afresh on its own (ten frames far off it).
     pub resets: u64,
@@ -42,6 +43,7 @@ impl TickClock {
             offset_ns: None,
             first: None,
             last_exposure: 0,
+            last_arrival: None,
             far: 0,
             resets: 0,
         }
@@ -58,10 +60,17 @@ impl TickClock {
     pub fn exposure(&mut self, tick: u32, arrival_ns: u64) -> u64 {
         let t_dev = tick as f64 * self.period_ns;
         let sample = arrival_ns as f64 - t_dev;
-        // ten frames in a row far above the envelope: the device's tick no longer maps as
-        // it did (a restart, a jump back), not jitter — start afresh
+        // ten frames in a row far above the envelope, arriving at the device's pace: the
+        // tick no longer maps as it did (a restart, a jump back), not jitter — start afresh.
+        // Frames read back to back (a queue: this process was paused) arrived earlier than
+        // read, and say nothing of the mapping: they neither count nor clear the run, nor
+        // raise the envelope.
+        let paced = self
+            .last_arrival
+            .is_none_or(|a| arrival_ns.saturating_sub(a) as f64 >= 0.5 * self.period_ns);
+        self.last_arrival = Some(arrival_ns);
         match self.offset_ns {
-            Some(o) if sample - o > FAR_NS => self.far += 1,
+            Some(o) if sample - o > FAR_NS => self.far += paced as u32,
             _ => self.far = 0,
         }
         if self.far >= 10 {
@@ -70,6 +79,8 @@ impl TickClock {
         }
         let offset = match self.offset_ns {
             Some(o) if sample < o => sample,
+            // a queued frame's lateness is the pause's, not the clocks' drift
+            Some(o) if !paced => o,
             Some(o) => o + LEAK * (sample - o),
             None => sample,
         };
@@ -441,6 +452,36 @@ mod tests {
         // a jump forward (a lost stretch): taken, exposure still from the arrival
         let h = b.datagram(&d(10_000), SERVER, 3510 * MS).unwrap();
         assert!(h.exposure_ns <= 3510 * MS && h.exposure_ns > g.exposure_ns);
+    }
+
+    /// The bridge paused 0.3 s: thirty datagrams queue, and are read back to back. Their
+    /// exposures still come from the device's ticks, and the clock does not start afresh.
+    /// (Before, ten of them far above the envelope reset it: the rest of the queue was
+    /// stamped up to 0.2 s late, as if just exposed.) A real remap, at the device's pace,
+    /// still resets it.
+    #[test]
+    fn a_queue_read_after_a_pause_keeps_its_true_exposures() {
+        // 100 Hz, datagrams 1 ms after the exposure (the configured latency)
+        let mut c = TickClock::new(0.01, 0.001);
+        let truth = |k: u32| (1000 + 10 * k as u64) * MS;
+        for k in 0..100 {
+            assert_eq!(c.exposure(k, truth(k) + MS), truth(k));
+        }
+        // ticks 100..130 exposed on time, all read at 1.3 s + 20 µs apart
+        for k in 100..130 {
+            let read = truth(130) + (k - 100) as u64 * 20_000;
+            let e = c.exposure(k, read);
+            assert!(e.abs_diff(truth(k)) < MS, "tick {k}: {e} vs {}", truth(k));
+        }
+        assert_eq!(c.resets, 0);
+        for k in 130..140 {
+            assert!(c.exposure(k, truth(k) + MS).abs_diff(truth(k)) < MS);
+        }
+        // the same excess at the device's pace: the tick maps elsewhere now
+        for k in 140..150 {
+            c.exposure(k, truth(k) + 500 * MS);
+        }
+        assert_eq!(c.resets, 1);
     }
 
     #[test]
