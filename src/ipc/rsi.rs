@@ -208,11 +208,16 @@ pub fn run_driver(
             };
             let mut arrived = monotonic_ns();
             let mut js = core.packet(datagram(&buf, n), from.ip(), arrived);
-            // A newer datagram already waiting means this packet's reply would come after
+            // A newer controller packet already waiting means this one's reply would come after
             // the controller's next cycle (the driver was paused or late), and be dropped:
             // read on, and answer the newest packet only (the core counts the others as
-            // unanswered, and no longer takes their replies' fate for granted).
-            while core.joined_running_session().is_none() && readable(socket.as_raw_fd(), 0) {
+            // unanswered, and no longer takes their replies' fate for granted). At most a
+            // socket buffer's worth: a flood of foreign datagrams cannot keep the packet in
+            // hand from its reply.
+            for _ in 0..MAX_QUEUED {
+                if core.joined_running_session().is_some() || !readable(socket.as_raw_fd(), 0) {
+                    break;
+                }
                 let Ok((n, newer_from)) = socket.recv_from(&mut buf) else {
                     break;
                 };
@@ -353,6 +358,10 @@ pub fn run_driver(
     }
     Ok(s)
 }
+
+/// The most datagrams read behind one packet before it is answered (a Linux UDP socket's
+/// default buffer holds about this many RSI packets).
+const MAX_QUEUED: usize = 256;
 
 /// The datagram `recv_from` put in `buf`: one longer than `MAX_DATAGRAM` is passed whole
 /// (`MAX_DATAGRAM + 1` bytes), for the parser to refuse as oversized.
