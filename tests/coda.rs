@@ -103,22 +103,29 @@ fn wait_status(c: &Chain, what: &str, cond: impl FnMut(&Status) -> bool) -> Stat
     c.wait_for(&name, 1, Duration::from_secs(20), what, cond)
 }
 
-/// Every frame sim-coda sent arrives, with the exposure it was taken at (within 1 ms after
-/// the first second), and the bridge's own time stays far under a cycle.
-#[test]
-fn exposures_are_true_and_no_frame_is_lost() {
-    let mut c = Chain::new("exposure", 1);
+/// Starts the chain and a CX1 playing the recording, and collects every frame's (sequence,
+/// exposure) until the CX1 has exited and its last frames are in; `during` sees the frames
+/// so far (and may act on the chain). Returns the frames and the CX1's summary.
+fn play(
+    c: &mut Chain,
+    node_name: &str,
+    mut during: impl FnMut(&mut Chain, &[(u64, u64)]),
+) -> (Vec<(u64, u64)>, serde_json::Value) {
     c.start();
-    wait_status(&c, "the daemon up", |_| true);
-    let n = node("robcap-codatest-markers").unwrap();
+    wait_status(c, "the daemon up", |_| true);
+    let n = node(node_name).unwrap();
     let names = ServiceNames::new(&c.prefix);
     let markers = subscriber::<MarkerFrame>(&n, &names.markers, 2, Role::Peer).unwrap();
     c.cx1(&[]);
     let mut seen = Vec::new();
-    loop {
+    let receive = |seen: &mut Vec<(u64, u64)>| {
         while let Ok(Some(f)) = markers.receive() {
             seen.push((f.sequence, f.exposure_ns));
         }
+    };
+    loop {
+        receive(&mut seen);
+        during(c, &seen);
         if let Ok(Some(code)) = c.child("cx1").try_wait() {
             assert_eq!(code.code(), Some(0), "{}", c.logs());
             break;
@@ -130,11 +137,34 @@ fn exposures_are_true_and_no_frame_is_lost() {
     let played = truth["frames"].as_u64().unwrap();
     let deadline = Instant::now() + Duration::from_secs(5);
     while seen.last().is_none_or(|(s, _)| *s < played) && Instant::now() < deadline {
-        while let Ok(Some(f)) = markers.receive() {
-            seen.push((f.sequence, f.exposure_ns));
-        }
+        receive(&mut seen);
         std::thread::sleep(Duration::from_millis(1));
     }
+    (seen, truth)
+}
+
+/// Checks that every frame after the first second carries the exposure it was taken at
+/// (within 1 ms; the CX1 plays at 100 Hz from `first_exposure_ns`); how many were checked.
+fn true_exposures(seen: &[(u64, u64)], truth: &serde_json::Value) -> usize {
+    let t0 = truth["first_exposure_ns"].as_u64().unwrap();
+    let mut checked = 0;
+    for (seq, exposure) in seen {
+        let want = t0 + (seq - 1) * 10_000_000;
+        if want > t0 + 1_000_000_000 {
+            let err = exposure.abs_diff(want);
+            assert!(err < 1_000_000, "frame {seq}: exposure off by {err} ns");
+            checked += 1;
+        }
+    }
+    checked
+}
+
+/// Every frame sim-coda sent arrives, with the exposure it was taken at (within 1 ms after
+/// the first second), and the bridge's own time stays far under a cycle.
+#[test]
+fn exposures_are_true_and_no_frame_is_lost() {
+    let mut c = Chain::new("exposure", 1);
+    let (seen, truth) = play(&mut c, "robcap-codatest-markers", |_, _| {});
     let b = c.finish();
     let frames = truth["frames"].as_u64().unwrap();
     assert_eq!(b["frames"].as_u64().unwrap(), frames, "{b}\n{truth}");
@@ -145,16 +175,7 @@ fn exposures_are_true_and_no_frame_is_lost() {
         serde_json::json!([{"slot": 0, "id": 1, "label": "Daphnee:WRIST"}]),
         "{b}"
     );
-    let t0 = truth["first_exposure_ns"].as_u64().unwrap();
-    let mut checked = 0;
-    for (seq, exposure) in &seen {
-        let want = t0 + (seq - 1) * 10_000_000;
-        if want > t0 + 1_000_000_000 {
-            let err = exposure.abs_diff(want);
-            assert!(err < 1_000_000, "frame {seq}: exposure off by {err} ns");
-            checked += 1;
-        }
-    }
+    let checked = true_exposures(&seen, &truth);
     assert!(checked > 400, "{checked} frames checked");
     // the bridge timed every frame it published (how long is this machine's figure, not a
     // test's)
@@ -173,49 +194,26 @@ fn exposures_are_true_and_no_frame_is_lost() {
 #[test]
 fn a_paused_bridge_stamps_what_queued_with_its_true_exposures() {
     let mut c = Chain::new("pause", 5);
-    c.start();
-    wait_status(&c, "the daemon up", |_| true);
-    let n = node("robcap-codatest-pause").unwrap();
-    let names = ServiceNames::new(&c.prefix);
-    let markers = subscriber::<MarkerFrame>(&n, &names.markers, 2, Role::Peer).unwrap();
-    c.cx1(&[]);
-    let mut seen = Vec::new();
     let mut paused_after = None;
-    loop {
-        while let Ok(Some(f)) = markers.receive() {
-            seen.push((f.sequence, f.exposure_ns));
-        }
+    let (seen, truth) = play(&mut c, "robcap-codatest-pause", |c, seen| {
         if paused_after.is_none() && seen.last().is_some_and(|(s, _)| *s >= 200) {
             paused_after = seen.last().map(|(s, _)| *s);
             c.signal("bridge", libc::SIGSTOP);
             std::thread::sleep(Duration::from_millis(300)); // the pause under test
             c.signal("bridge", libc::SIGCONT);
         }
-        if let Ok(Some(code)) = c.child("cx1").try_wait() {
-            assert_eq!(code.code(), Some(0), "{}", c.logs());
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let truth = c.json("cx1.json");
+    });
     let b = c.finish();
     assert_eq!(b["clock_resets"], 0, "{b}");
-    let t0 = truth["first_exposure_ns"].as_u64().unwrap();
-    let before = paused_after.unwrap();
     // the queue: frames sent while the bridge slept (the subscriber keeps the last 16 of a
     // burst)
+    let before = paused_after.unwrap();
     let queued = seen
         .iter()
         .filter(|(s, _)| *s > before && *s <= before + 30)
         .count();
     assert!(queued >= 5, "{queued} queued frames seen");
-    for (seq, exposure) in &seen {
-        let want = t0 + (seq - 1) * 10_000_000;
-        if want > t0 + 1_000_000_000 {
-            let err = exposure.abs_diff(want);
-            assert!(err < 1_000_000, "frame {seq}: exposure off by {err} ns");
-        }
-    }
+    assert!(true_exposures(&seen, &truth) > 400);
 }
 
 /// The CX1 stops (killed) and a new one starts, its tick from the beginning again: the

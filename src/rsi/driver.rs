@@ -440,8 +440,13 @@ mod tests {
     }
 
     fn rob(q: [f64; AXES], ipoc: u64) -> Vec<u8> {
+        rob_delayed(q, 0, ipoc)
+    }
+
+    /// A packet whose `Delay` counts `delay` late packets.
+    fn rob_delayed(q: [f64; AXES], delay: u64, ipoc: u64) -> Vec<u8> {
         let mut out = Vec::new();
-        write_rob(&mut out, &q, &q, 0, ipoc);
+        write_rob(&mut out, &q, &q, delay, ipoc);
         out
     }
 
@@ -508,11 +513,7 @@ mod tests {
     #[test]
     fn an_absolute_session_answered_before_this_driver_is_not_answered() {
         let q = [5.0, -80.0, 70.0, 1.0, 2.0, 3.0];
-        let late = |delay: u64, ipoc: u64| {
-            let mut out = Vec::new();
-            write_rob(&mut out, &q, &q, delay, ipoc);
-            out
-        };
+        let late = |delay: u64, ipoc: u64| rob_delayed(q, delay, ipoc);
         let mut d = driver(Correction::Absolute);
         assert!(d.packet(&late(7, 100), CTL, MS).is_none());
         assert_eq!(d.joined_running_session(), Some(7));
@@ -572,11 +573,7 @@ mod tests {
     #[test]
     fn a_reply_the_controller_may_have_dropped_is_not_taken_as_sent() {
         let start = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0];
-        let rob_delay = |ipoc: u64, delay: u64| {
-            let mut out = Vec::new();
-            write_rob(&mut out, &start, &start, delay, ipoc);
-            out
-        };
+        let rob_delay = |ipoc: u64, delay: u64| rob_delayed(start, delay, ipoc);
         // 0.003 rad per cycle on A1: 3/4 of a cycle at its 1 rad/s, so two are a jump
         let a1 = |k: f64| start[0] + (0.003 * k).to_degrees();
         // one cycle: the packet at `t` ms with `delay`, the set-point `k` steps out, the
