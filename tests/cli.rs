@@ -28,6 +28,33 @@ fn help_explains_the_commands() {
     );
 }
 
+/// A command that takes a subject in several ways names every way when none is given (it
+/// named only `--trajectory` and `--marker`, as if a recording were the only subject), and
+/// a recording without its marker still asks for the marker.
+#[test]
+fn a_missing_subject_names_every_way_to_give_one() {
+    for (args, ways) in [
+        (
+            &["replay"][..],
+            &["--trajectory", "--synthetic", "--log"][..],
+        ),
+        (&["tune"][..], &["--trajectories", "--synthetic"][..]),
+    ] {
+        let o = robcap(args);
+        assert_eq!(o.status.code(), Some(2));
+        let t = text(&o);
+        let line = t
+            .lines()
+            .find(|l| l.trim_start().starts_with("<--"))
+            .unwrap_or_else(|| panic!("{args:?}: no line naming the alternatives: {t}"));
+        for w in ways {
+            assert!(line.contains(w), "{args:?}: {w} not in {line:?}");
+        }
+    }
+    let o = robcap(&["replay", "--trajectory", "data/Vicon.c3d", "--out", "x"]);
+    assert!(text(&o).contains("--marker <MARKER>"), "{}", text(&o));
+}
+
 #[test]
 fn missing_dataset_is_a_clear_error() {
     let o = robcap(&[

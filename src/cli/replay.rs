@@ -132,12 +132,19 @@ impl SyntheticArg {
 }
 
 #[derive(clap::Args, Debug)]
+// one subject, named as such when none is given (not as "--trajectory and --marker")
+#[command(group(clap::ArgGroup::new("subject").required(true).args(["trajectory", "synthetic", "log"])))]
 pub struct Args {
     /// The subject's recording (C3D or CSV).
-    #[arg(long, value_name = "FILE", required_unless_present_any = ["synthetic", "log"], conflicts_with_all = ["synthetic", "log"])]
+    #[arg(long, value_name = "FILE", requires = "marker", conflicts_with_all = ["synthetic", "log"])]
     pub trajectory: Option<PathBuf>,
     /// The marker to follow; several (comma-separated) follow their centroid.
-    #[arg(long, value_delimiter = ',', required_unless_present_any = ["synthetic", "log"], conflicts_with = "synthetic")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        requires = "trajectory",
+        conflicts_with = "synthetic"
+    )]
     pub marker: Vec<String>,
     /// Instead: run a daemon's session log back through the controller and check that it
     /// reproduces the daemon's set-points bit for bit (with the rig of --config; the follow

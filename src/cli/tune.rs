@@ -9,13 +9,14 @@ use crate::control::FollowSettings;
 use crate::pipeline::tune::{params, score, search, Case, Scored, Weights};
 
 #[derive(clap::Args, Debug)]
+// recordings or synthetic subjects (or both), named as such when neither is given
+#[command(group(clap::ArgGroup::new("training").required(true).multiple(true).args(["trajectories", "synthetic"])))]
 pub struct Args {
     /// Recordings to tune on (C3D or CSV files, or folders of them: every .c3d and .csv
     /// entry, not descending into sub-folders; one that cannot be read is an error).
     #[arg(
         long,
         num_args = 1..,
-        required_unless_present = "synthetic",
         requires = "marker",
         value_name = "FILE_OR_DIR"
     )]
