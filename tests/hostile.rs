@@ -316,6 +316,32 @@ mod logs {
         );
     }
 
+    /// Two logs joined (`cat a.log b.log`): the first is read whole, and the warning says
+    /// where the second begins, so that it can be split off and read too.
+    #[test]
+    fn two_joined_logs_say_where_the_second_begins() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a.log"), dir.path().join("b.log"));
+        write(&a, &[tick(0), tick(1), markers(1)]);
+        write(&b, &[tick(5), markers(1)]);
+        let (first, second) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        let joined = dir.path().join("ab.log");
+        std::fs::write(&joined, [first.clone(), second.clone()].concat()).unwrap();
+        let f = read(&joined).unwrap();
+        assert_eq!(f.records.len(), 3);
+        let (rest, why) = f.cut.unwrap();
+        assert_eq!(rest, second.len());
+        let at = format!("tail -c +{}", first.len() + 1);
+        assert!(
+            why.contains("another session log") && why.contains(&at),
+            "{why}"
+        );
+        // and what it names is the second log
+        let split = dir.path().join("b2.log");
+        std::fs::write(&split, &std::fs::read(&joined).unwrap()[first.len()..]).unwrap();
+        assert_eq!(read(&split).unwrap().records.len(), 2);
+    }
+
     #[test]
     fn m4_marker_counts_beyond_a_message_do_not_panic_export() {
         let dir = tempfile::tempdir().unwrap();

@@ -568,6 +568,18 @@ pub fn read_each(
         };
         let size = sizes.get(tag[0] as usize).copied().flatten();
         let Some(size) = size else {
+            // two logs joined (`cat a.log b.log`): say where the second begins
+            let mut rest = [0u8; MAGIC.len() - 1];
+            let joined =
+                tag[0] == MAGIC[0] && r.read_exact(&mut rest).is_ok() && rest == MAGIC[1..];
+            if joined {
+                let why = format!(
+                    "the start of another session log (two logs joined: `tail -c +{}` of this \
+                     file is the next one)",
+                    at + 1
+                );
+                return Ok((header, cut(&why)));
+            }
             return Ok((header, cut("of an unknown kind")));
         };
         buf.clear();
