@@ -243,6 +243,8 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
             let digits = !cells[0].is_empty() && cells[0].bytes().all(|b| b.is_ascii_digit());
             let what = if digits {
                 format!("frame {} is beyond 4294967295", cells[0])
+            } else if cells[0] == "frame" {
+                "a second header (two files joined?): one recording per file".to_string()
             } else {
                 format!("frame {:?} is not a whole number", cells[0])
             };
@@ -419,9 +421,13 @@ mod tests {
         }
         let r = parse_csv(&t).unwrap();
         assert!((r.rate_hz - 300.0).abs() < 0.2, "{}", r.rate_hz);
-        // a frame number too large for the format says so
+        // a frame number too large for the format says so, and so does a second header
         let t = "frame,time,A_x,A_y,A_z\n99999999999,0,1,2,3\n";
         assert!(parse_csv(t).unwrap_err().1.contains("beyond 4294967295"));
+        let t = "frame,time,A_x,A_y,A_z\n1,0,1,2,3\nframe,time,A_x,A_y,A_z\n1,0,1,2,3\n";
+        let (line, what) = parse_csv(t).unwrap_err();
+        assert_eq!(line, 3);
+        assert!(what.contains("a second header"), "{what}");
     }
 
     #[test]
