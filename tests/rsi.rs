@@ -197,14 +197,20 @@ fn end(cell: &mut Cell) {
 /// many replies come late is this machine's timing, not behaviour: reported, measured by
 /// `demo --rsi`, never asserted; what the driver sends after one is its behaviour.)
 fn smooth(c: &serde_json::Value) {
+    no_ak_jump(c);
+    assert_eq!(c["position_limit_cycles"], 0, "{c}");
+    assert!(c["stopped"].is_null(), "{c}");
+}
+
+/// No AK the controller took moved an axis further than one cycle at its speed limit from
+/// the one before, between cycles answered in time or across late ones.
+fn no_ak_jump(c: &serde_json::Value) {
     for k in [
         "largest_ak_step_of_limit",
         "largest_ak_step_after_late_of_limit",
     ] {
         assert!(c[k].as_f64().unwrap() <= 1.0 + 1e-6, "{k}: {c}");
     }
-    assert_eq!(c["position_limit_cycles"], 0, "{c}");
-    assert!(c["stopped"].is_null(), "{c}");
 }
 
 /// The README's demo over RSI: the whole recording followed, no AK jump, the joint limits
@@ -282,12 +288,7 @@ fn a_driver_restarted_inside_a_running_session_answers_nothing_and_says_why() {
     assert_eq!(cell.wait("kr-c4", Duration::from_secs(20)), Some(1));
     let c = cell.summary("kr-c4.json");
     assert_eq!(c["stopped"], "timeout", "{c}");
-    for k in [
-        "largest_ak_step_of_limit",
-        "largest_ak_step_after_late_of_limit",
-    ] {
-        assert!(c[k].as_f64().unwrap() <= 1.0 + 1e-6, "{k}: {c}");
-    }
+    no_ak_jump(&c);
     cell.signal("mocap", libc::SIGINT);
     cell.signal("daemon", libc::SIGINT);
     cell.wait("daemon", Duration::from_secs(30));

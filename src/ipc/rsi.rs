@@ -151,7 +151,7 @@ fn log_events(rx: Receiver<Event>) {
             ),
             Event::Holding(Hold::Jump { axis }) => tracing::warn!(
                 axis = axis + 1,
-                "holding: the daemon's set-point moved A{} further than one cycle at its speed limit",
+                "holding: the daemon's set-point moved A{} further than one cycle at its speed limit from where the arm may be commanded (the last AK sent, or one before a reply the controller may have dropped)",
                 axis + 1
             ),
             Event::Holding(Hold::Window { axis }) => tracing::warn!(

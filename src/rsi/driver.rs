@@ -198,7 +198,7 @@ impl RsiDriver {
         // Did the controller take the last reply? Not if it went out late, if this packet
         // counts a late one more, or if a packet since was left unanswered. Otherwise the
         // arm's command is the last commanded position again, and nothing else.
-        let delay_grew = matches!((rob.delay, self.counts.packets > 1), (Some(d), true) if d > self.counts.controller_delay);
+        let delay_grew = rob.delay.is_some_and(|d| d > self.counts.controller_delay);
         if self.pending.take().is_some() {
             self.counts.unanswered += 1;
         } else if self.replied_in_time && !delay_grew {
