@@ -320,6 +320,47 @@ mod logs {
         assert_eq!(x, want);
     }
 
+    /// A damaged exposure time that jumped ahead (one flipped bit: frame 100 of a real log
+    /// read 1 s late) was placed at its time: the frames between were filled empty and the
+    /// real frames up to that time, all earlier than it, were left out (100 of 580 lost). A
+    /// frame that jumps ahead now waits for the next frame to go on from it; the damaged one
+    /// alone is left out, its slot empty. The same for a damaged first frame.
+    #[test]
+    fn a_damaged_exposure_time_loses_only_its_own_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.log");
+        let at = |exposure_s: f64, x: f64| {
+            Record::Markers(MarkersLog {
+                exposure_s,
+                count: 1,
+                positions_m: [[x, 0.0, 0.0]; MAX_MARKERS],
+                valid: [1; MAX_MARKERS],
+            })
+        };
+        // 200 frames at 100 Hz, ticks to 2.5 s (so every damaged time below is before the
+        // log's last tick); frame 0 damaged to 1.5 s, 50 to 1.2 s, 120 to a day on
+        let damaged = |k: usize| match k {
+            0 => Some(1.5),
+            50 => Some(1.2),
+            120 => Some(86_400.0),
+            _ => None,
+        };
+        let mut records: Vec<Record> = (0..200)
+            .map(|k| at(damaged(k).unwrap_or(k as f64 * 0.01), k as f64))
+            .collect();
+        records.push(tick(625));
+        write(&p, &records);
+        let r = robcap::ipc::session::to_recording(&p).unwrap();
+        let x: Vec<Option<f64>> = (0..r.n_frames())
+            .map(|f| r.position(f, 0).map(|p| p.x))
+            .collect();
+        // the recording starts at frame 1, the first undamaged one
+        let want: Vec<Option<f64>> = (1..200)
+            .map(|k| damaged(k).is_none().then_some(k as f64))
+            .collect();
+        assert_eq!(x, want);
+    }
+
     #[test]
     fn h5_a_log_cut_inside_a_record_is_read_to_its_last_whole_record() {
         let dir = tempfile::tempdir().unwrap();

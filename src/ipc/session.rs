@@ -861,34 +861,59 @@ pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, Se
     // damaged exposure time), or exposed after the log's last tick (a damaged time: filled up
     // to it, it could ask for any number of empty frames), is left out and counted. A log of
     // marker frames alone fills at most `MAX_GAP_S`.
+    // A frame that jumps ahead (and the first frame) is placed only once the next frame goes
+    // on from it: a damaged exposure time that jumped ahead is followed by frames earlier
+    // than it, and placed it would have left out every one of them up to its time.
     let end_s = |first: f64| last_tick.map_or(first + MAX_GAP_S, |t| t + FUTURE_S);
     let (mut first, mut last) = (None::<f64>, None::<f64>);
     let (mut out_of_place, mut absent) = (0usize, 0usize);
+    let mut pending = None::<MarkersLog>;
+    let mut place = |m: &MarkersLog, last: &mut Option<f64>, absent: &mut usize| {
+        let gap = last.map_or(1.0, |l| (m.exposure_s - l) * header.rate_hz);
+        if gap >= 1.5 {
+            for _ in 1..gap.round() as usize {
+                rec.push_frame(&missing);
+                *absent += 1;
+            }
+        }
+        *last = Some(m.exposure_s);
+        for (k, slot) in frame.iter_mut().enumerate() {
+            let finite = m.positions_m[k].iter().all(|v| v.is_finite());
+            *slot = (k < m.count && m.valid[k] == 1 && finite).then(|| Sample {
+                position: Vector3::from(m.positions_m[k]),
+                residual: 0.0,
+            });
+        }
+        rec.push_frame(&frame);
+    };
     read_each(path, |r| {
         if let Record::Markers(m) = r {
+            if let Some(p) = pending.take() {
+                if m.exposure_s == p.exposure_s {
+                    // a repeat: the first one read stays, and waits on
+                    pending = Some(p);
+                    out_of_place += 1;
+                    return;
+                } else if m.exposure_s > p.exposure_s {
+                    first.get_or_insert(p.exposure_s);
+                    place(&p, &mut last, &mut absent);
+                } else {
+                    out_of_place += 1;
+                }
+            }
             let gap = last.map_or(1.0, |l| (m.exposure_s - l) * header.rate_hz);
             if !(gap > 0.0 && m.exposure_s <= end_s(first.unwrap_or(m.exposure_s))) {
                 out_of_place += 1;
-                return;
+            } else if last.is_none() || gap >= 1.5 {
+                pending = Some(*m);
+            } else {
+                place(m, &mut last, &mut absent);
             }
-            first.get_or_insert(m.exposure_s);
-            if gap >= 1.5 {
-                for _ in 1..gap.round() as usize {
-                    rec.push_frame(&missing);
-                    absent += 1;
-                }
-            }
-            last = Some(m.exposure_s);
-            for (k, slot) in frame.iter_mut().enumerate() {
-                let finite = m.positions_m[k].iter().all(|v| v.is_finite());
-                *slot = (k < m.count && m.valid[k] == 1 && finite).then(|| Sample {
-                    position: Vector3::from(m.positions_m[k]),
-                    residual: 0.0,
-                });
-            }
-            rec.push_frame(&frame);
         }
     })?;
+    if let Some(p) = pending {
+        place(&p, &mut last, &mut absent);
+    }
     if absent > 0 || out_of_place > 0 {
         tracing::warn!(
             "{}: {absent} frames missing from the log (dropped by its writer, or the Mocap \
