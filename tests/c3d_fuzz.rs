@@ -106,6 +106,7 @@ fn fuzz(seeds: &[Vec<u8>], default_cases: u32) {
     let mut runner = TestRunner::new(Config {
         cases,
         failure_persistence: None,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(1),
         ..Config::default()
     });
     let (ok, err) = (std::cell::Cell::new(0u64), std::cell::Cell::new(0u64));

@@ -47,6 +47,8 @@ fn frames_strategy() -> impl Strategy<Value = (usize, Vec<Vec<Option<[f64; 3]>>>
 }
 
 proptest! {
+    // seeded: the same cases on every run
+    #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::default() })]
     #[test]
     fn c3d_round_trip((n, frames) in frames_strategy(), rate in prop::sample::select(vec![50.0, 100.0, 250.0, 800.0])) {
         let rec = recording(&frames, n, rate);

@@ -337,18 +337,18 @@ mod logs {
                 valid: [1; MAX_MARKERS],
             })
         };
-        // 200 frames at 100 Hz, ticks to 2.5 s (so every damaged time below is before the
-        // log's last tick); frame 0 damaged to 1.5 s, 50 to 1.2 s, 120 to a day on
+        // 200 frames at 100 Hz, ticks from 0 to 2.5 s (so every damaged time below but the
+        // last is within the log's ticks); frame 0 damaged to 1.5 s, 50 to 1.2 s, 120 to a
+        // day on
         let damaged = |k: usize| match k {
             0 => Some(1.5),
             50 => Some(1.2),
             120 => Some(86_400.0),
             _ => None,
         };
-        let mut records: Vec<Record> = (0..200)
-            .map(|k| at(damaged(k).unwrap_or(k as f64 * 0.01), k as f64))
-            .collect();
-        records.push(tick(625));
+        let mut records = vec![tick(0), tick(1)];
+        records.extend((0..200).map(|k| at(damaged(k).unwrap_or(k as f64 * 0.01), k as f64)));
+        records.extend([tick(624), tick(625)]);
         write(&p, &records);
         let r = robcap::ipc::session::to_recording(&p).unwrap();
         let x: Vec<Option<f64>> = (0..r.n_frames())
@@ -359,6 +359,244 @@ mod logs {
             .map(|k| damaged(k).is_none().then_some(k as f64))
             .collect();
         assert_eq!(x, want);
+        // the first frame's time 0 with its top byte flipped (the fuzz below found it): far
+        // in the past, it asked for 10 GiB of empty frames up to the next, and the export
+        // aborted
+        let past = f64::from_bits(0.0f64.to_bits() ^ (0xD5 << 56));
+        assert!(past < -1e100);
+        records[2] = at(past, 0.0);
+        std::fs::remove_file(&p).unwrap();
+        write(&p, &records);
+        let r = robcap::ipc::session::to_recording(&p).unwrap();
+        assert_eq!(r.n_frames(), 199);
+        assert_eq!(r.position(0, 0).map(|p| p.x), Some(1.0));
+    }
+
+    /// Mutation fuzzing of the session-log reader and export on a log laid out as a daemon
+    /// writes one (ticks at 250 Hz, marker frames at 100 Hz between them): flipped bytes,
+    /// blocks of zeros or of garbage, cuts, repeated and deleted blocks, one or two at a
+    /// time, anywhere after the header. Neither may panic; every record before the first
+    /// changed byte is read as written; the export never fills more frames than the log
+    /// spans; and after one flipped byte or one block overwritten in place, every frame
+    /// whose record the damage does not touch is exported, in order, at most a frame from
+    /// its place.
+    #[test]
+    fn mutated_logs_lose_only_what_the_damage_covers() {
+        use proptest::prelude::*;
+        use proptest::test_runner::{Config, TestRunner};
+        #[derive(Debug, Clone)]
+        enum M {
+            Flip(usize, u8),
+            /// A flipped byte in a record's time: a frame's exposure, or a tick's clock.
+            Time(bool, usize, usize, u8),
+            Zero(usize, usize),
+            Garbage(usize, Vec<u8>),
+            Cut(usize),
+            Repeat(usize, usize),
+            Delete(usize, usize),
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.log");
+        let frame = |j: usize| {
+            Record::Markers(MarkersLog {
+                exposure_s: j as f64 * 0.01,
+                count: 2,
+                positions_m: [[j as f64, 1.0, 2.0]; MAX_MARKERS],
+                valid: [1; MAX_MARKERS],
+            })
+        };
+        // 300 ticks; frame j is taken by the first tick at or after its exposure
+        let mut records = Vec::new();
+        let mut j = 0;
+        for k in 0..300 {
+            records.push(tick(k));
+            while j * 10 <= k * 4 {
+                records.push(frame(j));
+                j += 1;
+            }
+        }
+        write(&p, &records);
+        let whole = std::fs::read(&p).unwrap();
+        // each record's byte span, from the sizes of one-record logs
+        let size_of = |r: Record| {
+            let (one, none) = (dir.path().join("one.log"), dir.path().join("none.log"));
+            write(&one, &[r]);
+            write(&none, &[]);
+            let len = |q: &Path| std::fs::metadata(q).unwrap().len() as usize;
+            let n = len(&one) - len(&none);
+            std::fs::remove_file(one).unwrap();
+            std::fs::remove_file(none).unwrap();
+            n
+        };
+        let (tick_size, frame_size) = (size_of(tick(0)), size_of(frame(0)));
+        let sizes: Vec<usize> = records
+            .iter()
+            .map(|r| match r {
+                Record::Tick(_) => tick_size,
+                Record::Markers(_) => frame_size,
+            })
+            .collect();
+        let body = whole.len() - sizes.iter().sum::<usize>();
+        let starts: Vec<usize> = sizes
+            .iter()
+            .scan(body, |at, n| {
+                *at += n;
+                Some(*at - n)
+            })
+            .collect();
+        let frames = records
+            .iter()
+            .zip(&starts)
+            .zip(&sizes)
+            .filter(|((r, _), _)| matches!(r, Record::Markers(_)))
+            .enumerate()
+            .map(|(j, ((_, at), n))| (j, *at, *at + n))
+            .collect::<Vec<_>>();
+        let ticks: Vec<usize> = records
+            .iter()
+            .zip(&starts)
+            .filter(|(r, _)| matches!(r, Record::Tick(_)))
+            .map(|(_, at)| *at)
+            .collect();
+        let n_body = whole.len() - body;
+        let m = prop_oneof![
+            (0..n_body, 1..=255u8).prop_map(|(i, b)| M::Flip(i, b)),
+            (any::<bool>(), 0..120usize, 0..8usize, 1..=255u8)
+                .prop_map(|(f, j, i, v)| M::Time(f, j, i, v)),
+            (0..n_body, 1..8192usize).prop_map(|(i, n)| M::Zero(i, n)),
+            (0..n_body, proptest::collection::vec(any::<u8>(), 1..4096))
+                .prop_map(|(i, g)| M::Garbage(i, g)),
+            (0..n_body).prop_map(M::Cut),
+            (0..n_body, 1..8192usize).prop_map(|(i, n)| M::Repeat(i, n)),
+            (0..n_body, 1..8192usize).prop_map(|(i, n)| M::Delete(i, n)),
+        ];
+        let cases = std::env::var("ROBCAP_FUZZ_CASES")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(3000);
+        let seed = std::env::var("ROBCAP_FUZZ_SEED")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1);
+        let mut runner = TestRunner::new(Config {
+            cases,
+            failure_persistence: None,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(seed),
+            ..Config::default()
+        });
+        runner
+            .run(&proptest::collection::vec(m, 1..=2), |muts| {
+                let mut b = whole.clone();
+                // the first changed byte, and for one change in place, the bytes it covers
+                let mut first = usize::MAX;
+                let mut in_place = None;
+                for m in &muts {
+                    let len = b.len();
+                    let at = |i: usize| body + i % (len - body).max(1);
+                    let (from, to) = match m {
+                        M::Flip(_, _) | M::Time(..) if len == body => continue,
+                        M::Flip(i, v) => {
+                            let i = at(*i);
+                            b[i] ^= v;
+                            (i, i + 1)
+                        }
+                        M::Time(is_frame, j, k, v) => {
+                            // the time is the 8 bytes after the tag (wherever an earlier
+                            // change left them)
+                            let i = if *is_frame { frames[*j].1 } else { ticks[*j] } + 1 + k;
+                            let i = i.min(len - 1);
+                            b[i] ^= v;
+                            (i, i + 1)
+                        }
+                        M::Zero(i, n) => {
+                            let i = at(*i).min(len);
+                            let e = (i + n).min(len);
+                            b[i..e].fill(0);
+                            (i, e)
+                        }
+                        M::Garbage(i, g) => {
+                            let i = at(*i).min(len);
+                            let e = (i + g.len()).min(len);
+                            b[i..e].copy_from_slice(&g[..e - i]);
+                            (i, e)
+                        }
+                        M::Cut(i) => {
+                            let i = at(*i).min(len);
+                            b.truncate(i);
+                            (i, usize::MAX)
+                        }
+                        M::Repeat(i, n) => {
+                            let i = at(*i).min(len);
+                            let e = (i + n).min(len);
+                            let copy = b[i..e].to_vec();
+                            b.splice(e..e, copy);
+                            (e, usize::MAX)
+                        }
+                        M::Delete(i, n) => {
+                            let i = at(*i).min(len);
+                            let e = (i + n).min(len);
+                            b.drain(i..e);
+                            (i, usize::MAX)
+                        }
+                    };
+                    first = first.min(from);
+                    in_place = (muts.len() == 1 && to != usize::MAX).then_some((from, to));
+                }
+                std::fs::write(&p, &b).unwrap();
+                let f = read(&p).map_err(|e| TestCaseError::fail(format!("{e}")))?;
+                let before = starts
+                    .iter()
+                    .zip(&sizes)
+                    .take_while(|(a, n)| *a + *n <= first);
+                for (k, _) in before.enumerate() {
+                    prop_assert_eq!(f.records.get(k), Some(&records[k]), "record {}", k);
+                }
+                let r = match robcap::ipc::session::to_recording(&p) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        prop_assert!(format!("{e}").contains("no marker frame"), "{e}");
+                        return Ok(());
+                    }
+                };
+                // the log's ticks span 1.2 s: 120 frames, and up to 1 s before its first
+                // tick and 0.1 s after its last (100 and 10)
+                prop_assert!(
+                    r.n_frames() <= frames.len() + 111,
+                    "{} frames",
+                    r.n_frames()
+                );
+                let Some((from, to)) = in_place else {
+                    return Ok(());
+                };
+                let x: Vec<Option<f64>> = (0..r.n_frames())
+                    .map(|f| r.position(f, 0).map(|p| p.x))
+                    .collect();
+                // where each untouched frame is exported: all a whole number of frames from
+                // where they were (the same number: one less if the first frames are lost),
+                // give or take one after the damage
+                let untouched = frames.iter().filter(|(_, a, e)| *e <= from || *a >= to);
+                let mut shift = None::<i64>;
+                let mut next = 0usize;
+                for (j, _, _) in untouched {
+                    let found = x[next..].iter().position(|v| *v == Some(*j as f64));
+                    let Some(k) = found.map(|k| k + next) else {
+                        return Err(TestCaseError::fail(format!(
+                            "frame {j} (untouched) is not exported after index {next}"
+                        )));
+                    };
+                    let shift = *shift.get_or_insert(k as i64 - *j as i64);
+                    prop_assert!(
+                        (k as i64 - *j as i64 - shift).abs() <= 1,
+                        "frame {} exported at {} (the first untouched frames {} from theirs)",
+                        j,
+                        k,
+                        shift
+                    );
+                    next = k + 1;
+                }
+                Ok(())
+            })
+            .unwrap();
     }
 
     #[test]
@@ -440,14 +678,17 @@ mod logs {
                 valid: [1; MAX_MARKERS],
             })
         };
-        // and a last tick after every frame, as a daemon's log ends
-        let mut end = tick(0);
-        if let Record::Tick(t) = &mut end {
-            t.now_s = 4.0;
-        }
+        // and two last ticks after every frame, as a daemon's log ends
+        let end = |now_s: f64| {
+            let mut end = tick(0);
+            if let Record::Tick(t) = &mut end {
+                t.now_s = now_s;
+            }
+            end
+        };
         let records: Vec<Record> = (0..400)
             .flat_map(|k| [tick(k), frame(k)])
-            .chain([end])
+            .chain([end(4.0), end(4.004)])
             .collect();
         write(&p, &records);
         let whole = std::fs::read(&p).unwrap();
@@ -516,6 +757,9 @@ mod logs {
         assert_eq!(read(&split).unwrap().records.len(), 2);
     }
 
+    /// A marker record counting more markers than a message holds: export panicked. The
+    /// daemon refuses such frames, so a log holds one only by damage: skipped and reported
+    /// as such, and the records after it are read.
     #[test]
     fn m4_marker_counts_beyond_a_message_do_not_panic_export() {
         let dir = tempfile::tempdir().unwrap();
@@ -527,8 +771,13 @@ mod logs {
         let out = dir.path().join("x.csv");
         let o = robcap(&["export", s(&p), "--out", s(&out)]);
         assert!(o.status.success(), "{}", text(&o));
+        assert!(text(&o).contains("damaged"), "{}", text(&o));
         let csv = std::fs::read_to_string(&out).unwrap();
-        assert!(csv.lines().next().unwrap().contains("M15_x"));
+        let header = csv.lines().next().unwrap();
+        assert!(
+            header.contains("M2_x") && !header.contains("M3_x"),
+            "{header}"
+        );
     }
 
     #[test]

@@ -69,6 +69,8 @@ fn mount() -> Isometry3<f64> {
 }
 
 proptest! {
+    // seeded: the same cases on every run
+    #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::default() })]
     #[test]
     fn jacobian_matches_finite_differences(q in q_strategy()) {
         let r = kr500();

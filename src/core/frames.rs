@@ -377,6 +377,8 @@ mod tests {
     }
 
     proptest! {
+        // seeded: the same cases on every run
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::default() })]
         #[test]
         fn rigid_and_orthonormal_are_rotations_and_invert_the_plate(
             roll in -3.0..3.0f64, pitch in -1.5..1.5f64, yaw in -3.0..3.0f64,
@@ -401,6 +403,8 @@ mod tests {
     }
 
     proptest! {
+        // seeded: the same cases on every run
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::default() })]
         #[test]
         fn rigid_basis_matches_svd_kabsch(
             roll in -3.0..3.0f64, pitch in -1.5..1.5f64, yaw in -3.0..3.0f64,

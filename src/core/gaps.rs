@@ -58,6 +58,8 @@ mod tests {
     }
 
     proptest! {
+        // seeded: the same cases on every run
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::default() })]
         #[test]
         fn filled_tracks_keep_samples_and_length(mask in proptest::collection::vec(any::<bool>(), 1..80)) {
             let t: Vec<_> = mask.iter().enumerate().map(|(i, &m)| if m { s(i as f64) } else { None }).collect();

@@ -294,6 +294,8 @@ mod tests {
     }
 
     proptest! {
+        // seeded: the same cases on every run
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::default() })]
         #[test]
         fn merge_equals_sequential(xs in proptest::collection::vec(0.0..10.0f64, 1..50), split in 0usize..50) {
             let split = split.min(xs.len());

@@ -395,6 +395,8 @@ mod tests {
     }
 
     proptest! {
+        // seeded: the same cases on every run
+        #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::default() })]
         #[test]
         fn written_packets_read_back(
             q in proptest::array::uniform6(-350.0f64..350.0),

@@ -626,7 +626,8 @@ fn plausible_time(rec: &Record, bytes: &[u8]) -> Option<f64> {
 
 /// Streams a session log record by record (a long session is never held in memory whole:
 /// audit L10), with the checks of [`read`]; returns the header and how the read ended.
-/// A record of no known kind inside the log (a bad sector, a block of zeros) is damage: the
+/// A record of no known kind inside the log (a bad sector, a block of zeros), or of contents
+/// no daemon writes ([`plausible_time`]: a damaged kind byte makes one) is damage: the
 /// bytes up to the next place where [`RESYNC_RECORDS`] whole records in a row have times
 /// that go on from the last ones read are skipped and reported, and reading goes on there,
 /// so what follows the damage is not lost. (Damage inside a record's values, with its kind
@@ -645,7 +646,9 @@ pub fn read_each(
         start: 0,
     };
     let mut end = ReadEnd::default();
-    // the last tick time and exposure read: a resynchronised run must go on from them
+    // the last tick time and exposure read: a resynchronised run must go on from them (the
+    // last, not the largest: one damaged time read as plausible must not block every later
+    // resynchronisation)
     let mut last = [f64::NEG_INFINITY; 2];
     let io = |e| io_error(path, "cannot read")(e);
     loop {
@@ -663,17 +666,18 @@ pub fn read_each(
             ))
         };
         let why = match record_in(bytes, &sizes) {
-            Ok((rec, size)) => {
-                let k = matches!(rec, Record::Markers(_)) as usize;
-                if let Some(t) = plausible_time(&rec, bytes) {
-                    last[k] = last[k].max(t);
+            Ok((rec, size)) => match plausible_time(&rec, bytes) {
+                Some(t) => {
+                    last[matches!(rec, Record::Markers(_)) as usize] = t;
+                    each(&rec);
+                    w.consume(size);
+                    at += size;
+                    n += 1;
+                    continue;
                 }
-                each(&rec);
-                w.consume(size);
-                at += size;
-                n += 1;
-                continue;
-            }
+                // a kind byte that damage made (or left) with contents no daemon writes
+                None => "not one a daemon writes (a time that is not finite, or a flag or count out of range)",
+            },
             Err(true) => {
                 end.cut = cut("truncated");
                 return Ok((header, end));
@@ -833,16 +837,23 @@ pub fn replay(path: &Path, rig: &crate::config::rig::Rig) -> Result<Replayed, Se
 /// The log's marker frames in the global frame F as a recording (labels `M0`, `M1`, … at the
 /// Mocap's rate; a marker not seen in a frame is missing).
 pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, SessionError> {
-    use crate::core::recording::{Recording, Sample};
+    use crate::core::recording::Recording;
     // two passes over the file: the marker count, then the frames
-    // and the last tick's time: a frame is exposed before the tick that takes it
-    let (mut count, mut last_tick) = (0usize, None::<f64>);
+    // and the span of the ticks: a frame is exposed while the daemon ticks. Each pair of
+    // ticks in a row counts at the earlier of its times for the end and the later for the
+    // start, so that one damaged tick time cannot move either (two in a row must agree).
+    let (mut count, mut prev_tick, mut ticks) = (0usize, None::<f64>, None::<(f64, f64)>);
     let (header, end) = read_each(path, |r| match r {
         Record::Markers(m) => count = count.max(m.count.min(MAX_MARKERS)),
-        Record::Tick(t) if t.now_s.is_finite() => {
-            last_tick = Some(last_tick.map_or(t.now_s, |l| l.max(t.now_s)));
+        Record::Tick(t) => {
+            if let Some(p) = prev_tick {
+                let (lo, hi) = (p.max(t.now_s), p.min(t.now_s));
+                if lo.is_finite() && hi.is_finite() {
+                    ticks = Some(ticks.map_or((lo, hi), |(a, b)| (a.min(lo), b.max(hi))));
+                }
+            }
+            prev_tick = Some(t.now_s);
         }
-        Record::Tick(_) => {}
     })?;
     warn_read(path, &end.cut, &end.damaged);
     if count == 0 {
@@ -852,68 +863,26 @@ pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, Se
         });
     }
     let labels: Vec<String> = (0..count).map(|k| format!("M{k}")).collect();
-    let mut rec = Recording::new(header.rate_hz, labels);
-    let mut frame = vec![None; count];
-    let missing = vec![None; count];
-    // A frame more than a frame's period and a half after the last one placed leaves the
-    // frames between missing (dropped by the daemon's writer, a Mocap that paused), so the
-    // frames after keep their times. A frame no later than the last one (a repeated or
-    // damaged exposure time), or exposed after the log's last tick (a damaged time: filled up
-    // to it, it could ask for any number of empty frames), is left out and counted. A log of
-    // marker frames alone fills at most `MAX_GAP_S`.
-    // A frame that jumps ahead (and the first frame) is placed only once the next frame goes
-    // on from it: a damaged exposure time that jumped ahead is followed by frames earlier
-    // than it, and placed it would have left out every one of them up to its time.
-    let end_s = |first: f64| last_tick.map_or(first + MAX_GAP_S, |t| t + FUTURE_S);
-    let (mut first, mut last) = (None::<f64>, None::<f64>);
-    let (mut out_of_place, mut absent) = (0usize, 0usize);
-    let mut pending = None::<MarkersLog>;
-    let mut place = |m: &MarkersLog, last: &mut Option<f64>, absent: &mut usize| {
-        let gap = last.map_or(1.0, |l| (m.exposure_s - l) * header.rate_hz);
-        if gap >= 1.5 {
-            for _ in 1..gap.round() as usize {
-                rec.push_frame(&missing);
-                *absent += 1;
-            }
-        }
-        *last = Some(m.exposure_s);
-        for (k, slot) in frame.iter_mut().enumerate() {
-            let finite = m.positions_m[k].iter().all(|v| v.is_finite());
-            *slot = (k < m.count && m.valid[k] == 1 && finite).then(|| Sample {
-                position: Vector3::from(m.positions_m[k]),
-                residual: 0.0,
-            });
-        }
-        rec.push_frame(&frame);
+    let rec = Recording::new(header.rate_hz, labels);
+    let mut placer = Placer {
+        rate_hz: header.rate_hz,
+        ticks,
+        rec,
+        frame: vec![None; count],
+        missing: vec![None; count],
+        first: None,
+        last: None,
+        pending: None,
+        doubt: None,
+        absent: 0,
+        out_of_place: 0,
     };
     read_each(path, |r| {
         if let Record::Markers(m) = r {
-            if let Some(p) = pending.take() {
-                if m.exposure_s == p.exposure_s {
-                    // a repeat: the first one read stays, and waits on
-                    pending = Some(p);
-                    out_of_place += 1;
-                    return;
-                } else if m.exposure_s > p.exposure_s {
-                    first.get_or_insert(p.exposure_s);
-                    place(&p, &mut last, &mut absent);
-                } else {
-                    out_of_place += 1;
-                }
-            }
-            let gap = last.map_or(1.0, |l| (m.exposure_s - l) * header.rate_hz);
-            if !(gap > 0.0 && m.exposure_s <= end_s(first.unwrap_or(m.exposure_s))) {
-                out_of_place += 1;
-            } else if last.is_none() || gap >= 1.5 {
-                pending = Some(*m);
-            } else {
-                place(m, &mut last, &mut absent);
-            }
+            placer.take(m);
         }
     })?;
-    if let Some(p) = pending {
-        place(&p, &mut last, &mut absent);
-    }
+    let (rec, absent, out_of_place) = placer.finish();
     if absent > 0 || out_of_place > 0 {
         tracing::warn!(
             "{}: {absent} frames missing from the log (dropped by its writer, or the Mocap \
@@ -925,9 +894,146 @@ pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, Se
     Ok(rec)
 }
 
-/// How far past its first frame [`to_recording`] fills a log with no tick (s): ten minutes,
-/// 600 000 frames at 1 kHz.
+/// Places a session log's marker frames, in the order read, at their exposures (for
+/// [`to_recording`]).
+///
+/// A frame more than a frame's period and a half after the last one placed leaves the frames
+/// between missing (dropped by the daemon's writer, a Mocap that paused), so the frames after
+/// keep their times. A frame no later than the last one placed (a repeated or damaged
+/// exposure time), or exposed outside the log's ticks (after the last, or `PAST_S` before
+/// the first: a damaged time, which filled up to would ask for any number of empty frames),
+/// is left out and counted; no gap is filled longer than the ticks span (`MAX_GAP_S` in a
+/// log with fewer than two ticks).
+///
+/// A frame that jumps ahead, and the first frame, wait (`pending`) for the next frame to go
+/// on from them: a damaged exposure time that jumped ahead is followed by frames earlier than
+/// it, and placed it would leave out every one of them up to its time. A frame earlier than
+/// the one waiting but not than the last placed means the waiting one jumped ahead; one
+/// earlier than the last placed is the damaged one itself. Of two first frames out of order,
+/// the frame after them tells which is damaged (`doubt` holds the first meanwhile); a first
+/// frame further before the next than the log is long is damaged.
+struct Placer {
+    rate_hz: f64,
+    /// The first and last tick times, as two ticks in a row agree on them.
+    ticks: Option<(f64, f64)>,
+    rec: crate::core::recording::Recording,
+    frame: Vec<Option<crate::core::recording::Sample>>,
+    missing: Vec<Option<crate::core::recording::Sample>>,
+    first: Option<f64>,
+    last: Option<f64>,
+    pending: Option<MarkersLog>,
+    doubt: Option<MarkersLog>,
+    absent: usize,
+    out_of_place: usize,
+}
+
+impl Placer {
+    fn take(&mut self, m: &MarkersLog) {
+        let t = m.exposure_s;
+        let (start, end) = match self.ticks {
+            Some((a, b)) => (a - PAST_S, b + FUTURE_S),
+            None => (f64::NEG_INFINITY, self.first.unwrap_or(t) + MAX_GAP_S),
+        };
+        if !(start..=end).contains(&t) {
+            self.out_of_place += 1;
+            return;
+        }
+        // no gap between two frames is longer than the log
+        let max_gap = self
+            .ticks
+            .map_or(MAX_GAP_S, |(a, b)| b - a + PAST_S + FUTURE_S);
+        if let Some(p) = self.pending.take() {
+            if t == p.exposure_s {
+                // a repeat: the first one read stays, and waits on
+                self.pending = Some(p);
+                self.out_of_place += 1;
+                return;
+            } else if t > p.exposure_s {
+                // a first frame further before this one than the log is long was damaged
+                let first_ok = |f: &MarkersLog| self.last.is_some() || t - f.exposure_s <= max_gap;
+                match self.doubt.take() {
+                    Some(d) if t > d.exposure_s && first_ok(&d) => {
+                        // the first frame and this one agree: the second was damaged
+                        self.out_of_place += 1;
+                        self.place(&d);
+                    }
+                    Some(_) if first_ok(&p) => {
+                        // the first frame was damaged
+                        self.out_of_place += 1;
+                        self.place(&p);
+                    }
+                    Some(_) => self.out_of_place += 2,
+                    None if first_ok(&p) => self.place(&p),
+                    None => self.out_of_place += 1,
+                }
+            } else if self.last.is_some_and(|l| t <= l) {
+                // earlier than the last placed: this one is damaged, the waiting one waits on
+                self.pending = Some(p);
+                self.out_of_place += 1;
+                return;
+            } else if self.last.is_none() {
+                // two first frames out of order: the next one tells which is damaged
+                if self.doubt.replace(p).is_some() {
+                    self.out_of_place += 1;
+                }
+                self.pending = Some(*m);
+                return;
+            } else {
+                // the waiting frame jumped ahead
+                self.out_of_place += 1;
+            }
+        }
+        let gap = self.last.map_or(1.0, |l| (t - l) * self.rate_hz);
+        if !(gap > 0.0 && gap <= max_gap * self.rate_hz) {
+            self.out_of_place += 1;
+        } else if self.last.is_none() || gap >= 1.5 {
+            self.pending = Some(*m);
+        } else {
+            self.place(m);
+        }
+    }
+
+    fn place(&mut self, m: &MarkersLog) {
+        use crate::core::recording::Sample;
+        let gap = self.last.map_or(1.0, |l| (m.exposure_s - l) * self.rate_hz);
+        if gap >= 1.5 {
+            for _ in 1..gap.round() as usize {
+                self.rec.push_frame(&self.missing);
+                self.absent += 1;
+            }
+        }
+        self.first.get_or_insert(m.exposure_s);
+        self.last = Some(m.exposure_s);
+        for (k, slot) in self.frame.iter_mut().enumerate() {
+            let finite = m.positions_m[k].iter().all(|v| v.is_finite());
+            *slot = (k < m.count && m.valid[k] == 1 && finite).then(|| Sample {
+                position: Vector3::from(m.positions_m[k]),
+                residual: 0.0,
+            });
+        }
+        self.rec.push_frame(&self.frame);
+    }
+
+    /// The recording, the frames left empty between those placed, and those left out.
+    fn finish(mut self) -> (crate::core::recording::Recording, usize, usize) {
+        if self.doubt.take().is_some() {
+            // two frames out of order and nothing after them: the later one read is kept
+            self.out_of_place += 1;
+        }
+        if let Some(p) = self.pending.take() {
+            self.place(&p);
+        }
+        (self.rec, self.absent, self.out_of_place)
+    }
+}
+
+/// How far past its first frame [`to_recording`] fills a log with fewer than two ticks (s):
+/// ten minutes, 600 000 frames at 1 kHz.
 const MAX_GAP_S: f64 = 600.0;
 /// How far after the last tick a frame may be exposed (s): the daemon takes frames stamped
-/// up to 10 ms ahead of its clock (`FUTURE_TOLERANCE_NS`).
+/// up to 10 ms ahead of its clock (`FUTURE_TOLERANCE_NS`), and the bound is the last tick
+/// but one (a cycle earlier).
 const FUTURE_S: f64 = 0.1;
+/// How long before the first tick a frame may be exposed (s): the daemon receives only
+/// frames published after it started (no history), a Mocap's latency later.
+const PAST_S: f64 = 1.0;
