@@ -789,6 +789,125 @@ mod tests {
         assert_eq!(ak(d.reply(None).unwrap()), [0.0; AXES]);
     }
 
+    /// One cycle of the model controller below: its packet lost on the way, or left queued
+    /// behind the next one (the driver paused); the daemon's answer, in steps of the speed
+    /// limit from where the arm is (none, or not a number); when the reply goes out (µs
+    /// after the packet; late after 4000) and whether the network drops it.
+    #[derive(Debug, Clone)]
+    struct Cycle {
+        lost: bool,
+        queued: bool,
+        answer: Option<[f64; AXES]>,
+        nan: bool,
+        reply_us: u64,
+        dropped: bool,
+    }
+
+    fn cycle() -> impl proptest::strategy::Strategy<Value = Cycle> {
+        use proptest::prelude::*;
+        let steps = prop_oneof![
+            8 => proptest::array::uniform6(-1.6..1.6f64),
+            1 => proptest::array::uniform6(-30.0..30.0f64),
+        ];
+        (
+            proptest::bool::weighted(0.05),
+            proptest::bool::weighted(0.1),
+            proptest::option::weighted(0.9, steps),
+            proptest::bool::weighted(0.02),
+            prop_oneof![8 => 0..3000u64, 1 => 3000..9000u64],
+            proptest::bool::weighted(0.05),
+        )
+            .prop_map(|(lost, queued, answer, nan, reply_us, dropped)| Cycle {
+                lost,
+                queued,
+                answer,
+                nan,
+                reply_us,
+                dropped,
+            })
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            cases: 400,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(1),
+            ..proptest::prelude::ProptestConfig::default()
+        })]
+        /// Against a model KR C4 (it takes a reply that arrives within its cycle, keeps the
+        /// correction in effect otherwise and counts the packet late in `Delay`), whatever
+        /// the packets lost or queued, the daemon's answers (within a cycle at the speed
+        /// limit, jumps, none, not a number) and replies sent late or dropped: every
+        /// correction the controller takes moves each axis at most one cycle at the speed
+        /// limit, and an absolute one stays inside the AXISCORR window.
+        #[test]
+        fn no_correction_the_controller_takes_moves_an_axis_faster_than_its_limit(
+            absolute: bool,
+            cycles in proptest::collection::vec(cycle(), 1..300),
+        ) {
+            let correction = if absolute { Correction::Absolute } else { Correction::Relative };
+            let mut d = driver(correction);
+            let limit = d.cfg.ak_limit_deg;
+            let step_deg = 1f64.to_degrees() * 0.004;
+            let start = [10.0, -80.0, 85.0, 1.0, 2.0, 3.0];
+            // the controller: the correction in effect (absolute: the last AK taken;
+            // relative: the sum of those taken), its late count, packets queued
+            let (mut in_effect, mut delay) = ([0.0f64; AXES], 0u64);
+            let mut queue: Vec<Vec<u8>> = Vec::new();
+            for (c, cy) in cycles.iter().enumerate() {
+                let ipoc = 1000 + 4 * c as u64;
+                let t = (c as u64 + 1) * 4 * MS;
+                let arm: [f64; AXES] = std::array::from_fn(|i| start[i] + in_effect[i]);
+                let packet = rob_delayed(arm, delay, ipoc);
+                if cy.lost || cy.queued {
+                    if cy.queued {
+                        queue.push(packet);
+                    }
+                    delay += 1;
+                    continue;
+                }
+                for q in queue.drain(..) {
+                    d.packet(&q, CTL, t);
+                }
+                let Some(js) = d.packet(&packet, CTL, t + 100_000) else {
+                    delay += 1;
+                    continue;
+                };
+                let sp = cy.answer.map(|m| {
+                    let q = std::array::from_fn(|i| {
+                        if cy.nan && i == 2 {
+                            f64::NAN
+                        } else {
+                            js.positions_rad[i] + m[i] * 0.004
+                        }
+                    });
+                    answer(js.stamp_ns, q)
+                });
+                let Some(reply) = d.reply(sp.as_ref()) else {
+                    delay += 1;
+                    continue;
+                };
+                let sen = Parser::sen().parse_sen(reply).unwrap();
+                d.sent(t + 100_000 + cy.reply_us * 1000);
+                let taken = cy.reply_us <= 4000 && !cy.dropped && sen.ipoc == ipoc;
+                if !taken {
+                    delay += 1;
+                    continue;
+                }
+                for i in 0..AXES {
+                    let moved = if absolute { sen.ak_deg[i] - in_effect[i] } else { sen.ak_deg[i] };
+                    proptest::prop_assert!(
+                        moved.abs() <= step_deg + 1e-5,
+                        "cycle {}: A{} moved {}° (limit {}°)", c, i + 1, moved, step_deg
+                    );
+                    in_effect[i] = if absolute { sen.ak_deg[i] } else { in_effect[i] + sen.ak_deg[i] };
+                    if absolute {
+                        proptest::prop_assert!(in_effect[i].abs() <= limit[i] + 1e-5);
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn a_reply_after_the_cycle_is_late() {
         let mut d = driver(Correction::Absolute);
