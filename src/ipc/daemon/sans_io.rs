@@ -1410,4 +1410,77 @@ mod tests {
             .iter()
             .any(|n| matches!(n, Notice::FastJointStates { .. })));
     }
+
+    /// What the model driver below does in one cycle: pass the daemon's answer on to the
+    /// arm, hold (pass nothing on: its own deadline, a jump it refused), or go silent for
+    /// some cycles (paused, shorter than the robot timeout), the daemon's timer ticking.
+    #[derive(Debug, Clone, Copy)]
+    enum Drive {
+        Pass,
+        Hold,
+        Silent(u64),
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            cases: 256,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(1),
+            ..proptest::prelude::ProptestConfig::default()
+        })]
+        /// Whatever the driver holds and however it falls silent, every set-point answering
+        /// a joint state is within one cycle at the speed limit of where the arm is (the
+        /// last set-point the driver passed on): a driver that checks that (the RSI
+        /// driver) never has to hold one as a jump.
+        #[test]
+        fn no_answer_is_a_jump_from_where_the_arm_is_whatever_the_driver_does(
+            offset in proptest::sample::select(vec![[2.0, 0.0, 0.5], [0.4, 0.0, 0.0], [-1.0, 0.3, -0.5]]),
+            acts in proptest::collection::vec(
+                proptest::prop_oneof![
+                    20 => proptest::strategy::Just(Drive::Pass),
+                    3 => proptest::strategy::Just(Drive::Hold),
+                    1 => proptest::strategy::Strategy::prop_map(2..12u64, Drive::Silent),
+                ],
+                1..400,
+            ),
+        ) {
+            let (mut d, rig) = daemon(Clock::Robot, true);
+            let mut arm = rig.start_q;
+            let (sps, mut t) = drive(&mut d, &rig, T0, 50, &mut arm, Some(offset));
+            let mut passed = sps.last().map_or(0, |sp| sp.sequence);
+            let mut seq = 1_000_000u64;
+            for (k, act) in acts.iter().enumerate() {
+                if let Drive::Silent(n) = *act {
+                    let end = t + n * 4 * MS;
+                    while t < end {
+                        if d.due(t) {
+                            d.tick(t);
+                            d.finish(t + 50_000);
+                        }
+                        t += MS;
+                    }
+                }
+                seq += 1;
+                d.joint_state(&js(seq, t, arm).applied(passed), t);
+                if (t / MS) % 10 < 4 {
+                    d.marker_frame(&frame(&rig, t - 2 * MS, offset), t);
+                }
+                if let Some(sp) = d.tick(t).filter(|sp| sp.joint_stamp_ns == t) {
+                    for i in 0..JOINTS {
+                        let step = rig.chain.joints[i].limits.vel_rad_s * rig.cycle_s;
+                        let moved = (sp.positions_rad[i] - arm[i]).abs() / step;
+                        proptest::prop_assert!(
+                            moved <= 1.0 + 1e-9,
+                            "act {} ({:?}), joint {}: {} cycles at the speed limit", k, act, i, moved
+                        );
+                    }
+                    if !matches!(act, Drive::Hold) {
+                        arm = sp.positions_rad;
+                        passed = sp.sequence;
+                    }
+                }
+                d.finish(t + 50_000);
+                t += 4 * MS;
+            }
+        }
+    }
 }
