@@ -266,6 +266,16 @@ mod logs {
         })
     }
 
+    /// A marker frame exposed at `exposure_s` seeing one marker at x = `x`.
+    fn frame_at(exposure_s: f64, x: f64) -> Record {
+        Record::Markers(MarkersLog {
+            exposure_s,
+            count: 1,
+            positions_m: [[x, 0.0, 0.0]; MAX_MARKERS],
+            valid: [1; MAX_MARKERS],
+        })
+    }
+
     fn write(path: &Path, records: &[Record]) {
         let l = SessionLog::create(path, &header(), 1024, false).unwrap();
         for r in records {
@@ -283,14 +293,6 @@ mod logs {
     fn exported_frames_keep_their_times_across_frames_missing_from_the_log() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("s.log");
-        let at = |exposure_s: f64, x: f64| {
-            Record::Markers(MarkersLog {
-                exposure_s,
-                count: 1,
-                positions_m: [[x, 0.0, 0.0]; MAX_MARKERS],
-                valid: [1; MAX_MARKERS],
-            })
-        };
         // 100 Hz with jitter: frames 0, 1, 2, then 5 (3 and 4 dropped), 5 again, then 6, and
         // one with a damaged time (a day on: filled up to it, 8.6 million empty frames)
         let frames = [
@@ -302,7 +304,7 @@ mod logs {
             (86_400.0, 7.0),
             (0.0598, 6.0),
         ];
-        let records: Vec<Record> = frames.iter().map(|&(e, x)| at(e, x)).collect();
+        let records: Vec<Record> = frames.iter().map(|&(e, x)| frame_at(e, x)).collect();
         write(&p, &records);
         let r = robcap::ipc::session::to_recording(&p).unwrap();
         let x: Vec<Option<f64>> = (0..r.n_frames())
@@ -329,14 +331,6 @@ mod logs {
     fn a_damaged_exposure_time_loses_only_its_own_frame() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("s.log");
-        let at = |exposure_s: f64, x: f64| {
-            Record::Markers(MarkersLog {
-                exposure_s,
-                count: 1,
-                positions_m: [[x, 0.0, 0.0]; MAX_MARKERS],
-                valid: [1; MAX_MARKERS],
-            })
-        };
         // 200 frames at 100 Hz, ticks from 0 to 2.5 s (so every damaged time below but the
         // last is within the log's ticks); frame 0 damaged to 1.5 s, 50 to 1.2 s, 120 to a
         // day on
@@ -347,7 +341,7 @@ mod logs {
             _ => None,
         };
         let mut records = vec![tick(0), tick(1)];
-        records.extend((0..200).map(|k| at(damaged(k).unwrap_or(k as f64 * 0.01), k as f64)));
+        records.extend((0..200).map(|k| frame_at(damaged(k).unwrap_or(k as f64 * 0.01), k as f64)));
         records.extend([tick(624), tick(625)]);
         write(&p, &records);
         let r = robcap::ipc::session::to_recording(&p).unwrap();
@@ -364,7 +358,7 @@ mod logs {
         // aborted
         let past = f64::from_bits(0.0f64.to_bits() ^ (0xD5 << 56));
         assert!(past < -1e100);
-        records[2] = at(past, 0.0);
+        records[2] = frame_at(past, 0.0);
         std::fs::remove_file(&p).unwrap();
         write(&p, &records);
         let r = robcap::ipc::session::to_recording(&p).unwrap();
@@ -397,14 +391,7 @@ mod logs {
         }
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("s.log");
-        let frame = |j: usize| {
-            Record::Markers(MarkersLog {
-                exposure_s: j as f64 * 0.01,
-                count: 2,
-                positions_m: [[j as f64, 1.0, 2.0]; MAX_MARKERS],
-                valid: [1; MAX_MARKERS],
-            })
-        };
+        let frame = |j: usize| frame_at(j as f64 * 0.01, j as f64);
         // 300 ticks; frame j is taken by the first tick at or after its exposure
         let mut records = Vec::new();
         let mut j = 0;
@@ -670,14 +657,7 @@ mod logs {
     fn a_damaged_block_inside_a_log_loses_only_what_it_covers() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("s.log");
-        let frame = |k: usize| {
-            Record::Markers(MarkersLog {
-                exposure_s: k as f64 * 0.01,
-                count: 1,
-                positions_m: [[k as f64, 0.0, 0.0]; MAX_MARKERS],
-                valid: [1; MAX_MARKERS],
-            })
-        };
+        let frame = |k: usize| frame_at(k as f64 * 0.01, k as f64);
         // and two last ticks after every frame, as a daemon's log ends
         let end = |now_s: f64| {
             let mut end = tick(0);
