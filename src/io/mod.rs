@@ -23,11 +23,32 @@ pub fn read_input(path: &Path) -> std::io::Result<Vec<u8>> {
     Ok(bytes)
 }
 
-/// [`read_input`] as UTF-8 text.
+/// [`read_input`] as UTF-8 text. Text in another encoding is refused saying where it
+/// stops being UTF-8 (line and column), and what it is if its byte-order mark says (a
+/// spreadsheet's "Unicode text" is UTF-16).
 pub fn read_input_text(path: &Path) -> std::io::Result<String> {
-    let mut text = String::new();
-    open_input(path)?.read_to_string(&mut text)?;
-    Ok(text)
+    String::from_utf8(read_input(path)?).map_err(|e| {
+        let bytes = e.as_bytes();
+        let what = if bytes.starts_with(&[0xFF, 0xFE]) || bytes.starts_with(&[0xFE, 0xFF]) {
+            "UTF-16 text (its byte-order mark says so), not UTF-8: save it as UTF-8".to_string()
+        } else {
+            let at = e.utf8_error().valid_up_to();
+            let before = &bytes[..at];
+            let line = before.iter().filter(|b| **b == b'\n').count() + 1;
+            let column = at
+                - before
+                    .iter()
+                    .rposition(|b| *b == b'\n')
+                    .map_or(0, |i| i + 1)
+                + 1;
+            format!(
+                "not UTF-8 text: byte 0x{:02X} at line {line}, column {column} (a file saved \
+                 as Latin-1 or Windows-1252?): save it as UTF-8",
+                bytes[at]
+            )
+        };
+        std::io::Error::new(std::io::ErrorKind::InvalidData, what)
+    })
 }
 
 /// `path` opened for reading if it is a regular file (links followed), else an error that
@@ -264,4 +285,34 @@ pub(crate) fn extension(path: &Path) -> Option<String> {
     path.extension()
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A spreadsheet's "Unicode text" (UTF-16) or a file saved as Latin-1 was refused as
+    /// "stream did not contain valid UTF-8", with no place and no hint.
+    #[test]
+    fn text_that_is_not_utf8_is_named_with_where_it_stops() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.csv");
+        let said = |bytes: &[u8]| {
+            std::fs::write(&p, bytes).unwrap();
+            read_input_text(&p).unwrap_err().to_string()
+        };
+        let utf16: Vec<u8> = [0xFF, 0xFE]
+            .into_iter()
+            .chain("frame,time".encode_utf16().flat_map(u16::to_le_bytes))
+            .collect();
+        assert!(said(&utf16).starts_with("UTF-16 text"), "{}", said(&utf16));
+        let latin1 = b"frame,time\n1,0 \xb5m\n";
+        assert!(
+            said(latin1).contains("byte 0xB5 at line 2, column 5"),
+            "{}",
+            said(latin1)
+        );
+        std::fs::write(&p, "frame,time\n\u{b5}m\n").unwrap();
+        assert_eq!(read_input_text(&p).unwrap(), "frame,time\n\u{b5}m\n");
+    }
 }
