@@ -189,6 +189,21 @@ pub fn read_csv(path: &Path) -> Result<Recording, CsvError> {
     })
 }
 
+/// A cell as an error message shows it: quoted, cut short if long, and one that runs over
+/// lines named for what it is (a quote left open, which takes in the rest of the file).
+pub(crate) fn shown(cell: &str) -> String {
+    let lines = cell.lines().count();
+    if lines > 1 {
+        return format!(
+            "a cell running over {lines} lines (a quote \" opened here and never closed?)"
+        );
+    }
+    match cell.char_indices().nth(40) {
+        Some((at, _)) => format!("{:?}…", &cell[..at]),
+        None => format!("{cell:?}"),
+    }
+}
+
 /// Parses CSV text; errors carry the 1-based line number.
 pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
     // spreadsheets often save UTF-8 with a byte-order mark
@@ -224,11 +239,15 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
     for (k, chunk) in cols[2..].chunks(3).enumerate() {
         let label = chunk[0].strip_suffix("_x").ok_or((
             hl,
-            format!("column {} is {:?}, expected <label>_x", 3 + 3 * k, chunk[0]),
+            format!(
+                "column {} is {}, expected <label>_x",
+                3 + 3 * k,
+                shown(chunk[0])
+            ),
         ))?;
         for (axis, c) in ["_y", "_z"].iter().zip(&chunk[1..]) {
             if c.strip_suffix(axis) != Some(label) {
-                return Err((hl, format!("column {c:?} should be {label}{axis}")));
+                return Err((hl, format!("column {} should be {label}{axis}", shown(c))));
             }
         }
         labels.push(label.to_string());
@@ -243,6 +262,9 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
         let (lineno, row) = row?;
         first_data_line.get_or_insert(lineno);
         let cells: Vec<&str> = row.iter().collect();
+        if let Some(open) = cells.iter().find(|c| c.contains('\n')) {
+            return Err((lineno, shown(open)));
+        }
         if cells.len() != 2 + 3 * n {
             return Err((
                 lineno,
@@ -256,7 +278,7 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
             } else if cells[0] == "frame" {
                 "a second header (two files joined?): one recording per file".to_string()
             } else {
-                format!("frame {:?} is not a whole number", cells[0])
+                format!("frame {} is not a whole number", shown(cells[0]))
             };
             (lineno, what)
         })?;
@@ -279,7 +301,7 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
         first_frame.get_or_insert(frame);
         let t: f64 = cells[1]
             .parse()
-            .map_err(|_| (lineno, format!("time {:?} is not a number", cells[1])))?;
+            .map_err(|_| (lineno, format!("time {} is not a number", shown(cells[1]))))?;
         if !t.is_finite() {
             return Err((lineno, format!("time {t} is not finite")));
         }
@@ -303,11 +325,11 @@ pub fn parse_csv(text: &str) -> Result<Recording, (usize, String)> {
                         *a = c.parse().map_err(|_| {
                             (
                                 lineno,
-                                format!("marker {}: {c:?} is not a number", labels[k]),
+                                format!("marker {}: {} is not a number", labels[k], shown(c)),
                             )
                         })?;
                         if let Some(why) = not_a_coordinate(*a) {
-                            return Err((lineno, format!("marker {}: coordinate {c} {why} (leave the cells empty for a missing sample)", labels[k])));
+                            return Err((lineno, format!("marker {}: coordinate {} {why} (leave the cells empty for a missing sample)", labels[k], if c.len() > 40 { shown(c) } else { c.to_string() })));
                         }
                     }
                     Some(Sample {
@@ -404,6 +426,27 @@ mod tests {
         }
         let (_, what) = parse_csv("time,frame,A_x,A_y,A_z\n").unwrap_err();
         assert_eq!(what, "header must start with frame,time");
+    }
+
+    /// A quote left open takes in the rest of the file as one cell, and the message quoted
+    /// all of it (megabytes for a long recording); a long cell is cut short.
+    #[test]
+    fn a_quote_left_open_and_a_long_cell_are_named_not_printed_whole() {
+        let rows: String = (2..1000)
+            .map(|f| format!("{f},{},1,2,3\n", f as f64 * 0.01))
+            .collect();
+        let t = format!("frame,time,A_x,A_y,A_z\n1,0.01,\"1,2,3\n{rows}");
+        let (line, what) = parse_csv(&t).unwrap_err();
+        assert_eq!(line, 2);
+        assert!(
+            what.contains("quote \" opened here and never closed"),
+            "{what}"
+        );
+        assert!(what.len() < 100, "{what}");
+        let long = "7".repeat(5000);
+        let (_, what) =
+            parse_csv(&format!("frame,time,A_x,A_y,A_z\n1,0,{long}x,2,3\n")).unwrap_err();
+        assert!(what.contains("\"7777") && what.len() < 150, "{what}");
     }
 
     #[test]

@@ -47,6 +47,9 @@ pub fn parse_samples(text: &str) -> Result<Vec<RawSample>, (usize, String)> {
     let mut out = Vec::new();
     for row in lines {
         let (line, cells) = row?;
+        if let Some(open) = cells.iter().find(|c| c.contains('\n')) {
+            return Err((line, super::csv::shown(open)));
+        }
         if cells.len() != HEADER.len() {
             return Err((
                 line,
@@ -55,9 +58,10 @@ pub fn parse_samples(text: &str) -> Result<Vec<RawSample>, (usize, String)> {
         }
         let mut v = [0.0f64; 15];
         for (k, (c, slot)) in cells.iter().zip(v.iter_mut()).enumerate() {
-            *slot = c
-                .parse()
-                .map_err(|_| (line, format!("{}: {c:?} is not a number", HEADER[k])))?;
+            *slot = c.parse().map_err(|_| {
+                let c = super::csv::shown(c);
+                (line, format!("{}: {c} is not a number", HEADER[k]))
+            })?;
             if !slot.is_finite() {
                 return Err((line, format!("{}: {c} is not finite", HEADER[k])));
             }
