@@ -192,7 +192,7 @@ pub fn read_csv(path: &Path) -> Result<Recording, CsvError> {
 /// A cell as an error message shows it: quoted, cut short if long, and one that runs over
 /// lines named for what it is (a quote left open, which takes in the rest of the file).
 pub(crate) fn shown(cell: &str) -> String {
-    let lines = cell.lines().count();
+    let lines = cell.split('\n').count();
     if lines > 1 {
         return format!(
             "a cell running over {lines} lines (a quote \" opened here and never closed?)"
