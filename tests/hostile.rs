@@ -276,6 +276,71 @@ mod logs {
         })
     }
 
+    /// A log laid out as a daemon writes one: `ticks` ticks at 250 Hz, and marker frames at
+    /// 100 Hz (frame j seeing x = j), each after the first tick at or after its exposure.
+    fn daemon_like(ticks: usize) -> Vec<Record> {
+        let mut records = Vec::new();
+        let mut j = 0;
+        for k in 0..ticks {
+            records.push(tick(k));
+            while j * 10 <= k * 4 {
+                records.push(frame_at(j as f64 * 0.01, j as f64));
+                j += 1;
+            }
+        }
+        records
+    }
+
+    /// The bytes a record takes in a log, from the sizes of logs with and without it.
+    fn written_size(r: Record) -> usize {
+        let dir = tempfile::tempdir().unwrap();
+        let (one, none) = (dir.path().join("one.log"), dir.path().join("none.log"));
+        write(&one, &[r]);
+        write(&none, &[]);
+        let len = |q: &Path| std::fs::metadata(q).unwrap().len() as usize;
+        len(&one) - len(&none)
+    }
+
+    /// Logs of the first format (`ROBCAPLOG1`) carry no checksum after each record: still
+    /// read, and exported, as they were.
+    #[test]
+    fn a_log_of_the_first_format_without_checksums_is_still_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.log");
+        let records = daemon_like(500);
+        write(&p, &records);
+        let v2 = std::fs::read(&p).unwrap();
+        assert!(v2.starts_with(b"ROBCAPLOG2\n"));
+        let body = v2.iter().position(|b| *b == b'\n').unwrap() + 1;
+        let body = body + v2[body..].iter().position(|b| *b == b'\n').unwrap() + 1;
+        let (tick_size, frame_size) = (written_size(tick(0)), written_size(frame_at(0.0, 0.0)));
+        // the first format: the same records without their last 4 bytes
+        let mut v1 = b"ROBCAPLOG1\n".to_vec();
+        v1.extend_from_slice(&v2[11..body]);
+        let mut at = body;
+        for r in &records {
+            let n = match r {
+                Record::Tick(_) => tick_size,
+                Record::Markers(_) => frame_size,
+            };
+            v1.extend_from_slice(&v2[at..at + n - 4]);
+            at += n;
+        }
+        assert_eq!(at, v2.len());
+        let old = dir.path().join("v1.log");
+        std::fs::write(&old, &v1).unwrap();
+        let f = read(&old).unwrap();
+        assert_eq!((f.records, f.cut, f.damaged.len()), (records, None, 0));
+        let r = robcap::ipc::session::to_recording(&old).unwrap();
+        assert_eq!(r.n_frames(), 200);
+        assert_eq!(r.position(199, 0).map(|p| p.x), Some(199.0));
+        // and a block of zeros in it is skipped as in a log of the new format
+        v1[at / 2..at / 2 + 2000].fill(0);
+        std::fs::write(&old, &v1).unwrap();
+        let f = read(&old).unwrap();
+        assert_eq!((f.cut, f.damaged.len()), (None, 1));
+    }
+
     fn write(path: &Path, records: &[Record]) {
         let l = SessionLog::create(path, &header(), 1024, false).unwrap();
         for r in records {
@@ -392,30 +457,11 @@ mod logs {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("s.log");
         let frame = |j: usize| frame_at(j as f64 * 0.01, j as f64);
-        // 300 ticks; frame j is taken by the first tick at or after its exposure
-        let mut records = Vec::new();
-        let mut j = 0;
-        for k in 0..300 {
-            records.push(tick(k));
-            while j * 10 <= k * 4 {
-                records.push(frame(j));
-                j += 1;
-            }
-        }
+        let records = daemon_like(300);
         write(&p, &records);
         let whole = std::fs::read(&p).unwrap();
         // each record's byte span, from the sizes of one-record logs
-        let size_of = |r: Record| {
-            let (one, none) = (dir.path().join("one.log"), dir.path().join("none.log"));
-            write(&one, &[r]);
-            write(&none, &[]);
-            let len = |q: &Path| std::fs::metadata(q).unwrap().len() as usize;
-            let n = len(&one) - len(&none);
-            std::fs::remove_file(one).unwrap();
-            std::fs::remove_file(none).unwrap();
-            n
-        };
-        let (tick_size, frame_size) = (size_of(tick(0)), size_of(frame(0)));
+        let (tick_size, frame_size) = (written_size(tick(0)), written_size(frame(0)));
         let sizes: Vec<usize> = records
             .iter()
             .map(|r| match r {
@@ -446,6 +492,17 @@ mod logs {
             .map(|(_, at)| *at)
             .collect();
         let n_body = whole.len() - body;
+        // each record by its kind and time (unique in this log)
+        let key = |r: &Record| match r {
+            Record::Tick(t) => (0u8, t.now_s.to_bits()),
+            Record::Markers(m) => (1u8, m.exposure_s.to_bits()),
+        };
+        let index: std::collections::HashMap<(u8, u64), usize> = records
+            .iter()
+            .enumerate()
+            .map(|(k, r)| (key(r), k))
+            .collect();
+        assert_eq!(index.len(), records.len());
         let m = prop_oneof![
             (0..n_body, 1..=255u8).prop_map(|(i, b)| M::Flip(i, b)),
             (any::<bool>(), 0..120usize, 0..8usize, 1..=255u8)
@@ -537,6 +594,19 @@ mod logs {
                     .take_while(|(a, n)| *a + *n <= first);
                 for (k, _) in before.enumerate() {
                     prop_assert_eq!(f.records.get(k), Some(&records[k]), "record {}", k);
+                }
+                // the checksums: every record read is one written, in the order written
+                // (but for a repeated block, read twice)
+                let repeated = muts.iter().any(|m| matches!(m, M::Repeat(..)));
+                let mut next = 0usize;
+                for r in &f.records {
+                    let k = index.get(&key(r)).copied();
+                    prop_assert!(
+                        k.is_some_and(|k| records[k] == *r && (repeated || k >= next)),
+                        "a record read that was not written there: {:?}",
+                        key(r)
+                    );
+                    next = k.unwrap() + 1;
                 }
                 let r = match robcap::ipc::session::to_recording(&p) {
                     Ok(r) => r,

@@ -3,8 +3,10 @@
 //! tick never blocks on the disk. If the writer falls behind (channel full) or the disk
 //! fails, records are counted as dropped and reported — never waited for.
 //!
-//! File: the magic `ROBCAPLOG1\n`, one JSON line (schema, follow configuration, rig path),
-//! then fixed-size little-endian records, each a tag byte followed by its fields.
+//! File: the magic `ROBCAPLOG2\n`, one JSON line (schema, follow configuration, rig path),
+//! then fixed-size little-endian records, each a tag byte followed by its fields and the
+//! CRC-32 (IEEE) of the tag and fields, so that damage to any byte of a record is seen. Logs
+//! of the first format (`ROBCAPLOG1\n`, no checksum) are still read.
 //! `robcap replay --log` feeds the tick records back through the controller and reproduces
 //! the set-points bit for bit; `robcap export` turns the marker records into C3D or CSV.
 
@@ -20,7 +22,12 @@ use serde::{Deserialize, Serialize};
 use super::messages::MAX_MARKERS;
 use crate::control::{MarkerSample, RobotState, SetPoint};
 
-const MAGIC: &[u8] = b"ROBCAPLOG1\n";
+/// The magic of the logs written: records carry a checksum.
+const MAGIC: &[u8] = b"ROBCAPLOG2\n";
+/// The magic of the first format, still read: records without a checksum.
+const MAGIC_V1: &[u8] = b"ROBCAPLOG1\n";
+/// The bytes of a record's checksum (format 2).
+const CRC_BYTES: usize = 4;
 
 /// A session log that could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -359,7 +366,10 @@ impl SessionLog {
                 loop {
                     let r = rx.recv_timeout(FLUSH_EVERY);
                     if let Ok(r) = &r {
+                        let start = pending.len();
                         encode(r, &mut pending);
+                        let crc = crc32fast::hash(&pending[start..]);
+                        pending.extend_from_slice(&crc.to_le_bytes());
                         in_pending += 1;
                     }
                     let closed =
@@ -482,11 +492,20 @@ fn record_size(tag: u8) -> Option<usize> {
     Some(v.len())
 }
 
-/// Opens a session log and reads its checked header; returns the reader positioned at the
-/// first record, the record section's byte offset and the file's size.
-fn open_log(
-    path: &Path,
-) -> Result<(Header, std::io::BufReader<std::fs::File>, usize, usize), SessionError> {
+/// A session log opened, its header read and checked.
+struct Opened {
+    header: Header,
+    /// Positioned at the first record.
+    r: std::io::BufReader<std::fs::File>,
+    /// The record section's byte offset, and the file's size.
+    body_start: usize,
+    total: usize,
+    /// Whether its records carry a checksum (format 2).
+    checksummed: bool,
+}
+
+/// Opens a session log and reads its checked header.
+fn open_log(path: &Path) -> Result<Opened, SessionError> {
     use std::io::BufRead;
     let file = crate::io::open_input(path).map_err(io_error(path, "cannot read"))?;
     let total = file.metadata().map_or(0, |m| m.len() as usize);
@@ -501,9 +520,10 @@ fn open_log(
         ));
     }
     let mut magic = [0u8; MAGIC.len()];
-    if r.read_exact(&mut magic).is_err() || magic != MAGIC {
+    if r.read_exact(&mut magic).is_err() || (magic != MAGIC && magic != MAGIC_V1) {
         return Err(format("not a robcap session log".into()));
     }
+    let checksummed = magic == MAGIC;
     // the header is one JSON line; a megabyte is far more than any header
     let mut line = Vec::new();
     (&mut r)
@@ -534,12 +554,18 @@ fn open_log(
             header.cycle_s
         )));
     }
-    Ok((header, r, MAGIC.len() + line.len(), total))
+    Ok(Opened {
+        header,
+        r,
+        body_start: MAGIC.len() + line.len(),
+        total,
+        checksummed,
+    })
 }
 
 /// A session log's checked header alone (the records are not read).
 pub fn read_header(path: &Path) -> Result<Header, SessionError> {
-    Ok(open_log(path)?.0)
+    Ok(open_log(path)?.header)
 }
 
 /// How a read of a session log ended: the bytes after its last whole record, and why
@@ -599,12 +625,23 @@ impl<R: Read> Window<R> {
     }
 }
 
-/// The record at the start of `bytes`, if it is whole, of a known kind and decodes; with its
-/// size. `Err(true)`: a known kind cut short by the end of `bytes`.
-fn record_in(bytes: &[u8], sizes: &[Option<usize>; 4]) -> Result<(Record, usize), bool> {
+/// The record at the start of `bytes`, if it is whole, of a known kind, its checksum right
+/// (`checksummed`: `sizes` then count its bytes) and decodes; with its size. `Err(true)`: a
+/// known kind cut short by the end of `bytes`.
+fn record_in(
+    bytes: &[u8],
+    sizes: &[Option<usize>; 4],
+    checksummed: bool,
+) -> Result<(Record, usize), bool> {
     let tag = *bytes.first().ok_or(false)?;
     let size = sizes.get(tag as usize).copied().flatten().ok_or(false)?;
     let whole = bytes.get(..size).ok_or(true)?;
+    if checksummed {
+        let (fields, crc) = whole.split_at(size - CRC_BYTES);
+        if crc32fast::hash(fields).to_le_bytes() != crc {
+            return Err(false);
+        }
+    }
     let rec = decode(&mut Cursor { b: whole, at: 0 }).ok_or(false)?;
     Ok((rec, size))
 }
@@ -630,15 +667,24 @@ fn plausible_time(rec: &Record, bytes: &[u8]) -> Option<f64> {
 /// no daemon writes ([`plausible_time`]: a damaged kind byte makes one) is damage: the
 /// bytes up to the next place where [`RESYNC_RECORDS`] whole records in a row have times
 /// that go on from the last ones read are skipped and reported, and reading goes on there,
-/// so what follows the damage is not lost. (Damage inside a record's values, with its kind
-/// byte intact, is not seen: the records carry no checksum.)
+/// so what follows the damage is not lost. A record whose checksum is wrong is damage too;
+/// in a log of the first format, without checksums, damage inside a record's values that
+/// leaves its kind byte whole and its contents plausible is not seen.
 pub fn read_each(
     path: &Path,
     mut each: impl FnMut(&Record),
 ) -> Result<(Header, ReadEnd), SessionError> {
-    let (header, r, body_start, total) = open_log(path)?;
+    let Opened {
+        header,
+        r,
+        body_start,
+        total,
+        checksummed,
+    } = open_log(path)?;
     let (mut at, mut n) = (body_start, 0usize);
-    let sizes: [Option<usize>; 4] = std::array::from_fn(|tag| record_size(tag as u8));
+    let crc = if checksummed { CRC_BYTES } else { 0 };
+    let sizes: [Option<usize>; 4] =
+        std::array::from_fn(|tag| record_size(tag as u8).map(|n| n + crc));
     let max = sizes.iter().flatten().copied().max().unwrap_or(1);
     let mut w = Window {
         r,
@@ -665,7 +711,7 @@ pub fn read_each(
                 ),
             ))
         };
-        let why = match record_in(bytes, &sizes) {
+        let why = match record_in(bytes, &sizes, checksummed) {
             Ok((rec, size)) => match plausible_time(&rec, bytes) {
                 Some(t) => {
                     last[matches!(rec, Record::Markers(_)) as usize] = t;
@@ -682,7 +728,7 @@ pub fn read_each(
                 end.cut = cut("truncated");
                 return Ok((header, end));
             }
-            Err(false) if bytes.starts_with(MAGIC) => {
+            Err(false) if bytes.starts_with(MAGIC) || bytes.starts_with(MAGIC_V1) => {
                 // two logs joined (`cat a.log b.log`): say where the second begins
                 let why = format!(
                     "the start of another session log (two logs joined: `tail -c +{}` of this \
@@ -705,7 +751,7 @@ pub fn read_each(
             }
             let (mut off, mut times, mut whole) = (0usize, last, 0usize);
             while whole < RESYNC_RECORDS {
-                let Ok((rec, size)) = record_in(&ahead[off..], &sizes) else {
+                let Ok((rec, size)) = record_in(&ahead[off..], &sizes, checksummed) else {
                     break;
                 };
                 let k = matches!(rec, Record::Markers(_)) as usize;
