@@ -931,9 +931,9 @@ pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, Se
     let (rec, absent, out_of_place) = placer.finish();
     if absent > 0 || out_of_place > 0 {
         tracing::warn!(
-            "{}: {absent} frames missing from the log (dropped by its writer, or the Mocap \
-             was silent) are left empty; {out_of_place} frames out of place (a repeated or \
-             damaged exposure time) were left out",
+            "{}: {absent} frames missing from the log (lost to damage, dropped by its \
+             writer, or the Mocap was silent) are left empty; {out_of_place} frames out of \
+             place (a repeated or damaged exposure time) were left out",
             path.display()
         );
     }
