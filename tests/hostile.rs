@@ -301,6 +301,26 @@ mod logs {
         len(&one) - len(&none)
     }
 
+    /// `records`, written as the log `v2`, in the first format (`ROBCAPLOG1`): the same
+    /// header and records, without the 4-byte checksum after each.
+    fn first_format(v2: &[u8], records: &[Record]) -> Vec<u8> {
+        let (tick_size, frame_size) = (written_size(tick(0)), written_size(frame_at(0.0, 0.0)));
+        let size = |r: &Record| match r {
+            Record::Tick(_) => tick_size,
+            Record::Markers(_) => frame_size,
+        };
+        let body = v2.len() - records.iter().map(size).sum::<usize>();
+        assert!(v2.starts_with(b"ROBCAPLOG2\n"));
+        let mut v1 = b"ROBCAPLOG1\n".to_vec();
+        v1.extend_from_slice(&v2[11..body]);
+        let mut at = body;
+        for r in records {
+            v1.extend_from_slice(&v2[at..at + size(r) - 4]);
+            at += size(r);
+        }
+        v1
+    }
+
     /// Logs of the first format (`ROBCAPLOG1`) carry no checksum after each record: still
     /// read, and exported, as they were.
     #[test]
@@ -309,24 +329,8 @@ mod logs {
         let p = dir.path().join("s.log");
         let records = daemon_like(500);
         write(&p, &records);
-        let v2 = std::fs::read(&p).unwrap();
-        assert!(v2.starts_with(b"ROBCAPLOG2\n"));
-        let body = v2.iter().position(|b| *b == b'\n').unwrap() + 1;
-        let body = body + v2[body..].iter().position(|b| *b == b'\n').unwrap() + 1;
-        let (tick_size, frame_size) = (written_size(tick(0)), written_size(frame_at(0.0, 0.0)));
-        // the first format: the same records without their last 4 bytes
-        let mut v1 = b"ROBCAPLOG1\n".to_vec();
-        v1.extend_from_slice(&v2[11..body]);
-        let mut at = body;
-        for r in &records {
-            let n = match r {
-                Record::Tick(_) => tick_size,
-                Record::Markers(_) => frame_size,
-            };
-            v1.extend_from_slice(&v2[at..at + n - 4]);
-            at += n;
-        }
-        assert_eq!(at, v2.len());
+        let mut v1 = first_format(&std::fs::read(&p).unwrap(), &records);
+        let at = v1.len();
         let old = dir.path().join("v1.log");
         std::fs::write(&old, &v1).unwrap();
         let f = read(&old).unwrap();
@@ -432,13 +436,13 @@ mod logs {
     }
 
     /// Mutation fuzzing of the session-log reader and export on a log laid out as a daemon
-    /// writes one (ticks at 250 Hz, marker frames at 100 Hz between them): flipped bytes,
-    /// blocks of zeros or of garbage, cuts, repeated and deleted blocks, one or two at a
-    /// time, anywhere after the header. Neither may panic; every record before the first
-    /// changed byte is read as written; the export never fills more frames than the log
-    /// spans; and after one flipped byte or one block overwritten in place, every frame
-    /// whose record the damage does not touch is exported, in order, at most a frame from
-    /// its place.
+    /// writes one (ticks at 250 Hz, marker frames at 100 Hz between them), in either format:
+    /// flipped bytes, blocks of zeros or of garbage, cuts, repeated and deleted blocks, one
+    /// or two at a time, anywhere after the header. Neither may panic; every record before
+    /// the first changed byte is read as written; with checksums, every record read is one
+    /// written; the export never fills more frames than the log spans; and after one
+    /// flipped byte or one block overwritten in place, every frame whose record the damage
+    /// does not touch is exported, in order, at most a frame from its place.
     #[test]
     fn mutated_logs_lose_only_what_the_damage_covers() {
         use proptest::prelude::*;
@@ -456,42 +460,46 @@ mod logs {
         }
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("s.log");
-        let frame = |j: usize| frame_at(j as f64 * 0.01, j as f64);
         let records = daemon_like(300);
         write(&p, &records);
-        let whole = std::fs::read(&p).unwrap();
-        // each record's byte span, from the sizes of one-record logs
-        let (tick_size, frame_size) = (written_size(tick(0)), written_size(frame(0)));
-        let sizes: Vec<usize> = records
-            .iter()
-            .map(|r| match r {
-                Record::Tick(_) => tick_size,
-                Record::Markers(_) => frame_size,
-            })
-            .collect();
-        let body = whole.len() - sizes.iter().sum::<usize>();
-        let starts: Vec<usize> = sizes
-            .iter()
-            .scan(body, |at, n| {
-                *at += n;
-                Some(*at - n)
-            })
-            .collect();
-        let frames = records
-            .iter()
-            .zip(&starts)
-            .zip(&sizes)
-            .filter(|((r, _), _)| matches!(r, Record::Markers(_)))
-            .enumerate()
-            .map(|(j, ((_, at), n))| (j, *at, *at + n))
-            .collect::<Vec<_>>();
-        let ticks: Vec<usize> = records
-            .iter()
-            .zip(&starts)
-            .filter(|(r, _)| matches!(r, Record::Tick(_)))
-            .map(|(_, at)| *at)
-            .collect();
-        let n_body = whole.len() - body;
+        let v2 = std::fs::read(&p).unwrap();
+        // both formats: the bytes, the record section's start, and each record's byte span
+        // (from the sizes of one-record logs); each frame's span, each tick's start
+        let (tick_size, frame_size) = (written_size(tick(0)), written_size(frame_at(0.0, 0.0)));
+        let layout = |whole: Vec<u8>, checksum: usize| {
+            let sizes: Vec<usize> = records
+                .iter()
+                .map(|r| match r {
+                    Record::Tick(_) => tick_size,
+                    Record::Markers(_) => frame_size,
+                } - (4 - checksum))
+                .collect();
+            let body = whole.len() - sizes.iter().sum::<usize>();
+            let starts: Vec<usize> = sizes
+                .iter()
+                .scan(body, |at, n| {
+                    *at += n;
+                    Some(*at - n)
+                })
+                .collect();
+            let frames = records
+                .iter()
+                .zip(&starts)
+                .zip(&sizes)
+                .filter(|((r, _), _)| matches!(r, Record::Markers(_)))
+                .enumerate()
+                .map(|(j, ((_, at), n))| (j, *at, *at + n))
+                .collect::<Vec<_>>();
+            let ticks: Vec<usize> = records
+                .iter()
+                .zip(&starts)
+                .filter(|(r, _)| matches!(r, Record::Tick(_)))
+                .map(|(_, at)| *at)
+                .collect();
+            (whole, body, starts, sizes, frames, ticks)
+        };
+        let formats = [layout(first_format(&v2, &records), 0), layout(v2, 4)];
+        let n_body = formats[1].0.len() - formats[1].1;
         // each record by its kind and time (unique in this log)
         let key = |r: &Record| match r {
             Record::Tick(t) => (0u8, t.now_s.to_bits()),
@@ -529,130 +537,136 @@ mod logs {
             ..Config::default()
         });
         runner
-            .run(&proptest::collection::vec(m, 1..=2), |muts| {
-                let mut b = whole.clone();
-                // the first changed byte, and for one change in place, the bytes it covers
-                let mut first = usize::MAX;
-                let mut in_place = None;
-                for m in &muts {
-                    let len = b.len();
-                    let at = |i: usize| body + i % (len - body).max(1);
-                    let (from, to) = match m {
-                        M::Flip(_, _) | M::Time(..) if len == body => continue,
-                        M::Flip(i, v) => {
-                            let i = at(*i);
-                            b[i] ^= v;
-                            (i, i + 1)
-                        }
-                        M::Time(is_frame, j, k, v) => {
-                            // the time is the 8 bytes after the tag (wherever an earlier
-                            // change left them)
-                            let i = if *is_frame { frames[*j].1 } else { ticks[*j] } + 1 + k;
-                            let i = i.min(len - 1);
-                            b[i] ^= v;
-                            (i, i + 1)
-                        }
-                        M::Zero(i, n) => {
-                            let i = at(*i).min(len);
-                            let e = (i + n).min(len);
-                            b[i..e].fill(0);
-                            (i, e)
-                        }
-                        M::Garbage(i, g) => {
-                            let i = at(*i).min(len);
-                            let e = (i + g.len()).min(len);
-                            b[i..e].copy_from_slice(&g[..e - i]);
-                            (i, e)
-                        }
-                        M::Cut(i) => {
-                            let i = at(*i).min(len);
-                            b.truncate(i);
-                            (i, usize::MAX)
-                        }
-                        M::Repeat(i, n) => {
-                            let i = at(*i).min(len);
-                            let e = (i + n).min(len);
-                            let copy = b[i..e].to_vec();
-                            b.splice(e..e, copy);
-                            (e, usize::MAX)
-                        }
-                        M::Delete(i, n) => {
-                            let i = at(*i).min(len);
-                            let e = (i + n).min(len);
-                            b.drain(i..e);
-                            (i, usize::MAX)
-                        }
-                    };
-                    first = first.min(from);
-                    in_place = (muts.len() == 1 && to != usize::MAX).then_some((from, to));
-                }
-                std::fs::write(&p, &b).unwrap();
-                let f = read(&p).map_err(|e| TestCaseError::fail(format!("{e}")))?;
-                let before = starts
-                    .iter()
-                    .zip(&sizes)
-                    .take_while(|(a, n)| *a + *n <= first);
-                for (k, _) in before.enumerate() {
-                    prop_assert_eq!(f.records.get(k), Some(&records[k]), "record {}", k);
-                }
-                // the checksums: every record read is one written, in the order written
-                // (but for a repeated block, read twice)
-                let repeated = muts.iter().any(|m| matches!(m, M::Repeat(..)));
-                let mut next = 0usize;
-                for r in &f.records {
-                    let k = index.get(&key(r)).copied();
-                    prop_assert!(
-                        k.is_some_and(|k| records[k] == *r && (repeated || k >= next)),
-                        "a record read that was not written there: {:?}",
-                        key(r)
-                    );
-                    next = k.unwrap() + 1;
-                }
-                let r = match robcap::ipc::session::to_recording(&p) {
-                    Ok(r) => r,
-                    Err(e) => {
-                        prop_assert!(format!("{e}").contains("no marker frame"), "{e}");
-                        return Ok(());
+            .run(
+                &(any::<bool>(), proptest::collection::vec(m, 1..=2)),
+                |(checksummed, muts)| {
+                    let (whole, body, starts, sizes, frames, ticks) =
+                        &formats[checksummed as usize];
+                    let (body, frames) = (*body, frames);
+                    let mut b = whole.clone();
+                    // the first changed byte, and for one change in place, the bytes it covers
+                    let mut first = usize::MAX;
+                    let mut in_place = None;
+                    for m in &muts {
+                        let len = b.len();
+                        let at = |i: usize| body + i % (len - body).max(1);
+                        let (from, to) = match m {
+                            M::Flip(_, _) | M::Time(..) if len == body => continue,
+                            M::Flip(i, v) => {
+                                let i = at(*i);
+                                b[i] ^= v;
+                                (i, i + 1)
+                            }
+                            M::Time(is_frame, j, k, v) => {
+                                // the time is the 8 bytes after the tag (wherever an earlier
+                                // change left them)
+                                let i = if *is_frame { frames[*j].1 } else { ticks[*j] } + 1 + k;
+                                let i = i.min(len - 1);
+                                b[i] ^= v;
+                                (i, i + 1)
+                            }
+                            M::Zero(i, n) => {
+                                let i = at(*i).min(len);
+                                let e = (i + n).min(len);
+                                b[i..e].fill(0);
+                                (i, e)
+                            }
+                            M::Garbage(i, g) => {
+                                let i = at(*i).min(len);
+                                let e = (i + g.len()).min(len);
+                                b[i..e].copy_from_slice(&g[..e - i]);
+                                (i, e)
+                            }
+                            M::Cut(i) => {
+                                let i = at(*i).min(len);
+                                b.truncate(i);
+                                (i, usize::MAX)
+                            }
+                            M::Repeat(i, n) => {
+                                let i = at(*i).min(len);
+                                let e = (i + n).min(len);
+                                let copy = b[i..e].to_vec();
+                                b.splice(e..e, copy);
+                                (e, usize::MAX)
+                            }
+                            M::Delete(i, n) => {
+                                let i = at(*i).min(len);
+                                let e = (i + n).min(len);
+                                b.drain(i..e);
+                                (i, usize::MAX)
+                            }
+                        };
+                        first = first.min(from);
+                        in_place = (muts.len() == 1 && to != usize::MAX).then_some((from, to));
                     }
-                };
-                // the log's ticks span 1.2 s: 120 frames, and up to 1 s before its first
-                // tick and 0.1 s after its last (100 and 10)
-                prop_assert!(
-                    r.n_frames() <= frames.len() + 111,
-                    "{} frames",
-                    r.n_frames()
-                );
-                let Some((from, to)) = in_place else {
-                    return Ok(());
-                };
-                let x: Vec<Option<f64>> = (0..r.n_frames())
-                    .map(|f| r.position(f, 0).map(|p| p.x))
-                    .collect();
-                // where each untouched frame is exported: all a whole number of frames from
-                // where they were (the same number: one less if the first frames are lost),
-                // give or take one after the damage
-                let untouched = frames.iter().filter(|(_, a, e)| *e <= from || *a >= to);
-                let mut shift = None::<i64>;
-                let mut next = 0usize;
-                for (j, _, _) in untouched {
-                    let found = x[next..].iter().position(|v| *v == Some(*j as f64));
-                    let Some(k) = found.map(|k| k + next) else {
-                        return Err(TestCaseError::fail(format!(
-                            "frame {j} (untouched) is not exported after index {next}"
-                        )));
+                    std::fs::write(&p, &b).unwrap();
+                    let f = read(&p).map_err(|e| TestCaseError::fail(format!("{e}")))?;
+                    let before = starts
+                        .iter()
+                        .zip(sizes.iter())
+                        .take_while(|(a, n)| *a + *n <= first);
+                    for (k, _) in before.enumerate() {
+                        prop_assert_eq!(f.records.get(k), Some(&records[k]), "record {}", k);
+                    }
+                    // the checksums: every record read is one written, in the order written
+                    // (but for a repeated block, read twice)
+                    let repeated = muts.iter().any(|m| matches!(m, M::Repeat(..)));
+                    let mut next = 0usize;
+                    for r in f.records.iter().filter(|_| checksummed) {
+                        let k = index.get(&key(r)).copied();
+                        prop_assert!(
+                            k.is_some_and(|k| records[k] == *r && (repeated || k >= next)),
+                            "a record read that was not written there: {:?}",
+                            key(r)
+                        );
+                        next = k.unwrap() + 1;
+                    }
+                    let r = match robcap::ipc::session::to_recording(&p) {
+                        Ok(r) => r,
+                        Err(e) => {
+                            prop_assert!(format!("{e}").contains("no marker frame"), "{e}");
+                            return Ok(());
+                        }
                     };
-                    let shift = *shift.get_or_insert(k as i64 - *j as i64);
+                    // the log's ticks span 1.2 s: 120 frames, and up to 1 s before its first
+                    // tick and 0.1 s after its last (100 and 10)
                     prop_assert!(
-                        (k as i64 - *j as i64 - shift).abs() <= 1,
-                        "frame {} exported at {} (the first untouched frames {} from theirs)",
-                        j,
-                        k,
-                        shift
+                        r.n_frames() <= frames.len() + 111,
+                        "{} frames",
+                        r.n_frames()
                     );
-                    next = k + 1;
-                }
-                Ok(())
-            })
+                    let Some((from, to)) = in_place else {
+                        return Ok(());
+                    };
+                    let x: Vec<Option<f64>> = (0..r.n_frames())
+                        .map(|f| r.position(f, 0).map(|p| p.x))
+                        .collect();
+                    // where each untouched frame is exported: all a whole number of frames from
+                    // where they were (the same number: one less if the first frames are lost),
+                    // give or take one after the damage
+                    let untouched = frames.iter().filter(|(_, a, e)| *e <= from || *a >= to);
+                    let mut shift = None::<i64>;
+                    let mut next = 0usize;
+                    for (j, _, _) in untouched {
+                        let found = x[next..].iter().position(|v| *v == Some(*j as f64));
+                        let Some(k) = found.map(|k| k + next) else {
+                            return Err(TestCaseError::fail(format!(
+                                "frame {j} (untouched) is not exported after index {next}"
+                            )));
+                        };
+                        let shift = *shift.get_or_insert(k as i64 - *j as i64);
+                        prop_assert!(
+                            (k as i64 - *j as i64 - shift).abs() <= 1,
+                            "frame {} exported at {} (the first untouched frames {} from theirs)",
+                            j,
+                            k,
+                            shift
+                        );
+                        next = k + 1;
+                    }
+                    Ok(())
+                },
+            )
             .unwrap();
     }
 

@@ -919,7 +919,6 @@ pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, Se
         first: None,
         last: None,
         pending: None,
-        doubt: None,
         absent: 0,
         out_of_place: 0,
     };
@@ -955,9 +954,10 @@ pub fn to_recording(path: &Path) -> Result<crate::core::recording::Recording, Se
 /// on from them: a damaged exposure time that jumped ahead is followed by frames earlier than
 /// it, and placed it would leave out every one of them up to its time. A frame earlier than
 /// the one waiting but not than the last placed means the waiting one jumped ahead; one
-/// earlier than the last placed is the damaged one itself. Of two first frames out of order,
-/// the frame after them tells which is damaged (`doubt` holds the first meanwhile); a first
-/// frame further before the next than the log is long is damaged.
+/// earlier than the last placed is the damaged one itself. A first frame the next does not
+/// go on from, or further before it than the log is long, is left out. (Checksums make a
+/// damaged time rare: this is for logs of the first format, and for times that are wrong
+/// although written so.)
 struct Placer {
     rate_hz: f64,
     /// The first and last tick times, as two ticks in a row agree on them.
@@ -968,7 +968,6 @@ struct Placer {
     first: Option<f64>,
     last: Option<f64>,
     pending: Option<MarkersLog>,
-    doubt: Option<MarkersLog>,
     absent: usize,
     out_of_place: usize,
 }
@@ -989,43 +988,19 @@ impl Placer {
             .ticks
             .map_or(MAX_GAP_S, |(a, b)| b - a + PAST_S + FUTURE_S);
         if let Some(p) = self.pending.take() {
-            if t == p.exposure_s {
-                // a repeat: the first one read stays, and waits on
+            let goes_on = t > p.exposure_s
+                // a first frame further before the next than the log is long is damaged
+                && (self.last.is_some() || t - p.exposure_s <= max_gap);
+            if goes_on {
+                self.place(&p);
+            } else if t == p.exposure_s || self.last.is_some_and(|l| t <= l) {
+                // a repeat, or earlier than the last placed (this one is damaged): the
+                // waiting frame waits on
                 self.pending = Some(p);
                 self.out_of_place += 1;
-                return;
-            } else if t > p.exposure_s {
-                // a first frame further before this one than the log is long was damaged
-                let first_ok = |f: &MarkersLog| self.last.is_some() || t - f.exposure_s <= max_gap;
-                match self.doubt.take() {
-                    Some(d) if t > d.exposure_s && first_ok(&d) => {
-                        // the first frame and this one agree: the second was damaged
-                        self.out_of_place += 1;
-                        self.place(&d);
-                    }
-                    Some(_) if first_ok(&p) => {
-                        // the first frame was damaged
-                        self.out_of_place += 1;
-                        self.place(&p);
-                    }
-                    Some(_) => self.out_of_place += 2,
-                    None if first_ok(&p) => self.place(&p),
-                    None => self.out_of_place += 1,
-                }
-            } else if self.last.is_some_and(|l| t <= l) {
-                // earlier than the last placed: this one is damaged, the waiting one waits on
-                self.pending = Some(p);
-                self.out_of_place += 1;
-                return;
-            } else if self.last.is_none() {
-                // two first frames out of order: the next one tells which is damaged
-                if self.doubt.replace(p).is_some() {
-                    self.out_of_place += 1;
-                }
-                self.pending = Some(*m);
                 return;
             } else {
-                // the waiting frame jumped ahead
+                // the waiting frame jumped ahead (or, the first, is out of line with the next)
                 self.out_of_place += 1;
             }
         }
@@ -1062,10 +1037,6 @@ impl Placer {
 
     /// The recording, the frames left empty between those placed, and those left out.
     fn finish(mut self) -> (crate::core::recording::Recording, usize, usize) {
-        if self.doubt.take().is_some() {
-            // two frames out of order and nothing after them: the later one read is kept
-            self.out_of_place += 1;
-        }
         if let Some(p) = self.pending.take() {
             self.place(&p);
         }
