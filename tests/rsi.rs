@@ -208,8 +208,21 @@ fn the_demo_over_rsi_follows_without_jumps() {
     assert!(text.contains("RSI reply time (with set-point)"), "{text}");
     smooth(&demo.json("sim_rsi_summary.json"));
     common::followed_for(&demo.json("daemon_summary.json"), 4.0);
-    let r = demo.json("rsi_driver_summary.json");
+    no_jump_answered(&demo.json("rsi_driver_summary.json"));
+}
+
+/// The driver never held a set-point for being a jump from the last AK sent: the daemon
+/// plans on from the set-point each joint state names. Holds for a reply the controller may
+/// have dropped come only after one: a reply sent late or one the controller's `Delay`
+/// counted (how many there are is this machine's timing; CI once saw 4 late replies and a
+/// doubt hold in the demo, counted as a jump before they were told apart).
+fn no_jump_answered(r: &serde_json::Value) {
     assert_eq!(r["holds_jump"], 0, "{r}");
+    let n = |k: &str| r[k].as_u64().unwrap_or_else(|| panic!("{k}: {r}"));
+    assert!(
+        n("holds_doubt") <= n("late_replies") + n("controller_delay_max"),
+        "{r}"
+    );
 }
 
 /// Replies made late on purpose: the driver's deadline at its shortest (0.1 ms) and a daemon
@@ -240,8 +253,7 @@ fn late_replies_are_held_without_jumps_or_a_tracking_stop() {
         d.sequence - start.sequence
     );
     end(&mut cell);
-    let r = cell.summary("driver.json");
-    assert_eq!(r["holds_jump"], 0, "{r}");
+    no_jump_answered(&cell.summary("driver.json"));
 }
 
 /// The driver killed while following and started again, the KRL program still running: the

@@ -198,8 +198,8 @@ impl DemoReport {
             }
             [d, c, ..] => {
                 s += &format!(
-                    "RSI packets answered              {} ({} held: {} without a set-point in time, {} jumps, {} outside the window)\n",
-                    d["replies"], d["holds"], d["holds_no_setpoint"], d["holds_jump"], d["holds_window"]
+                    "RSI packets answered              {} ({} held: {} without a set-point in time, {} after a late reply, {} jumps, {} outside the window)\n",
+                    d["replies"], d["holds"], d["holds_no_setpoint"], d["holds_doubt"], d["holds_jump"], d["holds_window"]
                 );
                 s += &format!(
                     "RSI reply time (with set-point)   {}\n",

@@ -196,7 +196,8 @@ pub struct DriverStatus {
     pub schema: u32,
     /// This cycle's reply: 0 the daemon's set-point, 1 held (no set-point in time), 2 held
     /// (a jump beyond one cycle at the speed limit, or a non-finite value), 3 held (outside
-    /// the AXISCORR window).
+    /// the AXISCORR window), 4 held (a reply went out late and the controller may have
+    /// dropped it: the set-point is more than a cycle from the AK before it).
     pub hold: u32,
     /// Packets answered since start.
     pub sequence: u64,

@@ -151,7 +151,12 @@ fn log_events(rx: Receiver<Event>) {
             ),
             Event::Holding(Hold::Jump { axis }) => tracing::warn!(
                 axis = axis + 1,
-                "holding: the daemon's set-point moved A{} further than one cycle at its speed limit from where the arm may be commanded (the last AK sent, or one before a reply the controller may have dropped)",
+                "holding: the daemon's set-point moved A{} further than one cycle at its speed limit from the last AK sent",
+                axis + 1
+            ),
+            Event::Holding(Hold::Doubt { axis }) => tracing::warn!(
+                axis = axis + 1,
+                "holding: a reply went out late and the controller may have dropped it; the daemon's set-point is more than one cycle at its speed limit on A{} from the AK before it",
                 axis + 1
             ),
             Event::Holding(Hold::Window { axis }) => tracing::warn!(
@@ -293,6 +298,7 @@ pub fn run_driver(
                             Some(Hold::NoSetPoint) => 1,
                             Some(Hold::Jump { .. } | Hold::NonFinite) => 2,
                             Some(Hold::Window { .. }) => 3,
+                            Some(Hold::Doubt { .. }) => 4,
                         },
                         sequence: c.replies,
                         stamp_ns: sent,

@@ -19,9 +19,15 @@ pub enum Hold {
     /// paused or restarted daemon, a late tick).
     NoSetPoint,
     /// The set-point moved further than one cycle at the joint's speed limit allows from
-    /// the last commanded position, or (absolute mode) from any position the arm may still
-    /// hold because a reply since the last one the controller surely took may have been lost.
+    /// the last commanded position: the daemon's answer is a jump.
     Jump { axis: usize },
+    /// Absolute mode: the set-point is within a cycle of the last commanded position but
+    /// not of an earlier one the arm may still hold, because a reply since the last one the
+    /// controller surely took may have been dropped (sent late, or its next packet counts
+    /// a late one more). The daemon plans on from the last commanded position and cannot
+    /// know; holding there is within a cycle of both. How often this happens is the
+    /// machine's timing (late replies), not the daemon's answers.
+    Doubt { axis: usize },
     /// The set-point lies outside the AXISCORR window from the start angles.
     Window { axis: usize },
     /// A non-finite value.
@@ -57,6 +63,8 @@ pub struct Counts {
     pub holds: u64,
     pub holds_no_setpoint: u64,
     pub holds_jump: u64,
+    /// Holds for a reply the controller may have dropped ([`Hold::Doubt`]).
+    pub holds_doubt: u64,
     pub holds_window: u64,
     /// Replies sent later than one cycle after their packet: late for the controller.
     pub late_replies: u64,
@@ -345,16 +353,15 @@ impl RsiDriver {
                 return Err(Hold::NonFinite);
             }
             let step = self.step_deg[i] * (1.0 + 1e-6) + 1e-9;
-            let far = match self.cfg.correction {
-                // the arm may hold any commanded angle not yet surely taken
-                Correction::Absolute => {
-                    deg - self.possible_lo[i] > step || self.possible_hi[i] - deg > step
-                }
-                // each AK is the step itself: one lost is motion lost, never a jump
-                Correction::Relative => (deg - self.commanded_deg[i]).abs() > step,
-            };
-            if far {
+            if (deg - self.commanded_deg[i]).abs() > step {
                 return Err(Hold::Jump { axis: i });
+            }
+            // the arm may hold any commanded angle not yet surely taken (in the relative
+            // mode each AK is the step itself: one lost is motion lost, never a jump)
+            if self.cfg.correction == Correction::Absolute
+                && (deg - self.possible_lo[i] > step || self.possible_hi[i] - deg > step)
+            {
+                return Err(Hold::Doubt { axis: i });
             }
             if (deg - start[i]).abs() > self.cfg.ak_limit_deg[i] {
                 return Err(Hold::Window { axis: i });
@@ -396,6 +403,7 @@ impl RsiDriver {
                 match h {
                     Hold::NoSetPoint => self.counts.holds_no_setpoint += 1,
                     Hold::Jump { .. } | Hold::NonFinite => self.counts.holds_jump += 1,
+                    Hold::Doubt { .. } => self.counts.holds_doubt += 1,
                     Hold::Window { .. } => self.counts.holds_window += 1,
                 }
                 let changed = self.holding.map(|h| std::mem::discriminant(&h))
@@ -732,7 +740,7 @@ mod tests {
             // step 3 is one cycle from step 2 but two from step 1, where the arm may be
             let a = cycle(&mut d, 4, delay, 3.0, 0.1);
             assert!(close(a, a1(2.0)), "{late_by}: held at step 2, sent {a}");
-            assert_eq!(d.holding(), Some(Hold::Jump { axis: 0 }), "{late_by}");
+            assert_eq!(d.holding(), Some(Hold::Doubt { axis: 0 }), "{late_by}");
             // that hold went out in time and was taken: the arm is at step 2 again
             assert!(
                 close(cycle(&mut d, 5, delay, 3.0, 0.1), a1(3.0)),
