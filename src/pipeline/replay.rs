@@ -397,6 +397,34 @@ fn runs<'a>(
     v
 }
 
+/// One line per run (oracle, standing still, following), of the points `point` gives for
+/// its ticks, with its legend entry.
+fn draw_runs<DB: plotters::prelude::DrawingBackend>(
+    chart: &mut plotters::prelude::ChartContext<
+        '_,
+        DB,
+        plotters::prelude::Cartesian2d<
+            plotters::coord::types::RangedCoordf64,
+            plotters::coord::types::RangedCoordf64,
+        >,
+    >,
+    still: &LoopResult,
+    follow: &LoopResult,
+    oracle: Option<&LoopResult>,
+    point: impl Fn(&crate::sim::closed_loop::TickRecord) -> Option<(f64, f64)>,
+) -> Result<(), String> {
+    use plotters::prelude::*;
+    for (r, colour, label) in runs(still, follow, oracle) {
+        let pts: Vec<(f64, f64)> = r.records.iter().filter_map(&point).collect();
+        chart
+            .draw_series(LineSeries::new(pts, colour))
+            .map_err(|e| e.to_string())?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
+    }
+    Ok(())
+}
+
 fn plots_inner(
     dir: &Path,
     rig: &Rig,
@@ -453,18 +481,9 @@ fn plots_inner(
                 .label(label)
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
         }
-        for (r, colour, label) in runs(still, follow, oracle) {
-            let pts: Vec<(f64, f64)> = r
-                .records
-                .iter()
-                .filter_map(|x| x.marker_c.map(|p| (p.x, p.z)))
-                .collect();
-            chart
-                .draw_series(LineSeries::new(pts, colour))
-                .map_err(e)?
-                .label(label)
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
-        }
+        draw_runs(&mut chart, still, follow, oracle, |x| {
+            x.marker_c.map(|p| (p.x, p.z))
+        })?;
         super::plots::legend(&mut chart)?;
         root.present().map_err(e)?;
     }
@@ -505,18 +524,9 @@ fn plots_inner(
             .y_desc("centring error (mm)")
             .draw()
             .map_err(e)?;
-        for (r, colour, label) in runs(still, follow, oracle) {
-            let pts: Vec<(f64, f64)> = r
-                .records
-                .iter()
-                .filter_map(|x| x.centring_error_m.map(|v| (x.t, v * 1e3)))
-                .collect();
-            chart
-                .draw_series(LineSeries::new(pts, colour))
-                .map_err(e)?
-                .label(label)
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour));
-        }
+        draw_runs(&mut chart, still, follow, oracle, |x| {
+            x.centring_error_m.map(|v| (x.t, v * 1e3))
+        })?;
         super::plots::legend(&mut chart)?;
         root.present().map_err(e)?;
     }
