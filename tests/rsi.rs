@@ -296,6 +296,62 @@ fn a_driver_restarted_inside_a_running_session_answers_nothing_and_says_why() {
     cell.wait("daemon", Duration::from_secs(30));
 }
 
+/// The relative mode: a driver killed while following and started again rejoins the
+/// running session (each AK is a step, no start angles needed). RSI held the arm where the
+/// last reply left it; the daemon's plan ran on through the silence. The new driver has
+/// passed none of the daemon's set-points on and says so (0), and the daemon plans on from
+/// its standing arm: the new driver holds nothing as a jump (before, it held every set-point
+/// of the plan run ahead as one: 387 cycles in a run here), no AK jumps, and the daemon
+/// follows on. (`sans_io`'s `a_driver_restarted_while_following_…` has the stale-state
+/// stop under way instead.)
+#[test]
+fn a_relative_mode_driver_restarted_while_following_rejoins_without_a_jump() {
+    let mut cell = Cell::new("relative", 0);
+    let text = std::fs::read_to_string(&cell.rsi).unwrap();
+    let absolute = "correction = \"absolute\"";
+    assert!(text.contains(absolute));
+    std::fs::write(
+        &cell.rsi,
+        text.replace(absolute, "correction = \"relative\""),
+    )
+    .unwrap();
+    // robot timeouts (RSI's, the daemon's) long enough for the restart: the daemon follows
+    // on through it, its plan in motion when the new driver comes. The arm with a servo lag
+    // of 1 ms stands as soon as RSI holds it; with the default 30 ms it settles on for some
+    // cycles after the new driver's first packet, and the new driver holds the set-points
+    // planned on meanwhile as jumps (12 to 14 cycles in three runs here; 383 before the
+    // daemon planned on from the new driver's arm).
+    let follow = cell.path("follow.toml");
+    std::fs::write(&follow, "robot_timeout_s = 1.0\n").unwrap();
+    cell.driver();
+    cell.controller(&["--timeout", "1000", "--servo-lag-ms", "1"]);
+    let (p, summary) = (cell.prefix.clone(), cell.path("daemon.json"));
+    let args = [
+        "daemon",
+        "--services",
+        &p,
+        "--busy-poll",
+        "--enable",
+        "--follow",
+        &follow,
+        "--summary",
+        &summary,
+    ];
+    cell.spawn("daemon", &args);
+    cell.mocap();
+    status(&cell, "following", |s| s.state == 1);
+    replies_with_setpoints(&cell, 150);
+    cell.signal("driver", libc::SIGKILL);
+    cell.wait("driver", Duration::from_secs(5));
+    cell.driver();
+    replies_with_setpoints(&cell, 200);
+    let s = status(&cell, "a status", |_| true);
+    end(&mut cell);
+    let r = cell.summary("driver.json");
+    no_jump_answered(&r);
+    assert_eq!((s.state, s.stop_reason), (1, 0), "still following: {s:?}");
+}
+
 /// The daemon killed mid-run: the driver holds (no jump, the controller never stops);
 /// restarted without --enable it sends the standing arm, and follows again only after the
 /// operator's enable, from where the arm stands.

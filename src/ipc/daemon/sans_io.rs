@@ -172,6 +172,8 @@ pub struct Daemon {
     applied: Option<(u32, SetPoint)>,
     /// Joint states in a row that named a hold.
     held_run: u32,
+    /// A joint state named one of the daemon's set-points (see `joint_state`: a new driver).
+    driver_named: bool,
     /// From the newest joint state, for the next tick: the driver held the arm there.
     held: Option<SetPoint>,
     held_ticks: u64,
@@ -281,6 +283,7 @@ impl Daemon {
             answer: None,
             applied: None,
             held_run: 0,
+            driver_named: false,
             held: None,
             held_ticks: 0,
             globals: [empty_globals; MAX_MARKERS],
@@ -402,7 +405,30 @@ impl Daemon {
             q: m.positions_rad,
             qd: m.velocities_rad_s,
         });
-        self.held = self.held_by(m.applied_setpoint);
+        // A state naming none of the daemon's set-points after states that named one: a new
+        // driver (one restarted; the relative RSI mode rejoins a running session) that has
+        // passed nothing on yet, its arm stopped where the old one left it. A plan still in
+        // motion (a stale-state stop under way, or following after a short gap) would go on
+        // from the old driver's last set-point and its own cycles since, several cycles'
+        // travel from the arm. While the arm stands the plan goes on from it, at rest, until
+        // the new driver names a set-point it passed on (its first replies may be held, for
+        // no set-point in time). (`held_by` never holds on a 0.)
+        let code = m.applied_setpoint;
+        let standing = m
+            .velocities_rad_s
+            .iter()
+            .all(|v| v.abs() < crate::control::STANDING_RAD_S);
+        self.held = if code == 0 && self.driver_named && standing {
+            (self.applied, self.held_run) = (None, 0);
+            Some(SetPoint {
+                q: m.positions_rad,
+                qd: [0.0; JOINTS],
+                qdd: [0.0; JOINTS],
+            })
+        } else {
+            self.held_by(code)
+        };
+        self.driver_named |= code != 0;
         if self.clock != Clock::Robot {
             return;
         }
@@ -1409,6 +1435,87 @@ mod tests {
             .notices()
             .iter()
             .any(|n| matches!(n, Notice::FastJointStates { .. })));
+    }
+
+    /// A driver killed while following and another started in its place (the relative RSI
+    /// mode can rejoin a running session): the robot stopped the arm where the last set-point
+    /// passed on left it, the daemon's timer went on through the silence and began the
+    /// stale-state stop from its own plan, and the new driver has passed none of the daemon's
+    /// set-points on (`applied_setpoint` 0). Every set-point answering it is within one cycle
+    /// at the speed limit of the standing arm, and the stop ends at rest where the arm is.
+    #[test]
+    fn a_driver_restarted_while_following_gets_no_jump_from_the_stop_under_way() {
+        // 30 cycles: past the robot timeout, the stop under way; 5: following goes on
+        for silent in [30, 5] {
+            driver_restarted_after(silent);
+        }
+    }
+
+    fn driver_restarted_after(silent: u64) {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        let mut arm = rig.start_q;
+        let offset = [2.0, 0.0, 0.5];
+        // the old driver, telling what it passed on, for 0.6 s (at 0.2 s the plan is still
+        // too slow for 5 cycles of silence to make a jump)
+        let (mut t, mut passed, mut moving) = (T0, 0, false);
+        for seq in 1..=150 {
+            d.joint_state(&js(seq, t, arm).applied(passed), t);
+            if (t / MS) % 10 < 4 {
+                d.marker_frame(&frame(&rig, t - 2 * MS, offset), t);
+            }
+            let sp = d.tick(t).unwrap();
+            (arm, passed) = (sp.positions_rad, sp.sequence);
+            moving = sp.velocities_rad_s.iter().any(|v| v.abs() > 0.05);
+            d.finish(t + 50_000);
+            t += 4 * MS;
+        }
+        assert!(moving, "following the subject when the driver dies");
+        // the old driver dies: silence, the daemon's timer ticking
+        let end = t + silent * 4 * MS;
+        while t < end {
+            if d.due(t) {
+                d.tick(t);
+                d.finish(t + 50_000);
+            }
+            t += MS;
+        }
+        let (mut seq, mut passed) = (0u64, 0u64);
+        let mut standing_at_rest = 0;
+        for k in 0..300 {
+            seq += 1;
+            d.joint_state(&js(seq, t, arm).applied(passed), t);
+            let sp = d.tick(t).expect("a set-point answers the new driver");
+            assert_eq!(sp.joint_stamp_ns, t);
+            for i in 0..JOINTS {
+                let step = rig.chain.joints[i].limits.vel_rad_s * rig.cycle_s;
+                let moved = (sp.positions_rad[i] - arm[i]).abs() / step;
+                assert!(
+                    moved <= 1.0 + 1e-9,
+                    "silent {silent}, cycle {k}, joint {i}: {moved} cycles at the speed limit"
+                );
+            }
+            if k >= 7 {
+                // its first answers come too late for it (a new process's first cycles)
+                arm = sp.positions_rad;
+                passed = sp.sequence;
+            }
+            if sp.velocities_rad_s.iter().all(|v| *v == 0.0) {
+                standing_at_rest += 1;
+            }
+            if (t / MS) % 10 < 4 {
+                d.marker_frame(&frame(&rig, t - 2 * MS, offset), t);
+            }
+            d.finish(t + 50_000);
+            t += 4 * MS;
+        }
+        let s = d.finish(t);
+        if silent > 12 {
+            // the stale-state stop ends at rest, faulted, where the arm stands
+            assert!(standing_at_rest > 200, "{standing_at_rest}");
+            assert_eq!((s.state, s.stop_reason), (4, 2), "{s:?}");
+        } else {
+            assert_eq!((s.state, s.stop_reason), (1, 0), "still following: {s:?}");
+        }
     }
 
     /// What the model driver below does in one cycle: pass the daemon's answer on to the
