@@ -188,11 +188,16 @@ fn a_daemon_tick_allocates_nothing() {
     let ms = 1_000_000u64;
     // the driver names the set-point it passed on: each one, but for a hold while following
     // (it goes on naming one) and across the silence (the daemon's timer ticks on, and the
-    // state after it names the last set-point that answered one)
+    // state after it names the last set-point that answered one), and a new driver that
+    // has passed none on
     let mut passed = 0u64;
     let mut tick = |k: u64, q: &mut [f64; 6]| -> u32 {
         let t = t0 + k * 4 * ms;
         let silent = (2000..2100).contains(&k);
+        if k == 2300 {
+            // a new driver: it has passed nothing on, and its arm stands
+            passed = 0;
+        }
         if !silent {
             let js = JointState::new(k, t, *q, [0.0; 6]).applied(passed);
             d.joint_state(&js, t);
@@ -250,8 +255,8 @@ fn a_daemon_tick_allocates_nothing() {
     assert_eq!(n, 0, "{n} allocations in 2490 daemon ticks ({states:?})");
     let held = d.summary().driver_held_ticks;
     assert_eq!(
-        held, 9,
-        "the hold while following, and the state after the silence"
+        held, 10,
+        "the hold while following, the state after the silence and a new driver's first"
     );
     assert!(
         states[1] > 0 && states[2] > 0 && states[3] > 0,
