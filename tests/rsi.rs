@@ -105,6 +105,23 @@ impl Cell {
         }
         self.spawn("daemon", &args);
     }
+    /// The daemon, busy-polling and enabled, with `follow` settings and its summary in
+    /// `daemon.json`.
+    fn daemon_following_with(&mut self, follow: &str) {
+        let (p, summary) = (self.prefix.clone(), self.path("daemon.json"));
+        let args = [
+            "daemon",
+            "--services",
+            &p,
+            "--busy-poll",
+            "--enable",
+            "--follow",
+            follow,
+            "--summary",
+            &summary,
+        ];
+        self.spawn("daemon", &args);
+    }
     fn mocap(&mut self) {
         let p = self.prefix.clone();
         self.spawn(
@@ -325,19 +342,7 @@ fn a_relative_mode_driver_restarted_while_following_rejoins_without_a_jump() {
     std::fs::write(&follow, "robot_timeout_s = 1.0\n").unwrap();
     cell.driver();
     cell.controller(&["--timeout", "1000", "--servo-lag-ms", "1"]);
-    let (p, summary) = (cell.prefix.clone(), cell.path("daemon.json"));
-    let args = [
-        "daemon",
-        "--services",
-        &p,
-        "--busy-poll",
-        "--enable",
-        "--follow",
-        &follow,
-        "--summary",
-        &summary,
-    ];
-    cell.spawn("daemon", &args);
+    cell.daemon_following_with(&follow);
     cell.mocap();
     status(&cell, "following", |s| s.state == 1);
     replies_with_setpoints(&cell, 150);
@@ -440,20 +445,7 @@ fn a_driver_paused_shorter_than_the_robot_timeout_is_followed_on() {
     std::fs::write(&follow, "robot_timeout_s = 0.3\n").unwrap();
     cell.driver();
     cell.controller(&["--timeout", "250"]);
-    let p = cell.prefix.clone();
-    let summary = cell.path("daemon.json");
-    let args = [
-        "daemon",
-        "--services",
-        &p,
-        "--busy-poll",
-        "--enable",
-        "--follow",
-        &follow,
-        "--summary",
-        &summary,
-    ];
-    cell.spawn("daemon", &args);
+    cell.daemon_following_with(&follow);
     cell.mocap();
     status(&cell, "following", |s| s.state == 1);
     for _ in 0..6 {

@@ -1437,6 +1437,20 @@ mod tests {
             .any(|n| matches!(n, Notice::FastJointStates { .. })));
     }
 
+    /// `cycles` robot cycles without a joint state from `t`, the daemon's timer ticking as
+    /// it is due (checked every millisecond); the time after.
+    fn silence(d: &mut Daemon, mut t: u64, cycles: u64) -> u64 {
+        let end = t + cycles * 4 * MS;
+        while t < end {
+            if d.due(t) {
+                d.tick(t);
+                d.finish(t + 50_000);
+            }
+            t += MS;
+        }
+        t
+    }
+
     /// A driver killed while following and another started in its place (the relative RSI
     /// mode can rejoin a running session): the robot stopped the arm where the last set-point
     /// passed on left it, the daemon's timer went on through the silence and began the
@@ -1471,14 +1485,7 @@ mod tests {
         }
         assert!(moving, "following the subject when the driver dies");
         // the old driver dies: silence, the daemon's timer ticking
-        let end = t + silent * 4 * MS;
-        while t < end {
-            if d.due(t) {
-                d.tick(t);
-                d.finish(t + 50_000);
-            }
-            t += MS;
-        }
+        t = silence(&mut d, t, silent);
         let (mut seq, mut passed) = (0u64, 0u64);
         let mut standing_at_rest = 0;
         for k in 0..300 {
@@ -1557,14 +1564,7 @@ mod tests {
             let mut seq = 1_000_000u64;
             for (k, act) in acts.iter().enumerate() {
                 if let Drive::Silent(n) = *act {
-                    let end = t + n * 4 * MS;
-                    while t < end {
-                        if d.due(t) {
-                            d.tick(t);
-                            d.finish(t + 50_000);
-                        }
-                        t += MS;
-                    }
+                    t = silence(&mut d, t, n);
                 }
                 seq += 1;
                 d.joint_state(&js(seq, t, arm).applied(passed), t);
