@@ -318,7 +318,7 @@ fn a_driver_restarted_inside_a_running_session_answers_nothing_and_says_why() {
 /// last reply left it; the daemon's plan ran on through the silence. The new driver has
 /// passed none of the daemon's set-points on and says so (0), and the daemon plans on from
 /// its standing arm: the new driver holds nothing as a jump (before, it held every set-point
-/// of the plan run ahead as one: 387 cycles in a run here), no AK jumps, and the daemon
+/// of the plan run ahead as one: 381 to 387 cycles in three runs here), no AK jumps, and the daemon
 /// follows on. (`sans_io`'s `a_driver_restarted_while_following_…` has the stale-state
 /// stop under way instead.)
 #[test]
@@ -336,7 +336,7 @@ fn a_relative_mode_driver_restarted_while_following_rejoins_without_a_jump() {
     // on through it, its plan in motion when the new driver comes. The arm with a servo lag
     // of 1 ms stands as soon as RSI holds it; with the default 30 ms it settles on for some
     // cycles after the new driver's first packet, and the new driver holds the set-points
-    // planned on meanwhile as jumps (12 to 14 cycles in three runs here; 383 before the
+    // planned on meanwhile as jumps (12 to 14 cycles in three runs here; 381 to 387 before the
     // daemon planned on from the new driver's arm).
     let follow = cell.path("follow.toml");
     std::fs::write(&follow, "robot_timeout_s = 1.0\n").unwrap();
