@@ -318,9 +318,9 @@ fn a_driver_restarted_inside_a_running_session_answers_nothing_and_says_why() {
 /// last reply left it; the daemon's plan ran on through the silence. The new driver has
 /// passed none of the daemon's set-points on and says so (0), and the daemon plans on from
 /// its standing arm: the new driver holds nothing as a jump (before, it held every set-point
-/// of the plan run ahead as one: 381 to 387 cycles in three runs here), no AK jumps, and the daemon
-/// follows on. (`sans_io`'s `a_driver_restarted_while_following_…` has the stale-state
-/// stop under way instead.)
+/// of the plan run ahead as one: 381 to 387 cycles in three runs here), no AK jumps, and
+/// the daemon follows on. (`sans_io`'s `a_driver_restarted_while_following_…` has the
+/// stale-state stop under way instead.)
 #[test]
 fn a_relative_mode_driver_restarted_while_following_rejoins_without_a_jump() {
     let mut cell = Cell::new("relative", 0);
