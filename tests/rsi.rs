@@ -242,9 +242,11 @@ fn no_jump_answered(r: &serde_json::Value) {
     );
 }
 
-/// Replies made late on purpose: the driver's deadline at its shortest (0.1 ms) and a daemon
-/// that sleeps between ticks instead of spinning, so that a share of the set-points come
-/// too late and the driver holds the arm on those cycles. Each joint state tells the daemon
+/// Replies made late on purpose: the driver's deadline at its shortest (0.1 ms), a daemon
+/// that sleeps between ticks instead of spinning, and stopped for 1 ms every 10 ms, so that
+/// a share of the set-points come too late and the driver holds the arm on those cycles.
+/// (Without the pauses a fast quiet host made as few as 4 of 600 late, and the case did not
+/// happen.) Each joint state tells the daemon
 /// which set-point the arm still follows, and the daemon plans on from it: no set-point
 /// after a hold moves the arm further than a cycle at the speed limit (a jump, which the
 /// driver would hold too), and the daemon never stops on tracking error.
@@ -256,10 +258,31 @@ fn late_replies_are_held_without_jumps_or_a_tracking_stop() {
     cell.daemon_polling(true, false);
     cell.mocap();
     status(&cell, "following", |s| s.state == 1);
+    let daemon = cell.child("daemon").id() as libc::pid_t;
+    let pausing = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let pauses = {
+        let pausing = pausing.clone();
+        std::thread::spawn(move || {
+            while pausing.load(std::sync::atomic::Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(9));
+                // SAFETY: signals to the test's own child process
+                unsafe { libc::kill(daemon, libc::SIGSTOP) };
+                std::thread::sleep(Duration::from_millis(1));
+                unsafe { libc::kill(daemon, libc::SIGCONT) };
+            }
+        })
+    };
     let start = driver_status(&cell, "a reply while following", |_| true);
     let d = driver_status(&cell, "600 cycles of following", |d| {
         d.sequence > start.sequence + 600
     });
+    pausing.store(false, std::sync::atomic::Ordering::Relaxed);
+    pauses.join().unwrap();
+    eprintln!(
+        "held {} of {} cycles",
+        d.holds - start.holds,
+        d.sequence - start.sequence
+    );
     let s = status(&cell, "the daemon's state", |_| true);
     // A host that stalls the driver past `robot_timeout_s` (50 ms) makes the daemon stop for
     // a stale robot state, as it must (see `common::followed_for`); never for tracking error.
@@ -273,7 +296,6 @@ fn late_replies_are_held_without_jumps_or_a_tracking_stop() {
         assert_eq!((s.state, s.stop_reason), (1, 0), "still following: {s:?}");
     }
     assert!(
-        // (the share late varies from run to run: 12 to 123 of the 600 were seen)
         d.holds >= start.holds + 5,
         "the case must hold on late set-points while following: {} of {} cycles",
         d.holds - start.holds,
