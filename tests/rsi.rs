@@ -242,6 +242,42 @@ fn no_jump_answered(r: &serde_json::Value) {
     );
 }
 
+/// A process stopped for 1 ms every 10 ms until this is dropped (also when a test fails
+/// while it runs, so that no signal outlives the process and reaches another with its pid).
+struct Pauses {
+    on: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Pauses {
+    fn of(pid: libc::pid_t) -> Self {
+        let on = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+        let running = on.clone();
+        let thread = std::thread::spawn(move || {
+            while running.load(std::sync::atomic::Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(9));
+                // SAFETY: signals to the test's own child, alive while `Pauses` is
+                unsafe { libc::kill(pid, libc::SIGSTOP) };
+                std::thread::sleep(Duration::from_millis(1));
+                unsafe { libc::kill(pid, libc::SIGCONT) };
+            }
+        });
+        Self {
+            on,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for Pauses {
+    fn drop(&mut self) {
+        self.on.store(false, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 /// Replies made late on purpose: the driver's deadline at its shortest (0.1 ms), a daemon
 /// that sleeps between ticks instead of spinning, and stopped for 1 ms every 10 ms, so that
 /// a share of the set-points come too late and the driver holds the arm on those cycles.
@@ -258,26 +294,12 @@ fn late_replies_are_held_without_jumps_or_a_tracking_stop() {
     cell.daemon_polling(true, false);
     cell.mocap();
     status(&cell, "following", |s| s.state == 1);
-    let daemon = cell.child("daemon").id() as libc::pid_t;
-    let pausing = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
-    let pauses = {
-        let pausing = pausing.clone();
-        std::thread::spawn(move || {
-            while pausing.load(std::sync::atomic::Ordering::Relaxed) {
-                std::thread::sleep(Duration::from_millis(9));
-                // SAFETY: signals to the test's own child process
-                unsafe { libc::kill(daemon, libc::SIGSTOP) };
-                std::thread::sleep(Duration::from_millis(1));
-                unsafe { libc::kill(daemon, libc::SIGCONT) };
-            }
-        })
-    };
+    let pauses = Pauses::of(cell.child("daemon").id() as libc::pid_t);
     let start = driver_status(&cell, "a reply while following", |_| true);
     let d = driver_status(&cell, "600 cycles of following", |d| {
         d.sequence > start.sequence + 600
     });
-    pausing.store(false, std::sync::atomic::Ordering::Relaxed);
-    pauses.join().unwrap();
+    drop(pauses);
     eprintln!(
         "held {} of {} cycles",
         d.holds - start.holds,

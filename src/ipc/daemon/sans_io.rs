@@ -172,7 +172,7 @@ pub struct Daemon {
     applied: Option<(u32, SetPoint)>,
     /// Joint states in a row that named a hold.
     held_run: u32,
-    /// A joint state named one of the daemon's set-points (see `joint_state`: a new driver).
+    /// A joint state named one of the daemon's set-points (see `held_by`: a new driver).
     driver_named: bool,
     /// From the newest joint state, for the next tick: the driver held the arm there.
     held: Option<SetPoint>,
@@ -405,30 +405,7 @@ impl Daemon {
             q: m.positions_rad,
             qd: m.velocities_rad_s,
         });
-        // A state naming none of the daemon's set-points after states that named one: a new
-        // driver (one restarted; the relative RSI mode rejoins a running session) that has
-        // passed nothing on yet, its arm stopped where the old one left it. A plan still in
-        // motion (a stale-state stop under way, or following after a short gap) would go on
-        // from the old driver's last set-point and its own cycles since, several cycles'
-        // travel from the arm. While the arm stands the plan goes on from it, at rest, until
-        // the new driver names a set-point it passed on (its first replies may be held, for
-        // no set-point in time). (`held_by` never holds on a 0.)
-        let code = m.applied_setpoint;
-        let standing = m
-            .velocities_rad_s
-            .iter()
-            .all(|v| v.abs() < crate::control::STANDING_RAD_S);
-        self.held = if code == 0 && self.driver_named && standing {
-            (self.applied, self.held_run) = (None, 0);
-            Some(SetPoint {
-                q: m.positions_rad,
-                qd: [0.0; JOINTS],
-                qdd: [0.0; JOINTS],
-            })
-        } else {
-            self.held_by(code)
-        };
-        self.driver_named |= code != 0;
+        self.held = self.held_by(m);
         if self.clock != Clock::Robot {
             return;
         }
@@ -451,29 +428,56 @@ impl Daemon {
         self.pending_joint = true;
     }
 
-    /// Where the driver holds the arm, if a joint state's `code` (docs/ipc.md,
+    /// Where the driver holds the arm, if joint state `m`'s code (docs/ipc.md,
     /// `applied_setpoint`) says the last set-point it passed on is not the latest one
     /// published. A hold names the set-point an earlier state named as the latest, and goes
     /// on naming it; or it names the latest set-point that answered a state, past which only
     /// the timer ticked (the robot silent: those answer no state and no driver passes them
-    /// on). A code that is 0, moves in any other way (a driver filling the field with
-    /// something else) or holds longer than `HOLD_LIMIT` says nothing: planned on from an
-    /// older set-point than the arm was sent, the next one would move it back.
-    fn held_by(&mut self, code: u32) -> Option<SetPoint> {
+    /// on). A code that moves in any other way (a driver filling the field with something
+    /// else) or holds longer than `HOLD_LIMIT` says nothing: planned on from an older
+    /// set-point than the arm was sent, the next one would move it back.
+    ///
+    /// A 0 says the driver passed none on. After states that named one it is a new driver
+    /// (one restarted; the relative RSI mode rejoins a running session), its arm stopped
+    /// where the old one left it: a plan still in motion (a stale-state stop under way, or
+    /// following after a short gap) would go on from the old driver's last set-point and
+    /// its own cycles since, several cycles' travel from the arm. While the arm stands it
+    /// is held there, at rest, until the new driver names a set-point it passed on (its
+    /// first replies may be held, for no set-point in time). While it moves, or from a driver
+    /// that always sends 0, a 0 says nothing.
+    fn held_by(&mut self, m: &JointState) -> Option<SetPoint> {
+        let code = m.applied_setpoint;
+        if code == 0 {
+            let standing = m
+                .velocities_rad_s
+                .iter()
+                .all(|v| v.abs() < crate::control::STANDING_RAD_S);
+            if !(self.driver_named && standing) {
+                self.applied = None;
+                return None;
+            }
+            (self.applied, self.held_run) = (None, 0);
+            return Some(SetPoint {
+                q: m.positions_rad,
+                qd: [0.0; JOINTS],
+                qdd: [0.0; JOINTS],
+            });
+        }
+        self.driver_named = true;
         let latest = self.setpoint?;
         let plan = |m: SetPointMsg| SetPoint {
             q: m.positions_rad,
             qd: m.velocities_rad_s,
             qdd: m.accelerations_rad_s2,
         };
-        if code != 0 && code == applied_code(latest.sequence) {
+        if code == applied_code(latest.sequence) {
             (self.applied, self.held_run) = (Some((code, plan(latest))), 0);
             return None;
         }
         let newly_named = self.applied.is_none_or(|(named, _)| named != code);
         if let Some(a) = self
             .answer
-            .filter(|a| newly_named && code != 0 && code == applied_code(a.sequence))
+            .filter(|a| newly_named && code == applied_code(a.sequence))
         {
             (self.applied, self.held_run) = (Some((code, plan(a))), 0);
         }
@@ -1516,8 +1520,9 @@ mod tests {
             t += 4 * MS;
         }
         let s = d.finish(t);
-        if silent > 12 {
-            // the stale-state stop ends at rest, faulted, where the arm stands
+        if silent * 4 * MS > 50 * MS {
+            // past `robot_timeout_s` (50 ms): the stale-state stop ends at rest, faulted,
+            // where the arm stands
             assert!(standing_at_rest > 200, "{standing_at_rest}");
             assert_eq!((s.state, s.stop_reason), (4, 2), "{s:?}");
         } else {
