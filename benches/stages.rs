@@ -98,7 +98,15 @@ fn frame_and_estimator(c: &mut Criterion) {
     for (case, d) in [("on the axis", 4.0), ("beyond the far face", 6.8)] {
         c.bench_function(
             &format!("stage/aim, widest margin at a distance ({case})"),
-            |b| b.iter(|| black_box(nominal.widest_at(black_box(d), &Vector3::new(1.0, 1.0, 0.0)))),
+            |b| {
+                b.iter(|| {
+                    black_box(
+                        nominal
+                            .widest_at(black_box(d), &Vector3::new(1.0, 1.0, 0.0))
+                            .point,
+                    )
+                })
+            },
         );
     }
     let cfg = FollowConfig::default();

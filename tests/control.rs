@@ -532,6 +532,44 @@ fn a_subject_outrunning_the_arm_is_kept_towards_the_far_corner() {
     assert!(s.follow.in_nominal_fraction > s.standing_still.in_nominal_fraction + 0.1);
 }
 
+#[test]
+fn the_bar_turns_after_a_corner_aim_faster_than_it_centres() {
+    // Off the axis the aim moves towards the corner as fast as the subject leaves; chased at
+    // the centring pace (scales 1: the law before the corner scales) the marker leaves
+    // sooner. A walk and a 3 m/s sprint away that outrun the arm, neither the default
+    // corpus's (other seeds): the defaults keep them inside longer, within every limit.
+    let r = rig();
+    let plain = {
+        let mut s = FollowConfig::default().settings();
+        s.corner_gain_scale = 1.0;
+        s.corner_orientation_scale = 1.0;
+        s.validate().unwrap()
+    };
+    let opts = LoopOptions {
+        mocap_seed: 2,
+        ..LoopOptions::default()
+    };
+    for (name, t) in [
+        ("walk", long_walk(250.0, 12.0, 2)),
+        (
+            "sprint away at 3 m/s",
+            robcap::sim::subject::sprint(250.0, 12.0, 3.0, 2),
+        ),
+    ] {
+        let t = placed(&r, t);
+        let (shipped, _, _) = replay(&r, &FollowConfig::default(), &t, &opts);
+        let (before, _, _) = replay(&r, &plain, &t, &opts);
+        let (a, b) = (
+            shipped.follow.in_nominal_fraction,
+            before.follow.in_nominal_fraction,
+        );
+        eprintln!("{name}: inside {a:.3} with the corner scales, {b:.3} without");
+        assert_eq!(shipped.follow.limit_violations, 0, "{name}");
+        // 12 s at 250 Hz: 0.01 is 30 ticks (0.12 s) more inside
+        assert!(a > b + 0.01, "{name}: {a:.3} against {b:.3}");
+    }
+}
+
 /// The corpus of synthetic subjects, through the command a user runs: following keeps the
 /// marker inside the nominal volume at least as long as a bar standing still, on every case,
 /// and centres it better wherever the subject moves beyond the dead band — except the jump

@@ -20,7 +20,7 @@ use rsruckig::prelude::*;
 use serde::Serialize;
 
 use crate::core::kinematics::{Chain, Joints, N_JOINTS};
-use crate::core::mocap::Volume;
+use crate::core::mocap::{Aim, Volume};
 use estimator::{Estimator, EstimatorSettings, Update};
 use qp::{QpPath, QpProblem, QpSolver};
 pub use settings::{FollowConfig, FollowSettings, InvalidSetting};
@@ -740,12 +740,25 @@ impl Controller {
         // widest margin at its distance — the centre's line while that is widest, towards the
         // far corner beyond (a subject leaving faster than the arm can follow stays inside
         // longest there: the corner is the volume's farthest point from the camera).
-        let aim = self.nominal.widest_at(p_c.norm(), &self.aim_side);
+        let Aim {
+            point: aim,
+            off_axis,
+        } = self.nominal.widest_at(p_c.norm(), &self.aim_side);
+        // Off the axis the aim moves with the subject's distance (towards the corner as it
+        // leaves): chase it faster across, and turn faster, or the subject is out first.
+        let (lateral_scale, orientation_scale) = if off_axis {
+            (c.corner_gain_scale, c.corner_orientation_scale)
+        } else {
+            (1.0, 1.0)
+        };
         let e = p_c - Vector3::new(aim.x, aim.y, self.centre.z);
         let db = |k: usize| e[k].signum() * (e[k].abs() - c.dead_band_m[k]).max(0.0);
         let shaped = |k: usize| {
             let d = db(k);
-            d.signum() * (c.gain[k] * d.abs()).min((2.0 * c.max_cartesian_accel * d.abs()).sqrt())
+            let scale = if k < 2 { lateral_scale } else { 1.0 };
+            d.signum()
+                * scale
+                * (c.gain[k] * d.abs()).min((2.0 * c.max_cartesian_accel * d.abs()).sqrt())
         };
         let v_c = Vector3::new(shaped(0), shaped(1), shaped(2));
         let v_des = v * c.feed_forward + r_fc * v_c;
@@ -768,7 +781,7 @@ impl Controller {
             .scaled_axis();
             let yaw_ff =
                 h.cross(&Vector3::new(v.x, v.y, 0.0)).z / h.norm_squared() * c.feed_forward;
-            err * c.orientation_gain + Vector3::new(0.0, 0.0, yaw_ff)
+            err * (c.orientation_gain * orientation_scale) + Vector3::new(0.0, 0.0, yaw_ff)
         } else {
             // too close overhead to define a heading: only keep level
             let y = r_fc.column(1).into_owned();

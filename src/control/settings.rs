@@ -26,6 +26,13 @@ pub struct FollowSettings {
     pub dead_band_m: [f64; 3],
     /// Gain of the orientation task (level bar, depth axis towards the subject), 1/s.
     pub orientation_gain: f64,
+    /// While the aim is off the centre's line, towards the far corner (the subject farther
+    /// than where that line keeps the widest margin: outrunning the arm), the corrective
+    /// speed across the depth axis (x, y) and the orientation task's gain are these many
+    /// times their own: the aim then moves with the subject's distance, and a bar that turns
+    /// after it at the centring pace lets the subject out first.
+    pub corner_gain_scale: f64,
+    pub corner_orientation_scale: f64,
     /// Weights of the task rows: translation, orientation.
     pub weight_translation: f64,
     pub weight_orientation: f64,
@@ -76,6 +83,8 @@ impl Default for FollowSettings {
             feed_forward: 0.5,
             dead_band_m: [0.05, 0.05, 0.10],
             orientation_gain: 1.5,
+            corner_gain_scale: 2.0,
+            corner_orientation_scale: 3.0,
             weight_translation: 1.0,
             weight_orientation: 10.0,
             damping: 0.02,
@@ -157,7 +166,7 @@ impl FollowSettings {
         // inside a range a real rig can use (`config/follow.toml` states them).
         let g = self.gain;
         let d = self.dead_band_m;
-        let ranges: [(&'static str, f64, f64, f64, bool); 30] = [
+        let ranges: [(&'static str, f64, f64, f64, bool); 32] = [
             ("effect_latency_s", self.effect_latency_s, 0.0, 1.0, true),
             ("gain", g[0], 0.0, 100.0, true),
             ("gain", g[1], 0.0, 100.0, true),
@@ -174,6 +183,20 @@ impl FollowSettings {
             ("dead_band_m", d[1], 0.0, 5.0, true),
             ("dead_band_m", d[2], 0.0, 5.0, true),
             ("orientation_gain", self.orientation_gain, 0.0, 100.0, true),
+            (
+                "corner_gain_scale",
+                self.corner_gain_scale,
+                0.0,
+                100.0,
+                false,
+            ),
+            (
+                "corner_orientation_scale",
+                self.corner_orientation_scale,
+                0.0,
+                100.0,
+                false,
+            ),
             (
                 "weight_translation",
                 self.weight_translation,

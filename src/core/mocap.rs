@@ -109,8 +109,11 @@ impl Volume {
     /// x, then along y. Where no point at that distance is inside, the line through the centre
     /// (see below). Bounded work, no heap. A box off the depth axis is not searched: the point
     /// is on the line through its centre.
-    pub fn widest_at(&self, distance: f64, side: &Vector3<f64>) -> Vector3<f64> {
-        let along_centre = self.centre().try_normalize(1e-12).unwrap_or(Vector3::z()) * distance;
+    pub fn widest_at(&self, distance: f64, side: &Vector3<f64>) -> Aim {
+        let along_centre = Aim {
+            point: self.centre().try_normalize(1e-12).unwrap_or(Vector3::z()) * distance,
+            off_axis: false,
+        };
         if let Volume::Box { center, .. } = *self {
             if center[0] != 0.0 || center[1] != 0.0 {
                 return along_centre;
@@ -168,7 +171,10 @@ impl Volume {
         let on_axis = Vector3::new(0.0, 0.0, distance);
         let m_axis = self.margin(&on_axis);
         if m_axis >= 0.0 && !meets(m_axis + 1e-9) {
-            return on_axis;
+            return Aim {
+                point: on_axis,
+                off_axis: false,
+            };
         }
         let (mut lo, mut hi) = (m_axis.max(0.0), 0.5 * (far(0.0) - near(0.0)));
         for _ in 0..40 {
@@ -187,7 +193,10 @@ impl Volume {
         let y = (rho2 - x * x).max(0.0).sqrt().min(yb.max(0.0));
         let sx = if side.x < 0.0 { -1.0 } else { 1.0 };
         let sy = if side.y < 0.0 { -1.0 } else { 1.0 };
-        Vector3::new(sx * x, sy * y, z)
+        Aim {
+            point: Vector3::new(sx * x, sy * y, z),
+            off_axis: true,
+        }
     }
 
     /// The depths of the near and far faces (m, along the camera's z).
@@ -205,6 +214,15 @@ impl Volume {
             Volume::Frustum { near, far, .. } => Vector3::new(0.0, 0.0, 0.5 * (near + far)),
         }
     }
+}
+
+/// Where [`Volume::widest_at`] puts a marker: the point, and whether it left the line
+/// through the volume's centre for the far corner (the subject beyond where that line keeps
+/// the widest margin: leaving faster than the arm can follow).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aim {
+    pub point: Vector3<f64>,
+    pub off_axis: bool,
 }
 
 /// Noise standard deviations at `reference_m`, growing as `(d / reference)^exponent`.
@@ -320,7 +338,9 @@ mod tests {
     fn the_widest_point_is_on_the_axis_while_the_axis_is_widest() {
         let b = nominal();
         for d in [3.0, 4.0, 4.9, 5.0] {
-            let p = b.widest_at(d, &Vector3::new(0.3, -0.2, 0.0));
+            let a = b.widest_at(d, &Vector3::new(0.3, -0.2, 0.0));
+            assert!(!a.off_axis, "{d}");
+            let p = a.point;
             assert!((p - Vector3::new(0.0, 0.0, d)).norm() < 1e-9, "{d}: {p}");
         }
     }
@@ -332,17 +352,23 @@ mod tests {
         // i.e. 3m² − 21m + 8.5 = 0
         let b = nominal();
         let m = (21.0 - (21.0f64 * 21.0 - 12.0 * 8.5).sqrt()) / 6.0;
-        let p = b.widest_at(6.5, &Vector3::new(-1.0, 1.0, 0.0));
+        let a = b.widest_at(6.5, &Vector3::new(-1.0, 1.0, 0.0));
+        assert!(a.off_axis);
+        let p = a.point;
         assert!((p.norm() - 6.5).abs() < 1e-9);
         assert!((b.margin(&p) - m).abs() < 1e-9, "{} vs {m}", b.margin(&p));
         assert!(p.x < 0.0 && p.y > 0.0, "on the side asked: {p}");
         // the far corner itself at its own distance
         let corner = Vector3::new(2.5, 1.5, 6.5);
-        let p = b.widest_at(corner.norm(), &Vector3::new(1.0, 1.0, 0.0));
+        let p = b
+            .widest_at(corner.norm(), &Vector3::new(1.0, 1.0, 0.0))
+            .point;
         assert!((p - corner).norm() < 1e-6, "{p}");
         // where nothing at that distance is inside, it faces the centre again
         for d in [1.0, corner.norm() + 0.01, 9.0] {
-            let p = b.widest_at(d, &Vector3::new(1.0, 1.0, 0.0));
+            let a = b.widest_at(d, &Vector3::new(1.0, 1.0, 0.0));
+            assert!(!a.off_axis, "{d}");
+            let p = a.point;
             assert!((p - Vector3::new(0.0, 0.0, d)).norm() < 1e-9, "{d}: {p}");
         }
     }
@@ -359,7 +385,7 @@ mod tests {
         };
         for v in [nominal(), f] {
             for d in [2.0, 4.0, 5.5, 6.5, 6.9, 7.1] {
-                let best = v.margin(&v.widest_at(d, &Vector3::new(1.0, 1.0, 0.0)));
+                let best = v.margin(&v.widest_at(d, &Vector3::new(1.0, 1.0, 0.0)).point);
                 for _ in 0..20_000 {
                     let u = Vector3::new(rng.range(0.0, 1.0), rng.range(0.0, 1.0), 1.0);
                     let m = v.margin(&(u.normalize() * d));

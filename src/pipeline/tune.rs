@@ -52,6 +52,14 @@ pub fn params() -> Vec<Param> {
         param!("max_cartesian_accel", 0.1, 10.0, true, max_cartesian_accel),
         param!("feed_forward", 0.0, 1.5, false, feed_forward),
         param!("orientation_gain", 0.1, 10.0, true, orientation_gain),
+        param!("corner_gain_scale", 0.5, 8.0, true, corner_gain_scale),
+        param!(
+            "corner_orientation_scale",
+            0.5,
+            8.0,
+            true,
+            corner_orientation_scale
+        ),
         param!("weight_orientation", 0.1, 100.0, true, weight_orientation),
         param!("damping", 0.001, 1.0, true, damping),
         param!("posture_weight", 0.0, 0.5, false, posture_weight),
