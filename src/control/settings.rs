@@ -88,7 +88,7 @@ impl Default for FollowSettings {
             weight_translation: 1.0,
             weight_orientation: 10.0,
             damping: 0.02,
-            posture_weight: 0.02,
+            posture_weight: 0.15,
             posture_gain: 0.5,
             velocity_scale: 0.95,
             acceleration_scale: 0.9,
