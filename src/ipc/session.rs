@@ -54,7 +54,7 @@ pub enum SessionError {
     #[error("{}: {what}", path.display())]
     Format { path: PathBuf, what: String },
     /// The controller replayed from the log did not reproduce a logged set-point.
-    #[error("{}: tick {tick} (t = {now_s:.6} s) differs: logged {logged:?}, replayed {replayed:?} (replayed with the rig {}; is it the one the session ran with?)", path.display(), rig.display())]
+    #[error("{}: tick {tick} (t = {now_s:.6} s) differs: logged {logged:?}, replayed {replayed:?} (replayed with the rig {} and this robcap's follow law: is that the rig the session ran with, and the robcap that wrote the log?)", path.display(), rig.display())]
     Mismatch {
         path: PathBuf,
         rig: PathBuf,
