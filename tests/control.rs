@@ -570,6 +570,44 @@ fn the_bar_turns_after_a_corner_aim_faster_than_it_centres() {
     }
 }
 
+/// 180 sprints towards the bar (1–2.5 m/s, seeds 1–30), each stopping nearer than the
+/// centre's depth, where no pose meets the depth task: following never spends less time
+/// inside than standing still. With the corner scales and a posture weight of 0.02, 9 of the
+/// first 72 lost the marker (the arm folding back and aside until the bar looked away:
+/// 34–39 % inside against 92 %).
+#[test]
+fn no_sprint_towards_the_bar_is_lost_to_a_folding_arm() {
+    use robcap::cli::SyntheticArg;
+    let r = rig();
+    let cfg = FollowConfig::default();
+    let kind = SyntheticArg::SprintTowards;
+    let mut worst = f64::INFINITY;
+    for speed in [1.0, 1.25, 1.5, 1.75, 2.0, 2.5] {
+        for seed in 1..=30u64 {
+            let t = kind
+                .trajectory(&r, 12.0, speed, seed)
+                .placed_first_at(&Vector3::from(kind.start(&r)))
+                .unwrap();
+            let opts = LoopOptions {
+                mocap_seed: seed,
+                ..LoopOptions::default()
+            };
+            let (s, _, _) = replay(&r, &cfg, &t, &opts);
+            let (a, b) = (
+                s.follow.in_nominal_fraction,
+                s.standing_still.in_nominal_fraction,
+            );
+            assert_eq!(s.follow.limit_violations, 0, "{speed} m/s, seed {seed}");
+            assert!(
+                a >= b,
+                "{speed} m/s, seed {seed}: inside {a:.3}, standing still {b:.3}"
+            );
+            worst = worst.min(a - b);
+        }
+    }
+    eprintln!("smallest lead over standing still: {worst:.4}");
+}
+
 /// The corpus of synthetic subjects, through the command a user runs: following keeps the
 /// marker inside the nominal volume at least as long as a bar standing still, on every case,
 /// and centres it better wherever the subject moves beyond the dead band — except the jump

@@ -19,6 +19,10 @@ mod simulate;
 mod tune;
 mod volume;
 
+/// The synthetic subjects of `replay --synthetic` (and `tune`): the corpus, for tests that
+/// run it without the command.
+pub use replay::SyntheticArg;
+
 use clap::{Parser, Subcommand, ValueEnum};
 
 #[derive(Parser, Debug)]
