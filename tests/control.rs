@@ -608,6 +608,92 @@ fn no_sprint_towards_the_bar_is_lost_to_a_folding_arm() {
     eprintln!("smallest lead over standing still: {worst:.4}");
 }
 
+/// Sprints towards the bar that stop 2 m from the camera, 2 m nearer than the centre's
+/// depth: the bar draws back at most `max_retreat_m` (0.5 m) from where the start pose puts
+/// it, so it keeps the arm near that pose instead of swinging it aside for depth no pose near
+/// the start reaches. On each of 24 (1–2.5 m/s, seeds 1–6): A1 stays within 55° of its start,
+/// no joint spends more than 2 s within 3° of a position limit, and following still keeps the
+/// marker inside at least as long as standing still and centres it better. With the bound
+/// lifted (10 m) A1 passed 80° on 18 of the 24 and A2/A3 stayed within 3° of their limits for
+/// up to 8.9 s; the test asserts that too, so it shows what the bound changes.
+#[test]
+fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
+    use robcap::cli::SyntheticArg;
+    let r = rig();
+    let kind = SyntheticArg::SprintTowards;
+    let start = r.start_q;
+    let limits: Vec<(f64, f64)> = r
+        .chain
+        .joints
+        .iter()
+        .map(|j| (j.limits.min_rad, j.limits.max_rad))
+        .collect();
+    // (largest A1 turn from the start, longest time within 3° of a limit) over the cases
+    let sweep = |cfg: &FollowConfig, check: bool| {
+        let (mut a1_max, mut near_max) = (0.0f64, 0.0f64);
+        for speed in [1.0, 1.5, 2.0, 2.5] {
+            for seed in 1..=6u64 {
+                let t = kind
+                    .trajectory(&r, 12.0, speed, seed)
+                    .placed_first_at(&Vector3::from(kind.start(&r)))
+                    .unwrap();
+                let opts = LoopOptions {
+                    mocap_seed: seed,
+                    ..LoopOptions::default()
+                };
+                let (s, follow, _) = replay(&r, cfg, &t, &opts);
+                let a1 = follow
+                    .records
+                    .iter()
+                    .map(|k| (k.q_actual[0] - start[0]).abs())
+                    .fold(0.0, f64::max)
+                    .to_degrees();
+                let near_s = follow
+                    .records
+                    .iter()
+                    .filter(|k| {
+                        k.q_actual
+                            .iter()
+                            .zip(&limits)
+                            .any(|(q, (lo, hi))| (q - lo).min(hi - q) < 3f64.to_radians())
+                    })
+                    .count() as f64
+                    * follow.cycle_s;
+                (a1_max, near_max) = (a1_max.max(a1), near_max.max(near_s));
+                if check {
+                    let case = format!("{speed} m/s, seed {seed}");
+                    assert_eq!(s.follow.limit_violations, 0, "{case}");
+                    assert!(a1 < 55.0, "{case}: A1 turned {a1:.1}°");
+                    assert!(near_s < 2.0, "{case}: {near_s:.2} s within 3° of a limit");
+                    assert!(
+                        s.follow.in_nominal_fraction >= s.standing_still.in_nominal_fraction,
+                        "{case}: inside {:.3}, standing still {:.3}",
+                        s.follow.in_nominal_fraction,
+                        s.standing_still.in_nominal_fraction
+                    );
+                    assert!(
+                        s.follow.centring_error_mm.mean < s.standing_still.centring_error_mm.mean,
+                        "{case}: centring {:.0} mm, standing still {:.0}",
+                        s.follow.centring_error_mm.mean,
+                        s.standing_still.centring_error_mm.mean
+                    );
+                }
+            }
+        }
+        (a1_max, near_max)
+    };
+    let (a1, near) = sweep(&FollowConfig::default(), true);
+    eprintln!("bounded: A1 up to {a1:.1}°, up to {near:.2} s within 3° of a limit");
+    let mut s = FollowConfig::default().settings();
+    s.max_retreat_m = 10.0;
+    let (a1, near) = sweep(&s.validate().unwrap(), false);
+    eprintln!("unbounded: A1 up to {a1:.1}°, up to {near:.2} s within 3° of a limit");
+    assert!(
+        a1 > 75.0 && near > 5.0,
+        "unbounded: A1 {a1:.1}°, {near:.2} s"
+    );
+}
+
 /// The corpus of synthetic subjects, through the command a user runs: following keeps the
 /// marker inside the nominal volume at least as long as a bar standing still, on every case,
 /// and centres it better wherever the subject moves beyond the dead band — except the jump

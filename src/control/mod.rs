@@ -242,6 +242,9 @@ pub struct Controller {
     /// the other side, so the aim cannot flip on noise.
     aim_side: Vector3<f64>,
     posture: Joints,
+    /// The camera's origin in F at the start pose: how far the bar has drawn back is
+    /// measured from there.
+    start_camera: Vector3<f64>,
     estimator: Estimator,
     qp: QpSolver,
     otg: Ruckig<N_JOINTS, IgnoreErrorHandler>,
@@ -305,6 +308,9 @@ impl Controller {
             input.max_jerk[i] = l.jerk_rad_s3 * cfg.acceleration_scale;
         }
         let stop_input = input.clone();
+        let start_camera = (t_f_b * chain.jacobian(&posture, &t_e_c).0)
+            .translation
+            .vector;
         Self {
             otg: Ruckig::new(None, cycle_s),
             output: OutputParameter::new(None),
@@ -324,6 +330,7 @@ impl Controller {
             nominal,
             aim_side: Vector3::new(1.0, 1.0, 0.0),
             posture,
+            start_camera,
             mode: Mode::IDLE,
             setpoint: None,
             history: [(f64::NEG_INFINITY, [0.0; N_JOINTS]); HISTORY],
@@ -723,6 +730,24 @@ impl Controller {
         true
     }
 
+    /// The share of a near subject's depth error the law answers: 1 while the camera is
+    /// within half `max_retreat_m` of where the start pose puts it (horizontally), or while
+    /// drawing back along its depth axis brings it nearer to that place; fading to 0 at
+    /// `max_retreat_m`. Beyond, no pose near the start meets the depth: the task alone
+    /// would swing the arm aside (A1 past 80° on sprints towards the bar that stop 2 m
+    /// out) and fold it against its limits for some metres of centring.
+    fn retreat_share(&self, r_fc: &Matrix3<f64>, o_c: &Vector3<f64>) -> f64 {
+        let b = self.cfg.max_retreat_m;
+        let off = o_c - self.start_camera;
+        let off = Vector3::new(off.x, off.y, 0.0);
+        let away = off.norm();
+        let back = -r_fc.column(2).into_owned();
+        if away <= 0.5 * b || back.dot(&off) <= 0.0 {
+            return 1.0;
+        }
+        (2.0 * (b - away) / b).clamp(0.0, 1.0)
+    }
+
     /// Builds the tick's QP from the follow law.
     fn problem(
         &self,
@@ -751,7 +776,10 @@ impl Controller {
         } else {
             (1.0, 1.0)
         };
-        let e = p_c - Vector3::new(aim.x, aim.y, self.centre.z);
+        let mut e = p_c - Vector3::new(aim.x, aim.y, self.centre.z);
+        if e.z < 0.0 {
+            e.z *= self.retreat_share(r_fc, o_c);
+        }
         let db = |k: usize| e[k].signum() * (e[k].abs() - c.dead_band_m[k]).max(0.0);
         let shaped = |k: usize| {
             let d = db(k);

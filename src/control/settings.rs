@@ -41,6 +41,12 @@ pub struct FollowSettings {
     /// Weight and gain of the posture term pulling towards the start pose.
     pub posture_weight: f64,
     pub posture_gain: f64,
+    /// How far the bar draws back from a subject nearer than the centre's depth (m): the
+    /// depth demand on that side fades to nothing as the camera's horizontal distance from
+    /// where the start pose puts it goes from half this to this, unless drawing back brings
+    /// the camera nearer to that place. No pose meets a depth the arm cannot reach, and the
+    /// task alone swings the arm aside and folds it against its limits.
+    pub max_retreat_m: f64,
     /// Fractions of the robot's limits the controller plans with (the rest is margin).
     pub velocity_scale: f64,
     pub acceleration_scale: f64,
@@ -90,6 +96,7 @@ impl Default for FollowSettings {
             damping: 0.02,
             posture_weight: 0.15,
             posture_gain: 0.5,
+            max_retreat_m: 0.5,
             velocity_scale: 0.95,
             acceleration_scale: 0.9,
             acceleration_horizon_s: 0.1,
@@ -166,7 +173,7 @@ impl FollowSettings {
         // inside a range a real rig can use (`config/follow.toml` states them).
         let g = self.gain;
         let d = self.dead_band_m;
-        let ranges: [(&'static str, f64, f64, f64, bool); 32] = [
+        let ranges: [(&'static str, f64, f64, f64, bool); 33] = [
             ("effect_latency_s", self.effect_latency_s, 0.0, 1.0, true),
             ("gain", g[0], 0.0, 100.0, true),
             ("gain", g[1], 0.0, 100.0, true),
@@ -214,6 +221,7 @@ impl FollowSettings {
             ("damping", self.damping, 0.0, 1e3, false),
             ("posture_weight", self.posture_weight, 0.0, 1e3, true),
             ("posture_gain", self.posture_gain, 0.0, 100.0, true),
+            ("max_retreat_m", self.max_retreat_m, 0.0, 10.0, false),
             ("velocity_scale", self.velocity_scale, 0.0, 1.0, false),
             (
                 "acceleration_scale",

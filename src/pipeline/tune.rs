@@ -38,8 +38,9 @@ macro_rules! param {
 }
 
 /// Every tunable of the follow law, the estimator, the QP and the planning margins, with
-/// the range searched (inside the range `validate` accepts). The supervisor's timeouts and
-/// the separation distance are safety settings, not tuned.
+/// the range searched (inside the range `validate` accepts). The supervisor's timeouts, the
+/// separation distance and how far the bar draws back (`max_retreat_m`: more always centres
+/// a near subject better, by swinging the arm aside) are safety settings, not tuned.
 pub fn params() -> Vec<Param> {
     vec![
         param!("effect_latency_s", 0.0, 0.3, false, effect_latency_s),
