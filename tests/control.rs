@@ -570,29 +570,44 @@ fn the_bar_turns_after_a_corner_aim_faster_than_it_centres() {
     }
 }
 
+/// A sprint towards the bar (`replay --synthetic sprint-towards --speed V --seed S
+/// --duration 12`), followed and standing still.
+fn sprint_towards(
+    r: &Rig,
+    cfg: &FollowConfig,
+    speed: f64,
+    seed: u64,
+) -> (
+    robcap::pipeline::replay::Summary,
+    robcap::sim::closed_loop::LoopResult,
+) {
+    let kind = robcap::cli::SyntheticArg::SprintTowards;
+    let t = kind
+        .trajectory(r, 12.0, speed, seed)
+        .placed_first_at(&Vector3::from(kind.start(r)))
+        .unwrap();
+    let opts = LoopOptions {
+        mocap_seed: seed,
+        ..LoopOptions::default()
+    };
+    let (s, follow, _) = replay(r, cfg, &t, &opts);
+    (s, follow)
+}
+
 /// 180 sprints towards the bar (1–2.5 m/s, seeds 1–30), each stopping nearer than the
 /// centre's depth, where no pose meets the depth task: following never spends less time
 /// inside than standing still. With the corner scales and a posture weight of 0.02, 9 of the
 /// first 72 lost the marker (the arm folding back and aside until the bar looked away:
-/// 34–39 % inside against 92 %).
+/// 34–39 % inside against 92 %); since `max_retreat_m` bounds the draw-back, 0.02 loses
+/// none of the 180 either.
 #[test]
 fn no_sprint_towards_the_bar_is_lost_to_a_folding_arm() {
-    use robcap::cli::SyntheticArg;
     let r = rig();
     let cfg = FollowConfig::default();
-    let kind = SyntheticArg::SprintTowards;
     let mut worst = f64::INFINITY;
     for speed in [1.0, 1.25, 1.5, 1.75, 2.0, 2.5] {
         for seed in 1..=30u64 {
-            let t = kind
-                .trajectory(&r, 12.0, speed, seed)
-                .placed_first_at(&Vector3::from(kind.start(&r)))
-                .unwrap();
-            let opts = LoopOptions {
-                mocap_seed: seed,
-                ..LoopOptions::default()
-            };
-            let (s, _, _) = replay(&r, &cfg, &t, &opts);
+            let (s, _) = sprint_towards(&r, &cfg, speed, seed);
             let (a, b) = (
                 s.follow.in_nominal_fraction,
                 s.standing_still.in_nominal_fraction,
@@ -618,9 +633,7 @@ fn no_sprint_towards_the_bar_is_lost_to_a_folding_arm() {
 /// up to 8.9 s; the test asserts that too, so it shows what the bound changes.
 #[test]
 fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
-    use robcap::cli::SyntheticArg;
     let r = rig();
-    let kind = SyntheticArg::SprintTowards;
     let start = r.start_q;
     let limits: Vec<(f64, f64)> = r
         .chain
@@ -633,15 +646,7 @@ fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
         let (mut a1_max, mut near_max) = (0.0f64, 0.0f64);
         for speed in [1.0, 1.5, 2.0, 2.5] {
             for seed in 1..=6u64 {
-                let t = kind
-                    .trajectory(&r, 12.0, speed, seed)
-                    .placed_first_at(&Vector3::from(kind.start(&r)))
-                    .unwrap();
-                let opts = LoopOptions {
-                    mocap_seed: seed,
-                    ..LoopOptions::default()
-                };
-                let (s, follow, _) = replay(&r, cfg, &t, &opts);
+                let (s, follow) = sprint_towards(&r, cfg, speed, seed);
                 let a1 = follow
                     .records
                     .iter()
