@@ -365,6 +365,46 @@ fn a_marker_resting_at_the_centre_needs_no_solver() {
     assert!(r.setpoint.qd.iter().all(|v| v.abs() < 1e-9));
 }
 
+/// An arm that starts following away from the rig's start pose (0.6, 0.25 and −0.25 rad on
+/// A1–A3, the bar level), its subject standing at the volume's centre: the posture term
+/// holds it where following began, so over 20 s no joint moves more than 0.5° (0.01°
+/// measured). Pulled towards the rig's start pose instead, it drifted 8.9° on A3, 5.1° on
+/// A2 and 3.8° on A5 until the marker reached the dead band's edges (44 mm high, 119 mm
+/// deep). After a disable and an enable elsewhere, following begins from the new pose.
+#[test]
+fn following_holds_the_arm_near_where_it_began_not_the_rig_start_pose() {
+    let mut b = Bench::new();
+    let mut q0 = b.rig.start_q;
+    q0[0] += 0.6;
+    q0[1] += 0.25;
+    q0[2] -= 0.25;
+    for round in 0..2 {
+        b.q = q0;
+        b.qd = [0.0; 6];
+        let centre = (b.rig.camera_pose(&q0) * Point3::from(b.rig.mocap.nominal.centre())).coords;
+        for _ in 0..5000 {
+            let r = b.tick(Some(centre), true, true, false);
+            assert_eq!(r.state, State::Following, "round {round}");
+        }
+        for (i, (q, start)) in b.q.iter().zip(&q0).enumerate() {
+            let drift = (q - start).to_degrees();
+            assert!(
+                drift.abs() < 0.5,
+                "round {round}: A{} drifted {drift:.2}°",
+                i + 1
+            );
+        }
+        // disable until at rest, then start again elsewhere
+        for _ in 0..500 {
+            b.tick(Some(centre), true, false, false);
+        }
+        assert_eq!(b.tick(Some(centre), true, false, false).state, State::Idle);
+        q0[0] -= 1.0;
+        q0[1] -= 0.35;
+        q0[2] += 0.35;
+    }
+}
+
 /// The outside client's finding: after the driver was away for a second and came back with
 /// the arm elsewhere (0.36 rad on A2), the set-points stayed on the old plan, and a driver
 /// following them lurched at 8.5–9× A2's speed limit — even after disable and enable. Now a

@@ -241,9 +241,11 @@ pub struct Controller {
     /// where the volume's axis is widest; changed only when the marker is a dead band past
     /// the other side, so the aim cannot flip on noise.
     aim_side: Vector3<f64>,
+    /// The pose following began from (the measured arm when it last entered following from
+    /// idle; the rig's start pose before): the posture term pulls towards it.
     posture: Joints,
-    /// The camera's origin in F at the start pose: how far the bar has drawn back is
-    /// measured from there.
+    /// The camera's origin in F at `posture`: how far the bar has drawn back is measured
+    /// from there.
     start_camera: Vector3<f64>,
     estimator: Estimator,
     qp: QpSolver,
@@ -280,7 +282,8 @@ fn joints_of(v: &Vector6<f64>) -> Joints {
 }
 
 impl Controller {
-    /// `nominal` is the nominal volume in C; `posture` the start pose; `cycle_s` the
+    /// `nominal` is the nominal volume in C; `posture` the start pose (until following
+    /// begins from wherever the arm stands); `cycle_s` the
     /// robot's interpolation cycle (one tick per cycle).
     pub fn new(
         cfg: FollowConfig,
@@ -443,6 +446,13 @@ impl Controller {
             robot: robot.is_some(),
         });
         let sp = anchored(sp, robot, action, was);
+        if let (State::Idle, State::Following, Some(r)) = (was, self.mode.state, robot) {
+            // Following begins where the operator left the arm, not at the rig's start pose:
+            // a posture term pulling elsewhere drifts an arm watching a subject stand still
+            // (8.9° on A3 in 20 s from a pose 0.6, 0.25 and -0.25 rad away on A1-A3) until
+            // the dead band stops it.
+            self.anchor_posture(r.q);
+        }
         probe.mark(Stage::Estimator);
         let task = self.task_frame(robot.map_or(sp.q, |r| r.q), prediction);
         probe.mark(Stage::Kinematics);
@@ -730,12 +740,20 @@ impl Controller {
         true
     }
 
+    /// The pose the posture term holds the arm near, and the camera's place there.
+    fn anchor_posture(&mut self, q: Joints) {
+        self.posture = q;
+        self.start_camera = (self.t_f_b * self.chain.jacobian(&q, &self.t_e_c).0)
+            .translation
+            .vector;
+    }
+
     /// The share of a near subject's depth error the law answers: 1 while the camera is
-    /// within half `max_retreat_m` of where the start pose puts it (horizontally), or while
+    /// within half `max_retreat_m` of where it was when following began (horizontally), or while
     /// drawing back along its depth axis brings it nearer to that place; fading to 0 at
     /// `max_retreat_m`. Beyond, no pose near the start meets the depth: the task alone
     /// would swing the arm aside (A1 past 80° on sprints towards the bar that stop 2 m
-    /// out) and fold it against its limits for some metres of centring.
+    /// out) and fold it against its limits, for some decimetres of centring.
     fn retreat_share(&self, r_fc: &Matrix3<f64>, o_c: &Vector3<f64>) -> f64 {
         let b = self.cfg.max_retreat_m;
         let off = o_c - self.start_camera;

@@ -38,13 +38,14 @@ pub struct FollowSettings {
     pub weight_orientation: f64,
     /// Damping of joint velocities (Levenberg–Marquardt term).
     pub damping: f64,
-    /// Weight and gain of the posture term pulling towards the start pose.
+    /// Weight and gain of the posture term pulling towards the pose following began from
+    /// (the measured arm when it last entered following from idle).
     pub posture_weight: f64,
     pub posture_gain: f64,
     /// How far the bar draws back from a subject nearer than the centre's depth (m): the
     /// depth demand on that side fades to nothing as the camera's horizontal distance from
-    /// where the start pose puts it goes from half this to this, unless drawing back brings
-    /// the camera nearer to that place. No pose meets a depth the arm cannot reach, and the
+    /// where it stood when following began goes from half this to this, unless drawing back
+    /// brings the camera nearer to that place. No pose meets a depth the arm cannot reach, and the
     /// task alone swings the arm aside and folds it against its limits.
     pub max_retreat_m: f64,
     /// Fractions of the robot's limits the controller plans with (the rest is margin).
