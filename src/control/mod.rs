@@ -283,8 +283,8 @@ fn joints_of(v: &Vector6<f64>) -> Joints {
 
 impl Controller {
     /// `nominal` is the nominal volume in C; `posture` the start pose (until following
-    /// begins from wherever the arm stands); `cycle_s` the
-    /// robot's interpolation cycle (one tick per cycle).
+    /// begins from wherever the arm stands); `cycle_s` the robot's interpolation cycle (one
+    /// tick per cycle).
     pub fn new(
         cfg: FollowConfig,
         cycle_s: f64,
@@ -749,9 +749,9 @@ impl Controller {
     }
 
     /// The share of a near subject's depth error the law answers: 1 while the camera is
-    /// within half `max_retreat_m` of where it was when following began (horizontally), or while
-    /// drawing back along its depth axis brings it nearer to that place; fading to 0 at
-    /// `max_retreat_m`. Beyond, no pose near the start meets the depth: the task alone
+    /// within half `max_retreat_m` (horizontally) of where it was when following began, or
+    /// while drawing back along its depth axis brings it nearer to that place; fading to 0
+    /// at `max_retreat_m`. Beyond, no pose near the start meets the depth: the task alone
     /// would swing the arm aside (A1 past 80° on sprints towards the bar that stop 2 m
     /// out) and fold it against its limits, for some decimetres of centring.
     fn retreat_share(&self, r_fc: &Matrix3<f64>, o_c: &Vector3<f64>) -> f64 {

@@ -45,8 +45,8 @@ pub struct FollowSettings {
     /// How far the bar draws back from a subject nearer than the centre's depth (m): the
     /// depth demand on that side fades to nothing as the camera's horizontal distance from
     /// where it stood when following began goes from half this to this, unless drawing back
-    /// brings the camera nearer to that place. No pose meets a depth the arm cannot reach, and the
-    /// task alone swings the arm aside and folds it against its limits.
+    /// brings the camera nearer to that place. No pose meets a depth the arm cannot reach,
+    /// and the task alone swings the arm aside and folds it against its limits.
     pub max_retreat_m: f64,
     /// Fractions of the robot's limits the controller plans with (the rest is margin).
     pub velocity_scale: f64,
