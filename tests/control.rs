@@ -664,9 +664,9 @@ fn no_sprint_towards_the_bar_is_lost_to_a_folding_arm() {
 }
 
 /// Sprints towards the bar that stop 2 m from the camera, 2 m nearer than the centre's
-/// depth: the bar draws back at most `max_retreat_m` (0.5 m) from where the start pose puts
-/// it, so it keeps the arm near that pose instead of swinging it aside for depth no pose near
-/// the start reaches. On each of 24 (1–2.5 m/s, seeds 1–6): A1 stays within 55° of its start,
+/// depth: the bar draws back at most `max_retreat_m` (0.5 m) from where following began
+/// (here the rig's start pose), so it keeps the arm near that pose instead of swinging it
+/// aside for depth no pose near it reaches. On each of 24 (1–2.5 m/s, seeds 1–6): A1 stays within 55° of its start,
 /// no joint spends more than 2 s within 3° of a position limit, and following still keeps the
 /// marker inside at least as long as standing still and centres it better. With the bound
 /// lifted (10 m) A1 passed 80° on 18 of the 24 and A2/A3 stayed within 3° of their limits for

@@ -311,10 +311,7 @@ impl Controller {
             input.max_jerk[i] = l.jerk_rad_s3 * cfg.acceleration_scale;
         }
         let stop_input = input.clone();
-        let start_camera = (t_f_b * chain.jacobian(&posture, &t_e_c).0)
-            .translation
-            .vector;
-        Self {
+        let mut ctl = Self {
             otg: Ruckig::new(None, cycle_s),
             output: OutputParameter::new(None),
             stop_otg: Ruckig::new(None, cycle_s),
@@ -333,13 +330,15 @@ impl Controller {
             nominal,
             aim_side: Vector3::new(1.0, 1.0, 0.0),
             posture,
-            start_camera,
+            start_camera: Vector3::zeros(),
             mode: Mode::IDLE,
             setpoint: None,
             history: [(f64::NEG_INFINITY, [0.0; N_JOINTS]); HISTORY],
             history_len: 0,
             history_head: 0,
-        }
+        };
+        ctl.anchor_posture(posture);
+        ctl
     }
 
     pub fn state(&self) -> State {
@@ -743,7 +742,7 @@ impl Controller {
     /// The pose the posture term holds the arm near, and the camera's place there.
     fn anchor_posture(&mut self, q: Joints) {
         self.posture = q;
-        self.start_camera = (self.t_f_b * self.chain.jacobian(&q, &self.t_e_c).0)
+        self.start_camera = (self.t_f_b * self.chain.flange_pose(&q) * self.t_e_c)
             .translation
             .vector;
     }

@@ -28,10 +28,11 @@ pub struct FollowSettings {
     pub orientation_gain: f64,
     /// While the aim is off the centre's line, towards the far corner (the subject farther
     /// than where that line keeps the widest margin: outrunning the arm), the corrective
-    /// speed across the depth axis (x, y) and the orientation task's gain are these many
-    /// times their own: the aim then moves with the subject's distance, and a bar that turns
-    /// after it at the centring pace lets the subject out first.
+    /// speed across the depth axis (x, y) is this many times its own: the aim then moves
+    /// with the subject's distance, and a bar that turns after it at the centring pace lets
+    /// the subject out first.
     pub corner_gain_scale: f64,
+    /// The orientation task's gain, as many times its own, while the aim is off that line.
     pub corner_orientation_scale: f64,
     /// Weights of the task rows: translation, orientation.
     pub weight_translation: f64,
