@@ -710,6 +710,11 @@ impl Daemon {
         }
         self.rejected += r.rejected as u64;
         self.sequence += 1;
+        if applied_code(self.sequence) == 0 {
+            // a driver names the set-point it passed on by these 32 bits, and 0 names none:
+            // no set-point carries 0 (one number skipped every 2³² ticks, 199 days at 4 ms)
+            self.sequence += 1;
+        }
         self.states[state_code(r.state) as usize] += 1;
         self.following_with_markers = n > 0 && r.state == State::Following;
         if let Some(e) = r.centring_error {
@@ -988,6 +993,43 @@ mod tests {
         assert_eq!(sp.joint_stamp_ns, T0 + 5 * MS);
         assert_eq!(sp.sequence, 3, "the tick's sequence, shared with Status");
         assert_eq!(d.finish(T0 + 5 * MS).sequence, 3);
+    }
+
+    /// `applied_setpoint` is a set-point's sequence's low 32 bits and 0 names none, so no
+    /// set-point may carry a sequence whose low 32 bits are 0: across 2³² the daemon skips
+    /// that one number, and a driver naming the set-points around it is taken as passing
+    /// each on (no hold, no new driver).
+    #[test]
+    fn no_set_point_sequence_reads_as_none_passed_on_across_two_to_the_32() {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        let mut q = rig.start_q;
+        let (_, mut t) = drive(&mut d, &rig, T0, 5, &mut q, None);
+        d.sequence = (1u64 << 32) - 3;
+        let mut seqs = Vec::new();
+        let mut passed = None;
+        for k in 0..6 {
+            let m = js(100 + k, t, q);
+            let m = passed.map_or(m, |p| m.applied(p));
+            d.joint_state(&m, t);
+            let sp = d.tick(t).expect("a set-point each state");
+            d.finish(t + 50_000);
+            seqs.push(sp.sequence);
+            passed = Some(sp.sequence);
+            t += 4 * MS;
+        }
+        let base = 1u64 << 32;
+        assert_eq!(
+            d.summary().driver_held_ticks,
+            0,
+            "a state naming 0 read as a new driver"
+        );
+        assert!(d
+            .applied
+            .is_some_and(|(code, _)| code == applied_code(base + 3)));
+        assert_eq!(
+            seqs,
+            [base - 2, base - 1, base + 1, base + 2, base + 3, base + 4]
+        );
     }
 
     #[test]
