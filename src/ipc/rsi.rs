@@ -208,29 +208,18 @@ pub fn run_driver(
     let mut said_waiting = false;
     loop {
         if readable(socket.as_raw_fd(), 100_000_000) {
-            let Ok((n, mut from)) = socket.recv_from(&mut buf) else {
+            let Ok((n, from)) = socket.recv_from(&mut buf) else {
                 continue;
             };
-            let mut arrived = monotonic_ns();
-            let mut js = core.packet(datagram(&buf, n), from.ip(), arrived);
-            // A newer controller packet already waiting means this one's reply would come after
-            // the controller's next cycle (the driver was paused or late), and be dropped:
-            // read on, and answer the newest packet only (the core counts the others as
-            // unanswered, and no longer takes their replies' fate for granted). At most a
-            // socket buffer's worth: a flood of foreign datagrams cannot keep the packet in
-            // hand from its reply.
-            for _ in 0..MAX_QUEUED {
-                if core.unknown_session().is_some() || !readable(socket.as_raw_fd(), 0) {
-                    break;
+            let arrived = monotonic_ns();
+            let js = core.packet(datagram(&buf, n), from.ip(), arrived);
+            let (js, arrived, from) = read_newest(&mut core, &mut buf, (js, arrived, from), |b| {
+                if !readable(socket.as_raw_fd(), 0) {
+                    return None;
                 }
-                let Ok((n, newer_from)) = socket.recv_from(&mut buf) else {
-                    break;
-                };
-                let at = monotonic_ns();
-                if let Some(newer) = core.packet(datagram(&buf, n), newer_from.ip(), at) {
-                    (js, arrived, from) = (Some(newer), at, newer_from);
-                }
-            }
+                let (n, from) = socket.recv_from(b).ok()?;
+                Some((n, from, monotonic_ns()))
+            });
             last_packet = arrived;
             if let Some(session) = core.unknown_session() {
                 drop(tx);
@@ -386,6 +375,37 @@ pub fn run_driver(
 /// default buffer holds about this many RSI packets).
 const MAX_QUEUED: usize = 256;
 
+/// A packet in hand: the joint state it gave (none if refused), when it arrived, whence.
+type InHand = (Option<JointState>, u64, SocketAddr);
+
+/// The newest controller packet, reading on behind `hand` while `waiting` has another
+/// datagram (its length in the buffer, its sender, when read). A newer controller packet
+/// already waiting means the reply to the one in hand would come after the controller's
+/// next cycle (the driver was paused or late) and be dropped: read on, and answer the
+/// newest packet only (the core counts the others as unanswered, and no longer takes their
+/// replies' fate for granted). At most `MAX_QUEUED` datagrams, a socket buffer's worth: a
+/// flood of foreign datagrams cannot keep the packet in hand from its reply. Stops at once
+/// on a packet of an unknown session (the caller ends).
+fn read_newest(
+    core: &mut RsiDriver,
+    buf: &mut [u8],
+    mut hand: InHand,
+    mut waiting: impl FnMut(&mut [u8]) -> Option<(usize, SocketAddr, u64)>,
+) -> InHand {
+    for _ in 0..MAX_QUEUED {
+        if core.unknown_session().is_some() {
+            break;
+        }
+        let Some((n, from, at)) = waiting(buf) else {
+            break;
+        };
+        if let Some(newer) = core.packet(datagram(buf, n), from.ip(), at) {
+            hand = (Some(newer), at, from);
+        }
+    }
+    hand
+}
+
 /// The datagram `recv_from` put in `buf`: one longer than `MAX_DATAGRAM` is passed whole
 /// (`MAX_DATAGRAM + 1` bytes), for the parser to refuse as oversized.
 fn datagram(buf: &[u8], n: usize) -> &[u8] {
@@ -490,4 +510,91 @@ pub fn run_sim_controller(
         });
     }
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::rsi::write_rob;
+
+    const MS: u64 = 1_000_000;
+
+    fn driver() -> RsiDriver {
+        let cfg = crate::config::rsi::load_rsi(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/rsi.toml"),
+        )
+        .unwrap();
+        RsiDriver::new(cfg, 0.004, [1.0; AXES], 1000)
+    }
+
+    fn rob(ipoc: u64) -> Vec<u8> {
+        let mut out = Vec::new();
+        let q = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0];
+        write_rob(&mut out, &q, &q, 0, ipoc);
+        out
+    }
+
+    const CONTROLLER: &str = "127.0.0.1:49152";
+    const STRANGER: &str = "10.0.0.9:49152";
+
+    /// The packet in hand, as the driver's loop reads it first.
+    fn first(core: &mut RsiDriver, buf: &mut [u8], ipoc: u64, at: u64) -> InHand {
+        let p = rob(ipoc);
+        buf[..p.len()].copy_from_slice(&p);
+        let from: SocketAddr = CONTROLLER.parse().unwrap();
+        let js = core.packet(datagram(buf, p.len()), from.ip(), at);
+        assert!(
+            js.is_some(),
+            "the controller's first packet gives a joint state"
+        );
+        (js, at, from)
+    }
+
+    /// A flood of foreign datagrams behind a controller packet that never stops: the driver
+    /// reads `MAX_QUEUED` of them at most, then answers the packet in hand.
+    #[test]
+    fn a_flood_behind_a_packet_cannot_keep_it_from_its_reply() {
+        let mut core = driver();
+        let mut buf = vec![0u8; MAX_DATAGRAM + 1];
+        let hand = first(&mut core, &mut buf, 1000, 10 * MS);
+        let mut read = 0;
+        let junk = rob(1004);
+        let newest = read_newest(&mut core, &mut buf, hand, |b| {
+            read += 1;
+            b[..junk.len()].copy_from_slice(&junk);
+            Some((junk.len(), STRANGER.parse().unwrap(), 10 * MS + read * 1000))
+        });
+        assert_eq!(read, MAX_QUEUED as u64);
+        assert_eq!(newest.1, 10 * MS, "the packet in hand is answered");
+        assert_eq!(newest.2, CONTROLLER.parse::<SocketAddr>().unwrap());
+        assert_eq!(core.counts().foreign, MAX_QUEUED as u64);
+    }
+
+    /// Newer controller packets waiting behind the one in hand (the driver was paused): the
+    /// newest is answered, past foreign and malformed datagrams among them, and reading stops
+    /// once nothing waits.
+    #[test]
+    fn the_newest_waiting_controller_packet_is_the_one_answered() {
+        let mut core = driver();
+        let mut buf = vec![0u8; MAX_DATAGRAM + 1];
+        let hand = first(&mut core, &mut buf, 1000, 10 * MS);
+        let queue: Vec<(Vec<u8>, &str)> = vec![
+            (rob(1004), STRANGER),
+            (rob(1004), CONTROLLER),
+            (b"<Rob><Nonsense".to_vec(), CONTROLLER),
+            (rob(1008), CONTROLLER),
+            (rob(1012), STRANGER),
+        ];
+        let mut k = 0;
+        let newest = read_newest(&mut core, &mut buf, hand, |b| {
+            let (p, from) = queue.get(k)?;
+            k += 1;
+            b[..p.len()].copy_from_slice(p);
+            Some((p.len(), from.parse().unwrap(), 10 * MS + k as u64 * MS))
+        });
+        assert_eq!(k, queue.len(), "read until nothing waits");
+        assert_eq!(newest.1, 14 * MS, "the controller's packet of IPOC 1008");
+        let c = core.counts();
+        assert_eq!((c.foreign, c.malformed), (2, 1));
+    }
 }
