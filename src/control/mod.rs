@@ -161,13 +161,13 @@ fn anchored(sp: SetPoint, robot: Option<RobotState>, action: Action, was: State)
     }
 }
 
-/// The set-point a tick plans from when the driver held the arm at the set-point `held`
-/// instead of passing the plan's latest ones on. A plan in motion goes on from the part of
-/// itself that reached the arm: planned on from its latest set-point it would run ahead of
-/// the held arm by the cycles held, and its next set-point would move the arm further than
-/// a cycle at the speed limit allows (a driver then holds again, and the gap only grows).
-/// Planned on from `held`, the set-points published stay one jerk-limited plan, late by the
-/// cycles held. At rest nothing was lost.
+/// The set-point a tick plans from when the driver held the arm at `held` instead of
+/// passing the plan's latest ones on (its position, with the velocity the arm has under the
+/// hold: the daemon's core fills it in). A plan in motion goes on from the part of itself
+/// that reached the arm: planned on from its latest set-point it would run ahead of the held
+/// arm by the cycles held, and its next set-point would move the arm further than a cycle
+/// at the speed limit allows (a driver then holds again, and the gap only grows). Planned on
+/// from `held`, the plan is late by the cycles held. At rest nothing was lost.
 fn held_at(sp: SetPoint, held: Option<SetPoint>) -> SetPoint {
     match held {
         Some(h) if !resting(&sp) && finite(&h) => h,

@@ -208,6 +208,19 @@ pub struct Daemon {
     answer_us: Vec<f64>,
 }
 
+/// Where a plan held by the driver at set-point `sp` goes on from, told by joint state `m`:
+/// the held position, at the arm's measured velocity, accelerating from nothing. A hold
+/// stops the commanded motion, and the arm slows under it (a servo's lag: a cycle's hold
+/// leaves most of its speed, a paused daemon's several leave it standing); going on at the
+/// held set-point's own velocity would restart a standing arm at that speed in one cycle.
+fn resumed(sp: SetPoint, m: &JointState) -> SetPoint {
+    SetPoint {
+        q: sp.q,
+        qd: m.velocities_rad_s,
+        qdd: [0.0; JOINTS],
+    }
+}
+
 /// The longest hold planned from: 64 cycles, 256 ms at 4 ms. After a longer one the plan runs
 /// on from itself, and the tracking-error stop acts if the arm is too far from it.
 const HOLD_LIMIT: u32 = 64;
@@ -472,7 +485,15 @@ impl Daemon {
         };
         if code == applied_code(latest.sequence) {
             (self.applied, self.held_run) = (Some((code, plan(latest))), 0);
-            return None;
+            // The driver passed the latest set-point on, but the robot ran a cycle or more
+            // past the state it answered with no newer one (the daemon paused or late): the
+            // driver held the arm there meanwhile.
+            let ran_on = latest.joint_stamp_ns != 0
+                && m.stamp_ns
+                    >= latest
+                        .joint_stamp_ns
+                        .saturating_add(self.cycle_ns + self.cycle_ns / 2);
+            return ran_on.then(|| resumed(plan(latest), m));
         }
         let newly_named = self.applied.is_none_or(|(named, _)| named != code);
         if let Some(a) = self
@@ -484,7 +505,7 @@ impl Daemon {
         match self.applied {
             Some((named, sp)) if named == code && self.held_run < HOLD_LIMIT => {
                 self.held_run += 1;
-                Some(sp)
+                Some(resumed(sp, m))
             }
             _ => {
                 self.applied = None;
@@ -1256,6 +1277,83 @@ mod tests {
             assert_eq!(last.state, 1, "following");
             assert_eq!(d.summary().driver_held_ticks, 0, "trailing {trailing}");
         }
+    }
+
+    /// The daemon paused for 12 cycles while following fast: the driver passed its latest
+    /// set-point on and held the arm there, and the arm stands when the daemon runs again.
+    /// The plan goes on from the held position at the arm's velocity, so the first set-point
+    /// after the pause starts the standing arm within its acceleration limit. Planned on at
+    /// the held set-point's own velocity, it restarted the arm at that speed in one cycle.
+    #[test]
+    fn after_a_pause_of_the_daemon_the_held_arm_starts_again_from_rest() {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        let mut q = rig.start_q;
+        let (sps, mut t) = drive(&mut d, &rig, T0, 300, &mut q, Some([2.0, 0.0, 0.5]));
+        let latest = *sps.last().unwrap();
+        assert_eq!(latest.state, 1, "following");
+        let accel_step = |i: usize| rig.chain.joints[i].limits.acc_rad_s2 * rig.cycle_s;
+        assert!(
+            (0..JOINTS).any(|i| latest.velocities_rad_s[i].abs() > 10.0 * accel_step(i)),
+            "the case must be one that moves: {:?}",
+            latest.velocities_rad_s
+        );
+        // the pause: the driver's states go on (the daemon takes them late), naming `latest`
+        for k in 0..12u64 {
+            d.joint_state(
+                &js(30_000 + k, t, latest.positions_rad).applied(latest.sequence),
+                t,
+            );
+            t += 4 * MS;
+        }
+        let next = d.tick(t - 4 * MS + MS).expect("a set-point");
+        d.finish(t);
+        for i in 0..JOINTS {
+            let v = (next.positions_rad[i] - latest.positions_rad[i]) / rig.cycle_s;
+            assert!(
+                v.abs() <= accel_step(i) * (1.0 + 1e-9),
+                "joint {i}: {v} rad/s one cycle after standing ({} before the pause)",
+                latest.velocities_rad_s[i]
+            );
+        }
+        assert_eq!(d.summary().driver_held_ticks, 1);
+    }
+
+    /// A hold named by the driver goes on at the velocity the arm still has (a one-cycle
+    /// hold leaves most of it), not at the held set-point's: the first set-point after it
+    /// moves at the measured velocity, to within the acceleration limit's one cycle.
+    #[test]
+    fn a_named_hold_goes_on_at_the_arms_measured_velocity() {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        let mut q = rig.start_q;
+        let (sps, mut t) = drive(&mut d, &rig, T0, 300, &mut q, Some([2.0, 0.0, 0.5]));
+        let passed = *sps.last().unwrap();
+        assert_eq!(passed.state, 1, "following");
+        // the driver passes `passed` on and says so; the set-point answering this state
+        // comes too late, and the next state names `passed` again, the arm slowed under it
+        let at = |seq, q, v| JointState::new(seq, 0, q, v).applied(passed.sequence);
+        let mut m = at(40_000, passed.positions_rad, passed.velocities_rad_s);
+        m.stamp_ns = t;
+        d.joint_state(&m, t);
+        assert!(d.tick(t).is_some());
+        d.finish(t + 50_000);
+        t += 4 * MS;
+        let measured = passed.velocities_rad_s.map(|v| 0.6 * v);
+        let mut m = at(40_001, passed.positions_rad, measured);
+        m.stamp_ns = t;
+        d.joint_state(&m, t);
+        let next = d.tick(t).expect("a set-point");
+        d.finish(t + 50_000);
+        for i in 0..JOINTS {
+            let v = (next.positions_rad[i] - passed.positions_rad[i]) / rig.cycle_s;
+            let a = rig.chain.joints[i].limits.acc_rad_s2 * rig.cycle_s;
+            assert!(
+                (v - measured[i]).abs() <= a * (1.0 + 1e-9),
+                "joint {i}: {v} rad/s after a hold measured at {} (the held set-point's {})",
+                measured[i],
+                passed.velocities_rad_s[i]
+            );
+        }
+        assert_eq!(d.summary().driver_held_ticks, 1);
     }
 
     /// A robot silent for a few cycles (its driver descheduled) lets the daemon's timer tick
