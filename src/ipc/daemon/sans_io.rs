@@ -485,14 +485,16 @@ impl Daemon {
         };
         if code == applied_code(latest.sequence) {
             (self.applied, self.held_run) = (Some((code, plan(latest))), 0);
-            // The driver passed the latest set-point on, but the robot ran a cycle or more
-            // past the state it answered with no newer one (the daemon paused or late): the
-            // driver held the arm there meanwhile.
+            // The driver passed the latest set-point on, but the robot ran two cycles or more
+            // past the state it answered with no newer one (the daemon paused): the driver
+            // held the arm there meanwhile. (Half a cycle more, so that a state delayed on
+            // its way, whose robot did not hold, is not taken for one; after a single missed
+            // cycle the arm has most of its speed, and the plan's own velocity is as good.)
             let ran_on = latest.joint_stamp_ns != 0
                 && m.stamp_ns
                     >= latest
                         .joint_stamp_ns
-                        .saturating_add(self.cycle_ns + self.cycle_ns / 2);
+                        .saturating_add(2 * self.cycle_ns + self.cycle_ns / 2);
             return ran_on.then(|| resumed(plan(latest), m));
         }
         let newly_named = self.applied.is_none_or(|(named, _)| named != code);
@@ -1316,6 +1318,29 @@ mod tests {
             );
         }
         assert_eq!(d.summary().driver_held_ticks, 1);
+    }
+
+    /// A state that comes two cycles after the one the latest set-point answered (delayed on
+    /// its way, or one missed cycle) is not taken for a hold: the plan goes on from itself.
+    #[test]
+    fn a_state_two_cycles_late_is_not_taken_for_a_hold() {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        let mut q = rig.start_q;
+        let (sps, t) = drive(&mut d, &rig, T0, 300, &mut q, Some([2.0, 0.0, 0.5]));
+        let latest = *sps.last().unwrap();
+        let at = t + 4 * MS;
+        d.joint_state(
+            &js(50_000, at, latest.positions_rad).applied(latest.sequence),
+            at,
+        );
+        let next = d.tick(at).expect("a set-point");
+        assert_eq!(d.summary().driver_held_ticks, 0);
+        let v = (next.positions_rad[0] - latest.positions_rad[0]) / rig.cycle_s;
+        assert!(
+            (v - latest.velocities_rad_s[0]).abs() < 0.1,
+            "{v} against the plan's {}",
+            latest.velocities_rad_s[0]
+        );
     }
 
     /// A hold named by the driver goes on at the velocity the arm still has (a one-cycle
