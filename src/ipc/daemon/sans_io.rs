@@ -1281,6 +1281,32 @@ mod tests {
         }
     }
 
+    /// A daemon following a subject 2 m aside for 300 cycles of a perfect driver: its latest
+    /// set-point (moving) and the time of the next state.
+    fn following_fast() -> (Daemon, Rig, SetPointMsg, u64) {
+        let (mut d, rig) = daemon(Clock::Robot, true);
+        let mut q = rig.start_q;
+        let (sps, t) = drive(&mut d, &rig, T0, 300, &mut q, Some([2.0, 0.0, 0.5]));
+        let latest = *sps.last().unwrap();
+        assert_eq!(latest.state, 1, "following");
+        (d, rig, latest, t)
+    }
+
+    /// Every joint of `next` moves from `from` at `velocity`, to within one cycle at its
+    /// acceleration limit.
+    fn goes_on_at(rig: &Rig, from: &SetPointMsg, next: &SetPointMsg, velocity: [f64; JOINTS]) {
+        for i in 0..JOINTS {
+            let v = (next.positions_rad[i] - from.positions_rad[i]) / rig.cycle_s;
+            let a = rig.chain.joints[i].limits.acc_rad_s2 * rig.cycle_s;
+            assert!(
+                (v - velocity[i]).abs() <= a * (1.0 + 1e-9),
+                "joint {i}: {v} rad/s, not {} (the held set-point's {})",
+                velocity[i],
+                from.velocities_rad_s[i]
+            );
+        }
+    }
+
     /// The daemon paused for 12 cycles while following fast: the driver passed its latest
     /// set-point on and held the arm there, and the arm stands when the daemon runs again.
     /// The plan goes on from the held position at the arm's velocity, so the first set-point
@@ -1288,11 +1314,7 @@ mod tests {
     /// the held set-point's own velocity, it restarted the arm at that speed in one cycle.
     #[test]
     fn after_a_pause_of_the_daemon_the_held_arm_starts_again_from_rest() {
-        let (mut d, rig) = daemon(Clock::Robot, true);
-        let mut q = rig.start_q;
-        let (sps, mut t) = drive(&mut d, &rig, T0, 300, &mut q, Some([2.0, 0.0, 0.5]));
-        let latest = *sps.last().unwrap();
-        assert_eq!(latest.state, 1, "following");
+        let (mut d, rig, latest, mut t) = following_fast();
         let accel_step = |i: usize| rig.chain.joints[i].limits.acc_rad_s2 * rig.cycle_s;
         assert!(
             (0..JOINTS).any(|i| latest.velocities_rad_s[i].abs() > 10.0 * accel_step(i)),
@@ -1309,14 +1331,7 @@ mod tests {
         }
         let next = d.tick(t - 4 * MS + MS).expect("a set-point");
         d.finish(t);
-        for i in 0..JOINTS {
-            let v = (next.positions_rad[i] - latest.positions_rad[i]) / rig.cycle_s;
-            assert!(
-                v.abs() <= accel_step(i) * (1.0 + 1e-9),
-                "joint {i}: {v} rad/s one cycle after standing ({} before the pause)",
-                latest.velocities_rad_s[i]
-            );
-        }
+        goes_on_at(&rig, &latest, &next, [0.0; JOINTS]);
         assert_eq!(d.summary().driver_held_ticks, 1);
     }
 
@@ -1324,10 +1339,7 @@ mod tests {
     /// its way, or one missed cycle) is not taken for a hold: the plan goes on from itself.
     #[test]
     fn a_state_two_cycles_late_is_not_taken_for_a_hold() {
-        let (mut d, rig) = daemon(Clock::Robot, true);
-        let mut q = rig.start_q;
-        let (sps, t) = drive(&mut d, &rig, T0, 300, &mut q, Some([2.0, 0.0, 0.5]));
-        let latest = *sps.last().unwrap();
+        let (mut d, rig, latest, t) = following_fast();
         let at = t + 4 * MS;
         d.joint_state(
             &js(50_000, at, latest.positions_rad).applied(latest.sequence),
@@ -1335,12 +1347,7 @@ mod tests {
         );
         let next = d.tick(at).expect("a set-point");
         assert_eq!(d.summary().driver_held_ticks, 0);
-        let v = (next.positions_rad[0] - latest.positions_rad[0]) / rig.cycle_s;
-        assert!(
-            (v - latest.velocities_rad_s[0]).abs() < 0.1,
-            "{v} against the plan's {}",
-            latest.velocities_rad_s[0]
-        );
+        goes_on_at(&rig, &latest, &next, latest.velocities_rad_s);
     }
 
     /// A hold named by the driver goes on at the velocity the arm still has (a one-cycle
@@ -1348,11 +1355,7 @@ mod tests {
     /// moves at the measured velocity, to within the acceleration limit's one cycle.
     #[test]
     fn a_named_hold_goes_on_at_the_arms_measured_velocity() {
-        let (mut d, rig) = daemon(Clock::Robot, true);
-        let mut q = rig.start_q;
-        let (sps, mut t) = drive(&mut d, &rig, T0, 300, &mut q, Some([2.0, 0.0, 0.5]));
-        let passed = *sps.last().unwrap();
-        assert_eq!(passed.state, 1, "following");
+        let (mut d, rig, passed, mut t) = following_fast();
         // the driver passes `passed` on and says so; the set-point answering this state
         // comes too late, and the next state names `passed` again, the arm slowed under it
         let at = |seq, q, v| JointState::new(seq, 0, q, v).applied(passed.sequence);
@@ -1368,16 +1371,7 @@ mod tests {
         d.joint_state(&m, t);
         let next = d.tick(t).expect("a set-point");
         d.finish(t + 50_000);
-        for i in 0..JOINTS {
-            let v = (next.positions_rad[i] - passed.positions_rad[i]) / rig.cycle_s;
-            let a = rig.chain.joints[i].limits.acc_rad_s2 * rig.cycle_s;
-            assert!(
-                (v - measured[i]).abs() <= a * (1.0 + 1e-9),
-                "joint {i}: {v} rad/s after a hold measured at {} (the held set-point's {})",
-                measured[i],
-                passed.velocities_rad_s[i]
-            );
-        }
+        goes_on_at(&rig, &passed, &next, measured);
         assert_eq!(d.summary().driver_held_ticks, 1);
     }
 
