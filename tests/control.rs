@@ -668,7 +668,8 @@ fn no_sprint_towards_the_bar_is_lost_to_a_folding_arm() {
 /// (here the rig's start pose), so it keeps the arm near that pose instead of swinging it
 /// aside for depth no pose near it reaches. On each of 24 (1–2.5 m/s, seeds 1–6): A1 stays within 55° of its start,
 /// no joint spends more than 2 s within 3° of a position limit, and following still keeps the
-/// marker inside at least as long as standing still and centres it better. With the bound
+/// marker inside at least as long as standing still and centres it better. A1's median turn
+/// is under 25°: the corner's faster gains wait until the subject no longer comes closer. With the bound
 /// lifted (10 m) A1 passed 80° on 18 of the 24 and A2/A3 stayed within 3° of their limits for
 /// up to 8.9 s; the test asserts that too, so it shows what the bound changes.
 #[test]
@@ -681,9 +682,11 @@ fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
         .iter()
         .map(|j| (j.limits.min_rad, j.limits.max_rad))
         .collect();
-    // (largest A1 turn from the start, longest time within 3° of a limit) over the cases
+    // (largest A1 turn from the start, longest time within 3° of a limit) over the cases,
+    // and each case's A1 turn
     let sweep = |cfg: &FollowConfig, check: bool| {
         let (mut a1_max, mut near_max) = (0.0f64, 0.0f64);
+        let mut turns = Vec::new();
         for speed in [1.0, 1.5, 2.0, 2.5] {
             for seed in 1..=6u64 {
                 let (s, follow) = sprint_towards(&r, cfg, speed, seed);
@@ -705,6 +708,7 @@ fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
                     .count() as f64
                     * follow.cycle_s;
                 (a1_max, near_max) = (a1_max.max(a1), near_max.max(near_s));
+                turns.push(a1);
                 if check {
                     let case = format!("{speed} m/s, seed {seed}");
                     assert_eq!(s.follow.limit_violations, 0, "{case}");
@@ -725,13 +729,18 @@ fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
                 }
             }
         }
-        (a1_max, near_max)
+        turns.sort_by(f64::total_cmp);
+        (a1_max, near_max, (turns[11] + turns[12]) / 2.0)
     };
-    let (a1, near) = sweep(&FollowConfig::default(), true);
-    eprintln!("bounded: A1 up to {a1:.1}°, up to {near:.2} s within 3° of a limit");
+    let (a1, near, median) = sweep(&FollowConfig::default(), true);
+    eprintln!(
+        "bounded: A1 up to {a1:.1}° (median {median:.1}°), up to {near:.2} s within 3° of a limit"
+    );
+    // the corner's faster gains are not for a subject coming closer (35° without)
+    assert!(median < 25.0, "A1's median turn {median:.1}°");
     let mut s = FollowConfig::default().settings();
     s.max_retreat_m = 10.0;
-    let (a1, near) = sweep(&s.validate().unwrap(), false);
+    let (a1, near, _) = sweep(&s.validate().unwrap(), false);
     eprintln!("unbounded: A1 up to {a1:.1}°, up to {near:.2} s within 3° of a limit");
     assert!(
         a1 > 75.0 && near > 5.0,

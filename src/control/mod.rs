@@ -787,8 +787,12 @@ impl Controller {
             off_axis,
         } = self.nominal.widest_at(p_c.norm(), &self.aim_side);
         // Off the axis the aim moves with the subject's distance (towards the corner as it
-        // leaves): chase it faster across, and turn faster, or the subject is out first.
-        let (lateral_scale, orientation_scale) = if off_axis {
+        // leaves): chase it faster across, and turn faster, or the subject is out first. Not
+        // while the subject comes closer: it is not outrunning the arm, it comes in by
+        // itself, and chasing the corner fast only swings the arm (on 24 sprints towards
+        // the bar, A1's median turn 35° against 18° without).
+        let coming_closer = (p - o_c).dot(v) < 0.0;
+        let (lateral_scale, orientation_scale) = if off_axis && !coming_closer {
             (c.corner_gain_scale, c.corner_orientation_scale)
         } else {
             (1.0, 1.0)
