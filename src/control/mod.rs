@@ -790,7 +790,7 @@ impl Controller {
         // leaves): chase it faster across, and turn faster, or the subject is out first. Not
         // while the subject comes closer: it is not outrunning the arm, it comes in by
         // itself, and chasing the corner fast only swings the arm (on 24 sprints towards
-        // the bar, A1's median turn 35° against 18° without).
+        // the bar, A1's median turn 35° against 20° without).
         let coming_closer = (p - o_c).dot(v) < 0.0;
         let (lateral_scale, orientation_scale) = if off_axis && !coming_closer {
             (c.corner_gain_scale, c.corner_orientation_scale)
