@@ -666,12 +666,13 @@ fn no_sprint_towards_the_bar_is_lost_to_a_folding_arm() {
 /// Sprints towards the bar that stop 2 m from the camera, 2 m nearer than the centre's
 /// depth: the bar draws back at most `max_retreat_m` (0.5 m) from where following began
 /// (here the rig's start pose), so it keeps the arm near that pose instead of swinging it
-/// aside for depth no pose near it reaches. On each of 24 (1–2.5 m/s, seeds 1–6): A1 stays within 55° of its start,
-/// no joint spends more than 2 s within 3° of a position limit, and following still keeps the
-/// marker inside at least as long as standing still and centres it better. A1's median turn
-/// is under 25°: the corner's faster gains wait until the subject no longer comes closer. With the bound
-/// lifted (10 m) A1 passed 80° on 18 of the 24 and A2/A3 stayed within 3° of their limits for
-/// up to 8.9 s; the test asserts that too, so it shows what the bound changes.
+/// aside for depth no pose near it reaches. On each of 24 (1–2.5 m/s, seeds 1–6): A1 stays
+/// within 55° of its start (36.9° at most measured), no joint spends more than 2 s within 3°
+/// of a position limit (0.74 s), and following still keeps the marker inside at least as
+/// long as standing still and centres it better. A1's median turn is under 25° (19.9°): the
+/// corner's faster gains wait until the subject no longer comes closer (35.3° without). With
+/// the bound lifted (10 m) A1 turns up to 84.6° and a joint stays within 3° of its limit for
+/// up to 8.8 s; the test asserts more than 75° and 5 s, so it shows what the bound changes.
 #[test]
 fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
     let r = rig();
@@ -730,7 +731,8 @@ fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
             }
         }
         turns.sort_by(f64::total_cmp);
-        (a1_max, near_max, (turns[11] + turns[12]) / 2.0)
+        let mid = turns.len() / 2;
+        (a1_max, near_max, (turns[mid - 1] + turns[mid]) / 2.0)
     };
     let (a1, near, median) = sweep(&FollowConfig::default(), true);
     eprintln!(

@@ -57,8 +57,9 @@ pub struct TickInputs<'a> {
     /// The operator's enable.
     pub enable: bool,
     /// Set when the driver says it did not pass this controller's latest set-points on to
-    /// the robot (it held, the set-point late or refused): the last set-point it did pass on,
-    /// where it holds the arm. For this tick only.
+    /// the robot (it held, the set-point late or refused): where the plan goes on from — the
+    /// position of the last set-point it did pass on, where it holds the arm, at the velocity
+    /// the arm has under the hold (`ipc::daemon::sans_io` fills it in). For this tick only.
     pub held: Option<SetPoint>,
 }
 

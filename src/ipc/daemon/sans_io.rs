@@ -1358,16 +1358,14 @@ mod tests {
         let (mut d, rig, passed, mut t) = following_fast();
         // the driver passes `passed` on and says so; the set-point answering this state
         // comes too late, and the next state names `passed` again, the arm slowed under it
-        let at = |seq, q, v| JointState::new(seq, 0, q, v).applied(passed.sequence);
-        let mut m = at(40_000, passed.positions_rad, passed.velocities_rad_s);
-        m.stamp_ns = t;
+        let q = passed.positions_rad;
+        let m = JointState::new(40_000, t, q, passed.velocities_rad_s).applied(passed.sequence);
         d.joint_state(&m, t);
         assert!(d.tick(t).is_some());
         d.finish(t + 50_000);
         t += 4 * MS;
         let measured = passed.velocities_rad_s.map(|v| 0.6 * v);
-        let mut m = at(40_001, passed.positions_rad, measured);
-        m.stamp_ns = t;
+        let m = JointState::new(40_001, t, q, measured).applied(passed.sequence);
         d.joint_state(&m, t);
         let next = d.tick(t).expect("a set-point");
         d.finish(t + 50_000);
