@@ -665,14 +665,15 @@ fn no_sprint_towards_the_bar_is_lost_to_a_folding_arm() {
 
 /// Sprints towards the bar that stop 2 m from the camera, 2 m nearer than the centre's
 /// depth: the bar draws back at most `max_retreat_m` (0.5 m) from where following began
-/// (here the rig's start pose), so it keeps the arm near that pose instead of swinging it
-/// aside for depth no pose near it reaches. On each of 24 (1–2.5 m/s, seeds 1–6): A1 stays
-/// within 55° of its start (36.9° at most measured), no joint spends more than 2 s within 3°
-/// of a position limit (0.74 s), and following still keeps the marker inside at least as
-/// long as standing still and centres it better. A1's median turn is under 25° (19.9°): the
-/// corner's faster gains wait until the subject no longer comes closer (35.3° without). With
-/// the bound lifted (10 m) A1 turns up to 84.6° and a joint stays within 3° of its limit for
-/// up to 8.8 s; the test asserts more than 75° and 5 s, so it shows what the bound changes.
+/// (here the rig's start pose), so it keeps the arm near that pose instead of folding it
+/// against its limits for depth no pose near it reaches. On each of 24 (1–2.5 m/s, seeds
+/// 1–6): no joint spends more than 2 s within 3° of a position limit (0.92 s at most
+/// measured), and following still keeps the marker inside at least as long as standing
+/// still and centres it better. A1 turns less than 25° from its start (15.7° at most): a
+/// subject coming closer is aimed at on the centre's line, not towards the far corner
+/// (36.9° with the corner aim). With the bound lifted (10 m) a joint stays within 3° of
+/// its limit for up to 8.7 s; the test asserts more than 5 s, so it shows what the bound
+/// changes.
 #[test]
 fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
     let r = rig();
@@ -713,7 +714,7 @@ fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
                 if check {
                     let case = format!("{speed} m/s, seed {seed}");
                     assert_eq!(s.follow.limit_violations, 0, "{case}");
-                    assert!(a1 < 55.0, "{case}: A1 turned {a1:.1}°");
+                    assert!(a1 < 25.0, "{case}: A1 turned {a1:.1}°");
                     assert!(near_s < 2.0, "{case}: {near_s:.2} s within 3° of a limit");
                     assert!(
                         s.follow.in_nominal_fraction >= s.standing_still.in_nominal_fraction,
@@ -738,16 +739,11 @@ fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
     eprintln!(
         "bounded: A1 up to {a1:.1}° (median {median:.1}°), up to {near:.2} s within 3° of a limit"
     );
-    // the corner's faster gains are not for a subject coming closer (35° without)
-    assert!(median < 25.0, "A1's median turn {median:.1}°");
     let mut s = FollowConfig::default().settings();
     s.max_retreat_m = 10.0;
     let (a1, near, _) = sweep(&s.validate().unwrap(), false);
     eprintln!("unbounded: A1 up to {a1:.1}°, up to {near:.2} s within 3° of a limit");
-    assert!(
-        a1 > 75.0 && near > 5.0,
-        "unbounded: A1 {a1:.1}°, {near:.2} s"
-    );
+    assert!(near > 5.0, "unbounded: A1 {a1:.1}°, {near:.2} s");
 }
 
 /// The corpus of synthetic subjects, through the command a user runs: following keeps the

@@ -783,17 +783,25 @@ impl Controller {
         // widest margin at its distance — the centre's line while that is widest, towards the
         // far corner beyond (a subject leaving faster than the arm can follow stays inside
         // longest there: the corner is the volume's farthest point from the camera).
+        // Not while the subject comes closer: it is not outrunning the arm but coming in by
+        // itself, and the corner only swings the arm aside and centres worse (on 24 sprints
+        // towards the bar from 7 m out, A1 turned up to 37° with the corner aim, 17° with the
+        // centre's line, which centres 6–9 % better).
+        let coming_closer = (p - o_c).dot(v) < 0.0;
         let Aim {
             point: aim,
             off_axis,
-        } = self.nominal.widest_at(p_c.norm(), &self.aim_side);
+        } = if coming_closer {
+            Aim {
+                point: self.centre.try_normalize(1e-12).unwrap_or(Vector3::z()) * p_c.norm(),
+                off_axis: false,
+            }
+        } else {
+            self.nominal.widest_at(p_c.norm(), &self.aim_side)
+        };
         // Off the axis the aim moves with the subject's distance (towards the corner as it
-        // leaves): chase it faster across, and turn faster, or the subject is out first. Not
-        // while the subject comes closer: it is not outrunning the arm, it comes in by
-        // itself, and chasing the corner fast only swings the arm (on 24 sprints towards
-        // the bar, A1's median turn 35° against 20° without).
-        let coming_closer = (p - o_c).dot(v) < 0.0;
-        let (lateral_scale, orientation_scale) = if off_axis && !coming_closer {
+        // leaves): chase it faster across, and turn faster, or the subject is out first.
+        let (lateral_scale, orientation_scale) = if off_axis {
             (c.corner_gain_scale, c.corner_orientation_scale)
         } else {
             (1.0, 1.0)
@@ -803,12 +811,28 @@ impl Controller {
             e.z *= self.retreat_share(r_fc, o_c);
         }
         let db = |k: usize| e[k].signum() * (e[k].abs() - c.dead_band_m[k]).max(0.0);
+        // In depth, inside the volume, the cap counts what the subject closes by itself: the
+        // error changes at (1 − feed_forward)·v less the corrective speed, so a subject coming
+        // back towards the centre's depth leaves less for the bar to do, and the error's whole
+        // closing speed stays one the bar can brake from. Otherwise a bar that went out to
+        // meet a subject coming closer overruns one who stops near it (on 180 sprints towards
+        // the bar, one left through the near face: 93.3 % inside against standing still's
+        // 95.3). Outside, getting the subject in sooner is worth running on to meet it.
+        let closing = if self.nominal.margin(p_c) > 0.0 {
+            let v_z = (r_fc.transpose() * v).z;
+            (-e.z.signum() * (1.0 - c.feed_forward) * v_z).max(0.0)
+        } else {
+            0.0
+        };
         let shaped = |k: usize| {
             let d = db(k);
-            let scale = if k < 2 { lateral_scale } else { 1.0 };
-            d.signum()
-                * scale
-                * (c.gain[k] * d.abs()).min((2.0 * c.max_cartesian_accel * d.abs()).sqrt())
+            let (scale, own) = if k < 2 {
+                (lateral_scale, 0.0)
+            } else {
+                (1.0, closing)
+            };
+            let cap = ((2.0 * c.max_cartesian_accel * d.abs()).sqrt() - own).max(0.0);
+            d.signum() * scale * (c.gain[k] * d.abs()).min(cap)
         };
         let v_c = Vector3::new(shaped(0), shaped(1), shaped(2));
         let v_des = v * c.feed_forward + r_fc * v_c;
