@@ -621,10 +621,24 @@ fn sprint_towards(
     robcap::pipeline::replay::Summary,
     robcap::sim::closed_loop::LoopResult,
 ) {
-    let kind = robcap::cli::SyntheticArg::SprintTowards;
-    let t = kind
+    let start = Vector3::from(robcap::cli::SyntheticArg::SprintTowards.start(r));
+    sprint_towards_from(r, cfg, speed, seed, start)
+}
+
+/// The same sprint, its first sample at `start` (F).
+fn sprint_towards_from(
+    r: &Rig,
+    cfg: &FollowConfig,
+    speed: f64,
+    seed: u64,
+    start: Vector3<f64>,
+) -> (
+    robcap::pipeline::replay::Summary,
+    robcap::sim::closed_loop::LoopResult,
+) {
+    let t = robcap::cli::SyntheticArg::SprintTowards
         .trajectory(r, 12.0, speed, seed)
-        .placed_first_at(&Vector3::from(kind.start(r)))
+        .placed_first_at(&start)
         .unwrap();
     let opts = LoopOptions {
         mocap_seed: seed,
@@ -663,16 +677,62 @@ fn no_sprint_towards_the_bar_is_lost_to_a_folding_arm() {
     eprintln!("smallest lead over standing still: {worst:.4}");
 }
 
+/// Fast sprints towards the bar (4–6 m/s, seeds 1–4), from the usual start 7 m out on the
+/// bar's axis and from 7.5 m out, 1.2 m high: following never spends less time inside
+/// than standing still, and the bar keeps the separation distance. The separation row
+/// counts the subject's own approach, so at `separation_gain` 2 a subject running in at
+/// 5 m/s asked the bar to back off from 4 m (1.5 + 5/2) faster than it can; the QP's slack
+/// then swung the arm aside with A1 (29°) and the subject stopped nearer than the near
+/// face, out of view, while the bar held: 9 of these 24 lost to standing still, 5 of them
+/// with 7–10 % inside against 94–95 %. At 3 none does.
+#[test]
+fn a_subject_sprinting_at_the_bar_is_not_lost_out_of_view() {
+    let r = rig();
+    let cfg = FollowConfig::default();
+    let axis = Vector3::from(robcap::cli::SyntheticArg::SprintTowards.start(&r));
+    let mut losses = Vec::new();
+    for start in [axis, Vector3::new(9.5, 0.0, 1.2)] {
+        for speed in [4.0, 5.0, 6.0] {
+            for seed in 1..=4u64 {
+                let (s, _) = sprint_towards_from(&r, &cfg, speed, seed, start);
+                let case = format!(
+                    "{speed} m/s, seed {seed}, from ({:.2}, {:.2}, {:.2})",
+                    start.x, start.y, start.z
+                );
+                assert_eq!(s.follow.limit_violations, 0, "{case}");
+                assert!(
+                    s.follow.min_separation_m >= cfg.settings().min_separation_m - 1e-3,
+                    "{case}: {:.3} m",
+                    s.follow.min_separation_m
+                );
+                let (a, b) = (
+                    s.follow.in_nominal_fraction,
+                    s.standing_still.in_nominal_fraction,
+                );
+                if a < b {
+                    losses.push(format!("{case}: inside {a:.3}, standing still {b:.3}"));
+                }
+            }
+        }
+    }
+    assert!(
+        losses.is_empty(),
+        "{} of 24 lost:\n{}",
+        losses.len(),
+        losses.join("\n")
+    );
+}
+
 /// Sprints towards the bar that stop 2 m from the camera, 2 m nearer than the centre's
 /// depth: the bar draws back at most `max_retreat_m` (0.5 m) from where following began
 /// (here the rig's start pose), so it keeps the arm near that pose instead of folding it
 /// against its limits for depth no pose near it reaches. On each of 24 (1–2.5 m/s, seeds
 /// 1–6): no joint spends more than 2 s within 3° of a position limit (0.92 s at most
 /// measured), and following still keeps the marker inside at least as long as standing
-/// still and centres it better. A1 turns less than 25° from its start (15.7° at most): a
+/// still and centres it better. A1 turns less than 25° from its start (18.8° at most): a
 /// subject coming closer is aimed at on the centre's line, not towards the far corner
 /// (36.9° with the corner aim). With the bound lifted (10 m) a joint stays within 3° of
-/// its limit for up to 8.7 s; the test asserts more than 5 s, so it shows what the bound
+/// its limit for up to 8.8 s; the test asserts more than 5 s, so it shows what the bound
 /// changes.
 #[test]
 fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {

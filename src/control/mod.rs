@@ -785,7 +785,7 @@ impl Controller {
         // longest there: the corner is the volume's farthest point from the camera).
         // Not while the subject comes closer: it is not outrunning the arm but coming in by
         // itself, and the corner only swings the arm aside and centres worse (on 24 sprints
-        // towards the bar from 7 m out, A1 turned up to 37° with the corner aim, 16° with the
+        // towards the bar from 7 m out, A1 turned up to 37° with the corner aim, 19° with the
         // centre's line; the corpus' three sprints towards centre 5–10 % better).
         let coming_closer = (p - o_c).dot(v) < 0.0;
         let Aim {

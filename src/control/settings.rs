@@ -104,7 +104,7 @@ impl Default for FollowSettings {
             acceleration_horizon_s: 0.1,
             limit_margin_rad: 0.05,
             min_separation_m: 1.5,
-            separation_gain: 2.0,
+            separation_gain: 3.0,
             marker_timeout_s: 0.25,
             robot_timeout_s: 0.05,
             max_tracking_error_rad: 0.15,
