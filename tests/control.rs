@@ -731,9 +731,9 @@ fn a_subject_sprinting_at_the_bar_is_not_lost_out_of_view() {
 /// measured), and following still keeps the marker inside at least as long as standing
 /// still and centres it better. A1 turns less than 25° from its start (18.8° at most): a
 /// subject coming closer is aimed at on the centre's line, not towards the far corner
-/// (36.9° with the corner aim). With the bound lifted (10 m) a joint stays within 3° of
-/// its limit for up to 8.8 s; the test asserts more than 5 s, so it shows what the bound
-/// changes.
+/// (36.9° with the corner aim). With the bound lifted (10 m) A1 turns up to 68.3° and a
+/// joint stays within 3° of its limit for up to 8.8 s; the test asserts more than 50° and
+/// 5 s, so it shows what the bound changes.
 #[test]
 fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
     let r = rig();
@@ -803,7 +803,10 @@ fn a_subject_stopping_near_the_bar_does_not_swing_the_arm_aside() {
     s.max_retreat_m = 10.0;
     let (a1, near, _) = sweep(&s.validate().unwrap(), false);
     eprintln!("unbounded: A1 up to {a1:.1}°, up to {near:.2} s within 3° of a limit");
-    assert!(near > 5.0, "unbounded: A1 {a1:.1}°, {near:.2} s");
+    assert!(
+        a1 > 50.0 && near > 5.0,
+        "unbounded: A1 {a1:.1}°, {near:.2} s"
+    );
 }
 
 /// The corpus of synthetic subjects, through the command a user runs: following keeps the
