@@ -690,11 +690,12 @@ fn a_subject_sprinting_at_the_bar_is_not_lost_out_of_view() {
     let r = rig();
     let cfg = FollowConfig::default();
     let axis = Vector3::from(robcap::cli::SyntheticArg::SprintTowards.start(&r));
-    let mut losses = Vec::new();
+    let (mut losses, mut cases) = (Vec::new(), 0);
     for start in [axis, Vector3::new(9.5, 0.0, 1.2)] {
         for speed in [4.0, 5.0, 6.0] {
             for seed in 1..=4u64 {
                 let (s, _) = sprint_towards_from(&r, &cfg, speed, seed, start);
+                cases += 1;
                 let case = format!(
                     "{speed} m/s, seed {seed}, from ({:.2}, {:.2}, {:.2})",
                     start.x, start.y, start.z
@@ -717,7 +718,7 @@ fn a_subject_sprinting_at_the_bar_is_not_lost_out_of_view() {
     }
     assert!(
         losses.is_empty(),
-        "{} of 24 lost:\n{}",
+        "{} of {cases} lost:\n{}",
         losses.len(),
         losses.join("\n")
     );
