@@ -786,16 +786,13 @@ impl Controller {
         // Not while the subject comes closer: it is not outrunning the arm but coming in by
         // itself, and the corner only swings the arm aside and centres worse (on 24 sprints
         // towards the bar from 7 m out, A1 turned up to 37° with the corner aim, 19° with the
-        // centre's line; the corpus' three sprints towards centre 5–10 % better).
+        // centre's line; the corpus' three sprints towards centre 3–6 % better).
         let coming_closer = (p - o_c).dot(v) < 0.0;
         let Aim {
             point: aim,
             off_axis,
         } = if coming_closer {
-            Aim {
-                point: self.centre.try_normalize(1e-12).unwrap_or(Vector3::z()) * p_c.norm(),
-                off_axis: false,
-            }
+            self.nominal.on_centre_line(p_c.norm())
         } else {
             self.nominal.widest_at(p_c.norm(), &self.aim_side)
         };
@@ -819,7 +816,7 @@ impl Controller {
         // the bar, one left through the near face: 93.3 % inside against standing still's
         // 95.3). Outside, getting the subject in sooner is worth running on to meet it.
         let closing = if self.nominal.margin(p_c) > 0.0 {
-            let v_z = (r_fc.transpose() * v).z;
+            let v_z = r_fc.column(2).dot(v); // the subject's velocity along the depth axis
             (-e.z.signum() * (1.0 - c.feed_forward) * v_z).max(0.0)
         } else {
             0.0

@@ -110,10 +110,7 @@ impl Volume {
     /// (see below). Bounded work, no heap. A box off the depth axis is not searched: the point
     /// is on the line through its centre.
     pub fn widest_at(&self, distance: f64, side: &Vector3<f64>) -> Aim {
-        let along_centre = Aim {
-            point: self.centre().try_normalize(1e-12).unwrap_or(Vector3::z()) * distance,
-            off_axis: false,
-        };
+        let along_centre = self.on_centre_line(distance);
         if let Volume::Box { center, .. } = *self {
             if center[0] != 0.0 || center[1] != 0.0 {
                 return along_centre;
@@ -204,6 +201,15 @@ impl Volume {
         match *self {
             Volume::Box { center, size } => (center[2] - 0.5 * size[2], center[2] + 0.5 * size[2]),
             Volume::Frustum { near, far, .. } => (near, far),
+        }
+    }
+
+    /// The point `distance` from the camera on the line through the centre: the aim while
+    /// that line is widest, and beyond the volume.
+    pub fn on_centre_line(&self, distance: f64) -> Aim {
+        Aim {
+            point: self.centre().try_normalize(1e-12).unwrap_or(Vector3::z()) * distance,
+            off_axis: false,
         }
     }
 
